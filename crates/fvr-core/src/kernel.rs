@@ -1,0 +1,373 @@
+//! Interpolation kernels for resampling the oversampled spectrum.
+//!
+//! A kernel `phi(u)` is separable (applied per axis) and measured in cells of
+//! the oversampled frequency grid. Interpolating the spectrum with `phi`
+//! multiplies the volume by `phi_hat(x)` (the kernel's Fourier transform at
+//! the sample's position, in units of the padded grid length) and folds in
+//! aliased copies weighted by `phi_hat(x + p)`, `p != 0`. Preprocessing
+//! divides the volume by `phi_hat` per axis (deapodization), so only the
+//! aliases remain; their size is the kernel's error, see [`Kernel::predicted_error`].
+
+use std::fmt;
+use std::str::FromStr;
+
+/// The interpolation kernel used to sample the spectrum on the slice plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kernel {
+    /// Nearest neighbour (a box of one cell): the crudest FVR.
+    Nearest,
+    /// Linear per axis (trilinear in 3D): classic FVR, error about 5e-2 at sigma = 2.
+    Trilinear,
+    /// Keys cubic convolution (a = -1/2), four taps per axis.
+    KeysCubic,
+    /// The "exponential of semicircle" kernel of NUFFT libraries,
+    /// `exp(beta (sqrt(1 - (2u/w)^2) - 1))` on `|u| <= w/2`: error falls like
+    /// `exp(-pi w sqrt(1 - 1/sigma))`.
+    ExpSemicircle {
+        /// Taps per axis (support width in grid cells), 2..=16.
+        width: usize,
+        /// Shape parameter; [`Kernel::exp_semicircle`] picks the usual one.
+        beta: f64,
+    },
+}
+
+/// Largest supported kernel width (taps per axis).
+pub const MAX_WIDTH: usize = 16;
+
+impl Kernel {
+    /// The exponential-of-semicircle kernel of `width` taps with the shape
+    /// parameter tuned for oversampling `sigma` (as in FINUFFT:
+    /// `beta = 0.97 pi w (1 - 1/(2 sigma))`, about `2.30 w` at sigma = 2).
+    pub fn exp_semicircle(width: usize, sigma: f64) -> Self {
+        let beta = 0.97 * std::f64::consts::PI * width as f64 * (1.0 - 0.5 / sigma);
+        Kernel::ExpSemicircle { width, beta }
+    }
+
+    /// Taps per axis.
+    pub fn width(&self) -> usize {
+        match *self {
+            Kernel::Nearest => 1,
+            Kernel::Trilinear => 2,
+            Kernel::KeysCubic => 4,
+            Kernel::ExpSemicircle { width, .. } => width,
+        }
+    }
+
+    /// First tap of the stencil around the (continuous) grid coordinate `u`:
+    /// the taps are `first_tap(u) .. first_tap(u) + width`.
+    #[inline(always)]
+    pub fn first_tap(&self, u: f64) -> i64 {
+        (u - self.width() as f64 / 2.0).ceil() as i64
+    }
+
+    /// `phi(u)`, zero outside `|u| <= w/2`.
+    #[inline]
+    pub fn eval(&self, u: f64) -> f64 {
+        let a = u.abs();
+        match *self {
+            Kernel::Nearest => {
+                if a < 0.5 || u == 0.5 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Kernel::Trilinear => (1.0 - a).max(0.0),
+            Kernel::KeysCubic => {
+                if a < 1.0 {
+                    (1.5 * a - 2.5) * a * a + 1.0
+                } else if a < 2.0 {
+                    ((-0.5 * a + 2.5) * a - 4.0) * a + 2.0
+                } else {
+                    0.0
+                }
+            }
+            Kernel::ExpSemicircle { width, beta } => {
+                let z = 2.0 * u / width as f64;
+                let s = 1.0 - z * z;
+                if s < 0.0 {
+                    0.0
+                } else {
+                    (beta * (s.sqrt() - 1.0)).exp()
+                }
+            }
+        }
+    }
+
+    /// `phi'(u)` (one-sided at the kinks), used for depth cueing.
+    pub fn derivative(&self, u: f64) -> f64 {
+        let a = u.abs();
+        let sign = if u < 0.0 { -1.0 } else { 1.0 };
+        match *self {
+            Kernel::Nearest => 0.0,
+            Kernel::Trilinear => {
+                if a < 1.0 {
+                    -sign
+                } else {
+                    0.0
+                }
+            }
+            Kernel::KeysCubic => {
+                let d = if a < 1.0 {
+                    (4.5 * a - 5.0) * a
+                } else if a < 2.0 {
+                    (-1.5 * a + 5.0) * a - 4.0
+                } else {
+                    0.0
+                };
+                sign * d
+            }
+            Kernel::ExpSemicircle { width, beta } => {
+                let w = width as f64;
+                let z = 2.0 * u / w;
+                let s = 1.0 - z * z;
+                if s <= 0.0 {
+                    0.0
+                } else {
+                    let r = s.sqrt();
+                    self.eval(u) * beta * (-z / r) * (2.0 / w)
+                }
+            }
+        }
+    }
+
+    /// The kernel's Fourier transform `phi_hat(t) = integral phi(u) exp(-2 pi i u t) du`
+    /// (real and even), in closed form for nearest and linear, by
+    /// Gauss-Legendre quadrature on the kernel's smooth pieces otherwise
+    /// (accurate to about 1e-15).
+    pub fn transform(&self, t: f64) -> f64 {
+        use std::f64::consts::PI;
+        let sinc = |x: f64| if x.abs() < 1e-12 { 1.0 } else { (PI * x).sin() / (PI * x) };
+        match *self {
+            Kernel::Nearest => sinc(t),
+            Kernel::Trilinear => sinc(t).powi(2),
+            Kernel::KeysCubic => {
+                // Smooth on [0,1] and [1,2]; even, so 2 * integral over [0, 2].
+                2.0 * (gauss_legendre(|u| self.eval(u) * (2.0 * PI * u * t).cos(), 0.0, 1.0, 4 + (2.0 * t.abs()).ceil() as usize)
+                    + gauss_legendre(|u| self.eval(u) * (2.0 * PI * u * t).cos(), 1.0, 2.0, 4 + (2.0 * t.abs()).ceil() as usize))
+            }
+            Kernel::ExpSemicircle { width, .. } => {
+                // Even: 2 * integral over [0, w/2]. The square-root edge is
+                // resolved by substituting u = (w/2) sin(theta), which makes the
+                // integrand smooth.
+                let h = width as f64 / 2.0;
+                2.0 * gauss_legendre(
+                    |th| {
+                        let u = h * th.sin();
+                        self.eval(u) * (2.0 * PI * u * t).cos() * h * th.cos()
+                    },
+                    0.0,
+                    PI / 2.0,
+                    8 + 2 * width + (2.0 * width as f64 * t.abs()).ceil() as usize,
+                )
+            }
+        }
+    }
+
+    /// The predicted relative error of interpolating at oversampling `sigma`,
+    /// from the aliasing model: the RMS over the volume's extent
+    /// `|t| <= 1/(2 sigma)` of `sqrt(sum_{p != 0} phi_hat(t+p)^2) / phi_hat(t)`
+    /// per axis, times `sqrt(3)` for three axes. Measured errors against the
+    /// exact DTFT slice sit below this figure (see the accuracy tests).
+    pub fn predicted_error(&self, sigma: f64) -> f64 {
+        let tmax = 0.5 / sigma;
+        let n = 64;
+        let mut acc = 0.0;
+        for s in 0..=n {
+            let t = tmax * s as f64 / n as f64;
+            let main = self.transform(t);
+            let mut alias = 0.0;
+            for p in 1..=6 {
+                let a = self.transform(t + p as f64);
+                let b = self.transform(t - p as f64);
+                alias += a * a + b * b;
+            }
+            let r = alias.sqrt() / main.abs().max(1e-300);
+            acc += r * r;
+        }
+        (acc / (n + 1) as f64).sqrt() * 3f64.sqrt()
+    }
+
+    /// The kernel's name and parameters, for reports.
+    pub fn describe(&self) -> String {
+        match *self {
+            Kernel::Nearest => "nearest".into(),
+            Kernel::Trilinear => "trilinear".into(),
+            Kernel::KeysCubic => "keys-cubic".into(),
+            Kernel::ExpSemicircle { width, beta } => format!("exp-semicircle(w={width}, beta={beta:.2})"),
+        }
+    }
+}
+
+/// Gauss-Legendre quadrature of `f` over `[a, b]`, split into `pieces` equal
+/// panels of 16 nodes each.
+fn gauss_legendre(f: impl Fn(f64) -> f64, a: f64, b: f64, pieces: usize) -> f64 {
+    // 16-point nodes/weights on [-1, 1] (positive half; symmetric).
+    const X: [f64; 8] = [
+        0.095_012_509_837_637_44,
+        0.281_603_550_779_258_9,
+        0.458_016_777_657_227_4,
+        0.617_876_244_402_643_7,
+        0.755_404_408_355_003,
+        0.865_631_202_387_831_8,
+        0.944_575_023_073_232_6,
+        0.989_400_934_991_649_9,
+    ];
+    const W: [f64; 8] = [
+        0.189_450_610_455_068_5,
+        0.182_603_415_044_923_6,
+        0.169_156_519_395_002_5,
+        0.149_595_988_816_576_7,
+        0.124_628_971_255_533_9,
+        0.095_158_511_682_492_78,
+        0.062_253_523_938_647_89,
+        0.027_152_459_411_754_09,
+    ];
+    let h = (b - a) / pieces as f64;
+    let mut sum = 0.0;
+    for p in 0..pieces {
+        let lo = a + p as f64 * h;
+        let mid = lo + h / 2.0;
+        let half = h / 2.0;
+        for (x, w) in X.iter().zip(W.iter()) {
+            sum += w * (f(mid - half * x) + f(mid + half * x)) * half;
+        }
+    }
+    sum
+}
+
+/// A kernel name as the CLI spells it: `nearest`, `trilinear`, `cubic`, `es4`..`es16`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelChoice {
+    /// [`Kernel::Nearest`].
+    Nearest,
+    /// [`Kernel::Trilinear`].
+    Trilinear,
+    /// [`Kernel::KeysCubic`].
+    KeysCubic,
+    /// [`Kernel::ExpSemicircle`] with this many taps; beta follows sigma.
+    ExpSemicircle(usize),
+}
+
+impl KernelChoice {
+    /// The kernel at oversampling `sigma`.
+    pub fn at(self, sigma: f64) -> Kernel {
+        match self {
+            KernelChoice::Nearest => Kernel::Nearest,
+            KernelChoice::Trilinear => Kernel::Trilinear,
+            KernelChoice::KeysCubic => Kernel::KeysCubic,
+            KernelChoice::ExpSemicircle(w) => Kernel::exp_semicircle(w, sigma),
+        }
+    }
+}
+
+impl fmt::Display for KernelChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            KernelChoice::Nearest => write!(f, "nearest"),
+            KernelChoice::Trilinear => write!(f, "trilinear"),
+            KernelChoice::KeysCubic => write!(f, "cubic"),
+            KernelChoice::ExpSemicircle(w) => write!(f, "es{w}"),
+        }
+    }
+}
+
+/// An unknown kernel name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown kernel '{0}': expected nearest, trilinear, cubic, or es2..es16 (exponential of semicircle with that many taps)")]
+pub struct ParseKernelError(pub String);
+
+impl FromStr for KernelChoice {
+    type Err = ParseKernelError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let l = s.trim().to_ascii_lowercase();
+        match l.as_str() {
+            "nearest" => Ok(KernelChoice::Nearest),
+            "trilinear" | "linear" => Ok(KernelChoice::Trilinear),
+            "cubic" | "keys" | "keys-cubic" => Ok(KernelChoice::KeysCubic),
+            _ => {
+                let w = l
+                    .strip_prefix("es")
+                    .or_else(|| l.strip_prefix("exp-semicircle"))
+                    .map(|r| r.trim_start_matches(['-', '=', ':']))
+                    .and_then(|r| r.parse::<usize>().ok());
+                match w {
+                    Some(w) if (2..=MAX_WIDTH).contains(&w) => Ok(KernelChoice::ExpSemicircle(w)),
+                    _ => Err(ParseKernelError(s.to_string())),
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute-force transform by a fine midpoint rule, an independent reference.
+    fn brute_transform(k: &Kernel, t: f64) -> f64 {
+        let h = k.width() as f64 / 2.0;
+        let n = 400_000;
+        let du = 2.0 * h / n as f64;
+        (0..n)
+            .map(|i| {
+                let u = -h + (i as f64 + 0.5) * du;
+                k.eval(u) * (2.0 * std::f64::consts::PI * u * t).cos() * du
+            })
+            .sum()
+    }
+
+    #[test]
+    fn transforms_match_brute_force() {
+        for k in [Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(6, 2.0), Kernel::exp_semicircle(8, 2.0)] {
+            for t in [0.0, 0.1, 0.25, 0.7, 1.3] {
+                let a = k.transform(t);
+                let b = brute_transform(&k, t);
+                // Midpoint rule with 4e5 panels: error ~1e-10 of phi_hat(0).
+                assert!((a - b).abs() < 1e-8, "{k:?} t={t}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn derivative_matches_finite_difference() {
+        for k in [Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(6, 2.0)] {
+            for u in [-1.7, -0.6, 0.3, 0.9, 1.4] {
+                let h = 1e-6;
+                let fd = (k.eval(u + h) - k.eval(u - h)) / (2.0 * h);
+                assert!((k.derivative(u) - fd).abs() < 1e-6, "{k:?} u={u}");
+            }
+        }
+    }
+
+    #[test]
+    fn interpolating_kernels_partition_unity() {
+        for k in [Kernel::Nearest, Kernel::Trilinear, Kernel::KeysCubic] {
+            for u in [0.0, 0.2, 0.5, 0.77] {
+                let q0 = k.first_tap(u);
+                let s: f64 = (0..k.width() as i64).map(|t| k.eval(u - (q0 + t) as f64)).sum();
+                assert!((s - 1.0).abs() < 1e-12, "{k:?} at {u}: sum {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn error_model_falls_with_width() {
+        let e4 = Kernel::exp_semicircle(4, 2.0).predicted_error(2.0);
+        let e6 = Kernel::exp_semicircle(6, 2.0).predicted_error(2.0);
+        let e8 = Kernel::exp_semicircle(8, 2.0).predicted_error(2.0);
+        let tri = Kernel::Trilinear.predicted_error(2.0);
+        println!("predicted: trilinear {tri:.2e} es4 {e4:.2e} es6 {e6:.2e} es8 {e8:.2e}");
+        assert!(tri > 1e-2 && tri < 0.3);
+        assert!(e4 > e6 && e6 > e8);
+        assert!(e6 < 1e-4 && e8 < 1e-6);
+    }
+
+    #[test]
+    fn parses_names() {
+        assert_eq!("es6".parse::<KernelChoice>(), Ok(KernelChoice::ExpSemicircle(6)));
+        assert_eq!("trilinear".parse::<KernelChoice>(), Ok(KernelChoice::Trilinear));
+        assert!("es1".parse::<KernelChoice>().is_err());
+        assert!("gauss".parse::<KernelChoice>().is_err());
+    }
+}

@@ -1,0 +1,48 @@
+//! # fvr-core: Fourier volume rendering on the CPU
+//!
+//! Pure CPU math and I/O (no GPU, no GUI): volumes and their loaders, the FFT
+//! preprocessing into spectral volumes, slicing with accurate interpolation
+//! kernels, the inverse 2D FFT to an image, and a reference ray caster.
+//!
+//! ## Conventions
+//! * **Axes and storage.** A [`Volume`] has dimensions `(nx, ny, nz)` and
+//!   spacing `(sx, sy, sz)` in world units (mm for medical data); `i` (x) is
+//!   the fastest index in memory, as in NIfTI and raw files.
+//! * **Placement.** Sample `(i, j, k)` sits at world
+//!   `((i-(nx-1)/2) sx, (j-(ny-1)/2) sy, (k-(nz-1)/2) sz)`: centred at the origin.
+//! * **Views.** See [`geometry`]: `direction` is the way rays travel,
+//!   `right = normalize(direction x up)`, `up' = right x direction`, pixel
+//!   `(c, r)` at `(c-(W-1)/2) P right + ((H-1)/2-r) P up'`, row 0 on top.
+//! * **Values.** A pixel is the line integral of the volume along its ray, in
+//!   world length units times the volume's value unit.
+//! * **Fourier transform.** Frequencies are in cycles per world unit.
+//!   The forward transform is `F(w) = integral f(x) exp(-2 pi i w.x) dx` (negative
+//!   exponent, no normalisation); the inverse has the positive exponent and
+//!   the `1/N` (or the frequency-cell area) on the way back. The discrete
+//!   spectrum of the samples is `F(w) = V sum_n f[n] exp(-2 pi i w.x_n)` with `V`
+//!   the voxel volume, which is the transform of the band-limited (sinc)
+//!   interpolant of the samples inside the Nyquist box `|w_a| <= 1/(2 s_a)`.
+//!   FVR renders the projection of that band-limited volume.
+#![doc = ""]
+
+pub mod geometry;
+pub mod image;
+pub mod io;
+pub mod kernel;
+pub mod phantom;
+pub mod plan;
+pub mod raycast;
+pub mod real;
+pub mod reference;
+pub mod renderer;
+pub mod slice;
+pub mod spectrum;
+pub mod volume;
+
+pub use geometry::{GeometryError, ImageGeometry, View};
+pub use image::Image;
+pub use real::Real;
+pub use volume::{Volume, VolumeError};
+
+/// Re-exported so callers build views without naming glam themselves.
+pub use glam::DVec3;

@@ -1,0 +1,190 @@
+//! Interpolating the spectral volume at one frequency: the inner loop of
+//! every frame.
+//!
+//! A frequency `w` (cycles per world unit) maps to padded-grid coordinates
+//! `u_a = w_a s_a M_a`. Points with `u_x < 0` are read through Hermitian
+//! symmetry (`F(-w) = conj F(w)`); the stencil is the `W^3` block of taps
+//! around `u`, weights separable, and every term is accumulated from the
+//! same block, so extra terms cost bandwidth, not weights.
+
+use num_complex::Complex;
+
+use crate::kernel::Kernel;
+use crate::real::Real;
+use crate::spectrum::SpectralVolume;
+
+/// Most terms one spectral volume can interleave.
+pub const MAX_TERMS: usize = 32;
+
+/// Precomputed per-axis conversion from world frequency to grid coordinates.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct GridMap {
+    /// `s_a M_a`: world frequency to grid coordinate.
+    pub to_grid: [f64; 3],
+    /// `s_a`: world frequency to cycles per sample (for the Nyquist box test).
+    pub spacing: [f64; 3],
+}
+
+impl GridMap {
+    pub(crate) fn new<T: Real>(spec: &SpectralVolume<T>) -> Self {
+        let s = spec.spacing();
+        let g = spec.shape().grid;
+        Self { to_grid: [s[0] * g[0] as f64, s[1] * g[1] as f64, s[2] * g[2] as f64], spacing: s }
+    }
+
+    /// Whether `w` lies in the volume's Nyquist box `|w_a s_a| <= 1/2`.
+    #[inline(always)]
+    pub(crate) fn inside(&self, w: [f64; 3]) -> bool {
+        const EDGE: f64 = 0.5 + 1e-12;
+        (w[0] * self.spacing[0]).abs() <= EDGE
+            && (w[1] * self.spacing[1]).abs() <= EDGE
+            && (w[2] * self.spacing[2]).abs() <= EDGE
+    }
+}
+
+/// Weights of the `W` taps around `u` and the first tap's index.
+#[inline(always)]
+fn axis_weights<T: Real, const W: usize>(kernel: &Kernel, u: f64) -> (i64, [T; W]) {
+    let q0 = kernel.first_tap(u);
+    let mut w = [T::zero(); W];
+    let d0 = u - q0 as f64;
+    match *kernel {
+        Kernel::Trilinear => {
+            // W == 2: taps at distance d0 and d0 - 1.
+            w[0] = T::cast(1.0 - d0);
+            if W > 1 {
+                w[1] = T::cast(d0);
+            }
+        }
+        _ => {
+            for (t, wt) in w.iter_mut().enumerate() {
+                *wt = T::cast(kernel.eval(d0 - t as f64));
+            }
+        }
+    }
+    (q0, w)
+}
+
+/// Interpolates every term of `spec` at grid coordinates `u` (already
+/// inside the Nyquist box) into `acc[..terms]`.
+#[inline(always)]
+pub(crate) fn gather<T: Real, const W: usize>(spec: &SpectralVolume<T>, u: [f64; 3], acc: &mut [Complex<T>]) {
+    let kernel = spec.kernel();
+    let sh = spec.shape();
+    let nt = sh.terms;
+    let conj = u[0] < 0.0;
+    let u = if conj { [-u[0], -u[1], -u[2]] } else { u };
+    let (qx, wx) = axis_weights::<T, W>(&kernel, u[0]);
+    let (qy, wy) = axis_weights::<T, W>(&kernel, u[1]);
+    let (qz, wz) = axis_weights::<T, W>(&kernel, u[2]);
+    let [nxs, nys, _] = sh.stored;
+    let [ox, oy, oz] = sh.offset;
+    let x0 = (qx + ox as i64) as usize;
+    let y0 = (qy + oy as i64) as usize;
+    let z0 = (qz + oz as i64) as usize;
+    let data = spec.data();
+    let zero = Complex::new(T::zero(), T::zero());
+    let acc = &mut acc[..nt];
+    acc.iter_mut().for_each(|a| *a = zero);
+    if nt == 1 {
+        let mut sum = zero;
+        for (tz, &wzt) in wz.iter().enumerate() {
+            for (ty, &wyt) in wy.iter().enumerate() {
+                let start = ((z0 + tz) * nys + y0 + ty) * nxs + x0;
+                let row = &data[start..start + W];
+                let mut re = T::zero();
+                let mut im = T::zero();
+                for (v, &w) in row.iter().zip(wx.iter()) {
+                    re = re + v.re * w;
+                    im = im + v.im * w;
+                }
+                let wyz = wzt * wyt;
+                sum.re = sum.re + re * wyz;
+                sum.im = sum.im + im * wyz;
+            }
+        }
+        acc[0] = sum;
+    } else {
+        let mut line = [zero; crate::slice::MAX_TERMS];
+        let line = &mut line[..nt];
+        for (tz, &wzt) in wz.iter().enumerate() {
+            for (ty, &wyt) in wy.iter().enumerate() {
+                let start = (((z0 + tz) * nys + y0 + ty) * nxs + x0) * nt;
+                let row = &data[start..start + W * nt];
+                line.iter_mut().for_each(|a| *a = zero);
+                for (vals, &w) in row.chunks_exact(nt).zip(wx.iter()) {
+                    for (l, v) in line.iter_mut().zip(vals) {
+                        l.re = l.re + v.re * w;
+                        l.im = l.im + v.im * w;
+                    }
+                }
+                let wyz = wzt * wyt;
+                for (a, l) in acc.iter_mut().zip(line.iter()) {
+                    a.re = a.re + l.re * wyz;
+                    a.im = a.im + l.im * wyz;
+                }
+            }
+        }
+    }
+    if conj {
+        acc.iter_mut().for_each(|a| *a = a.conj());
+    }
+}
+
+/// Calls `$body` with the const kernel width `$w` bound to the runtime width.
+macro_rules! with_width {
+    ($width:expr, $w:ident, $body:expr) => {
+        match $width {
+            1 => { const $w: usize = 1; $body }
+            2 => { const $w: usize = 2; $body }
+            3 => { const $w: usize = 3; $body }
+            4 => { const $w: usize = 4; $body }
+            5 => { const $w: usize = 5; $body }
+            6 => { const $w: usize = 6; $body }
+            7 => { const $w: usize = 7; $body }
+            8 => { const $w: usize = 8; $body }
+            9 => { const $w: usize = 9; $body }
+            10 => { const $w: usize = 10; $body }
+            11 => { const $w: usize = 11; $body }
+            12 => { const $w: usize = 12; $body }
+            13 => { const $w: usize = 13; $body }
+            14 => { const $w: usize = 14; $body }
+            15 => { const $w: usize = 15; $body }
+            16 => { const $w: usize = 16; $body }
+            other => unreachable!("kernel width {other} is checked when the spectrum is built"),
+        }
+    };
+}
+pub(crate) use with_width;
+
+impl<T: Real> SpectralVolume<T> {
+    /// The interpolated continuous spectrum of every term at world frequency
+    /// `w`: `F_t(w) = V scale_t sum_n f_t[n] exp(-2 pi i w.x_n)` of the
+    /// background-subtracted term, zero outside the Nyquist box. This is
+    /// the value the slicer puts on the plane (before the image phase), for
+    /// tests and probes; frames use the batched path.
+    ///
+    /// # Panics
+    /// If `out` is shorter than the number of terms.
+    pub fn evaluate(&self, w: [f64; 3], out: &mut [Complex<f64>]) {
+        let map = GridMap::new(self);
+        let nt = self.shape().terms;
+        assert!(out.len() >= nt, "evaluate needs one output per term");
+        if !map.inside(w) {
+            out[..nt].iter_mut().for_each(|o| *o = Complex::new(0.0, 0.0));
+            return;
+        }
+        let u = [w[0] * map.to_grid[0], w[1] * map.to_grid[1], w[2] * map.to_grid[2]];
+        let mut acc = [Complex::new(T::zero(), T::zero()); MAX_TERMS];
+        with_width!(self.kernel().width(), W, gather::<T, W>(self, u, &mut acc));
+        let eps = self.center_shift();
+        let s = self.spacing();
+        let shift = w[0] * eps[0] * s[0] + w[1] * eps[1] * s[1] + w[2] * eps[2] * s[2];
+        let phase = Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * shift);
+        let v = self.voxel_volume();
+        for (t, o) in out[..nt].iter_mut().enumerate() {
+            let a = Complex::new(acc[t].re.widen(), acc[t].im.widen());
+            *o = a * phase * (v * self.terms()[t].scale);
+        }
+    }
+}

@@ -1,0 +1,238 @@
+//! A scalar volume on a regular grid, with voxel spacing, centred at the origin.
+
+use ndarray::Array3;
+use thiserror::Error;
+
+/// Errors from constructing or checking a [`Volume`].
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum VolumeError {
+    /// A dimension is zero.
+    #[error("volume dimensions {0}x{1}x{2} contain a zero")]
+    EmptyDimension(usize, usize, usize),
+    /// The number of values does not match the dimensions.
+    #[error("volume has {got} values but dimensions {nx}x{ny}x{nz} need {want}")]
+    LengthMismatch {
+        /// Values given.
+        got: usize,
+        /// Values needed.
+        want: usize,
+        /// x dimension.
+        nx: usize,
+        /// y dimension.
+        ny: usize,
+        /// z dimension.
+        nz: usize,
+    },
+    /// A voxel spacing is not a positive finite number.
+    #[error("voxel spacing {0:?} must be positive and finite on every axis")]
+    BadSpacing([f64; 3]),
+    /// A voxel holds NaN or an infinity.
+    #[error("voxel (i={i}, j={j}, k={k}) is {value}: the volume must hold finite values")]
+    NonFinite {
+        /// x index.
+        i: usize,
+        /// y index.
+        j: usize,
+        /// z index.
+        k: usize,
+        /// The offending value.
+        value: f32,
+    },
+}
+
+/// A scalar volume: `f32` samples on a regular grid with spacing in world
+/// units (millimetres for medical data).
+///
+/// Storage is an [`Array3`] of shape `(nz, ny, nx)` in C order, so `i` (x)
+/// is the fastest index, as in NIfTI and raw files. Sample `(i, j, k)` sits
+/// at world position `((i - (nx-1)/2) sx, (j - (ny-1)/2) sy, (k - (nz-1)/2) sz)`:
+/// the grid is centred at the origin. Each sample stands for a cell of size
+/// `sx * sy * sz`, so the volume occupies the box `[-nx sx/2, nx sx/2] x ...`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Volume {
+    data: Array3<f32>,
+    spacing: [f64; 3],
+}
+
+impl Volume {
+    /// Wraps an array of shape `(nz, ny, nx)` with spacing `(sx, sy, sz)`.
+    pub fn new(data: Array3<f32>, spacing: [f64; 3]) -> Result<Self, VolumeError> {
+        let (nz, ny, nx) = data.dim();
+        if nx == 0 || ny == 0 || nz == 0 {
+            return Err(VolumeError::EmptyDimension(nx, ny, nz));
+        }
+        if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(VolumeError::BadSpacing(spacing));
+        }
+        let data = if data.is_standard_layout() {
+            data
+        } else {
+            data.as_standard_layout().to_owned()
+        };
+        Ok(Self { data, spacing })
+    }
+
+    /// Builds a volume from values in x-fastest order.
+    pub fn from_vec(dims: [usize; 3], spacing: [f64; 3], values: Vec<f32>) -> Result<Self, VolumeError> {
+        let [nx, ny, nz] = dims;
+        if nx == 0 || ny == 0 || nz == 0 {
+            return Err(VolumeError::EmptyDimension(nx, ny, nz));
+        }
+        let want = nx
+            .checked_mul(ny)
+            .and_then(|v| v.checked_mul(nz))
+            .unwrap_or(usize::MAX);
+        if values.len() != want {
+            return Err(VolumeError::LengthMismatch { got: values.len(), want, nx, ny, nz });
+        }
+        let data = Array3::from_shape_vec((nz, ny, nx), values).expect("length checked above");
+        Self::new(data, spacing)
+    }
+
+    /// Builds a volume by evaluating `f(x, y, z)` at every sample's world position.
+    pub fn from_fn(dims: [usize; 3], spacing: [f64; 3], mut f: impl FnMut(f64, f64, f64) -> f64) -> Result<Self, VolumeError> {
+        let [nx, ny, nz] = dims;
+        let mut values = Vec::with_capacity(nx.saturating_mul(ny).saturating_mul(nz));
+        let c = [
+            (nx as f64 - 1.0) / 2.0,
+            (ny as f64 - 1.0) / 2.0,
+            (nz as f64 - 1.0) / 2.0,
+        ];
+        for k in 0..nz {
+            let z = (k as f64 - c[2]) * spacing[2];
+            for j in 0..ny {
+                let y = (j as f64 - c[1]) * spacing[1];
+                for i in 0..nx {
+                    let x = (i as f64 - c[0]) * spacing[0];
+                    values.push(f(x, y, z) as f32);
+                }
+            }
+        }
+        Self::from_vec(dims, spacing, values)
+    }
+
+    /// `(nx, ny, nz)`.
+    pub fn dims(&self) -> [usize; 3] {
+        let (nz, ny, nx) = self.data.dim();
+        [nx, ny, nz]
+    }
+
+    /// Voxel spacing `(sx, sy, sz)` in world units.
+    pub fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+
+    /// The samples, shape `(nz, ny, nx)`, standard (C) layout.
+    pub fn data(&self) -> &Array3<f32> {
+        &self.data
+    }
+
+    /// The samples as one x-fastest slice.
+    pub fn as_slice(&self) -> &[f32] {
+        self.data.as_slice().expect("standard layout is enforced on construction")
+    }
+
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
+    /// Always false: a volume has at least one voxel.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Sample value at `(i, j, k)`.
+    ///
+    /// # Panics
+    /// If an index is out of range.
+    pub fn get(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.data[[k, j, i]]
+    }
+
+    /// World position of sample `(i, j, k)` (indices may be fractional).
+    pub fn world_position(&self, i: f64, j: f64, k: f64) -> [f64; 3] {
+        let [nx, ny, nz] = self.dims();
+        [
+            (i - (nx as f64 - 1.0) / 2.0) * self.spacing[0],
+            (j - (ny as f64 - 1.0) / 2.0) * self.spacing[1],
+            (k - (nz as f64 - 1.0) / 2.0) * self.spacing[2],
+        ]
+    }
+
+    /// Half-extent of the box the voxel cells occupy, per axis: `n_i s_i / 2`.
+    pub fn half_extent(&self) -> [f64; 3] {
+        let d = self.dims();
+        [
+            d[0] as f64 * self.spacing[0] / 2.0,
+            d[1] as f64 * self.spacing[1] / 2.0,
+            d[2] as f64 * self.spacing[2] / 2.0,
+        ]
+    }
+
+    /// Radius of the sphere around the origin that holds the whole volume box.
+    pub fn bounding_radius(&self) -> f64 {
+        let h = self.half_extent();
+        (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt()
+    }
+
+    /// Volume of one voxel cell, `sx sy sz`.
+    pub fn voxel_volume(&self) -> f64 {
+        self.spacing[0] * self.spacing[1] * self.spacing[2]
+    }
+
+    /// The first voxel (in storage order) that is NaN or infinite, as an error.
+    pub fn check_finite(&self) -> Result<(), VolumeError> {
+        let [nx, ny, _] = self.dims();
+        match self.as_slice().iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(p) => Err(VolumeError::NonFinite {
+                i: p % nx,
+                j: (p / nx) % ny,
+                k: p / (nx * ny),
+                value: self.as_slice()[p],
+            }),
+        }
+    }
+
+    /// Mean of the voxels on the six faces of the grid, in f64.
+    ///
+    /// This is the background that preprocessing subtracts (and adds back
+    /// analytically), so a non-zero background does not wrap around.
+    pub fn border_mean(&self) -> f64 {
+        let [nx, ny, nz] = self.dims();
+        let mut sum = 0.0f64;
+        let mut count = 0usize;
+        for k in 0..nz {
+            for j in 0..ny {
+                let face_kj = k == 0 || k == nz - 1 || j == 0 || j == ny - 1;
+                if face_kj {
+                    for i in 0..nx {
+                        sum += self.get(i, j, k) as f64;
+                        count += 1;
+                    }
+                } else {
+                    sum += self.get(0, j, k) as f64;
+                    count += 1;
+                    if nx > 1 {
+                        sum += self.get(nx - 1, j, k) as f64;
+                        count += 1;
+                    }
+                }
+            }
+        }
+        sum / count as f64
+    }
+
+    /// Smallest and largest value.
+    pub fn value_range(&self) -> (f32, f32) {
+        self.as_slice()
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+    }
+
+    /// Largest absolute value, in f64.
+    pub fn max_abs(&self) -> f64 {
+        self.as_slice().iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
+    }
+}
