@@ -171,13 +171,13 @@ impl Kernel {
     /// exact DTFT slice sit below this figure (see the accuracy tests).
     pub fn predicted_error(&self, sigma: f64) -> f64 {
         let tmax = 0.5 / sigma;
-        let n = 64;
+        let n = 24;
         let mut acc = 0.0;
         for s in 0..=n {
             let t = tmax * s as f64 / n as f64;
             let main = self.transform(t);
             let mut alias = 0.0;
-            for p in 1..=6 {
+            for p in 1..=4 {
                 let a = self.transform(t + p as f64);
                 let b = self.transform(t - p as f64);
                 alias += a * a + b * b;
