@@ -371,3 +371,191 @@ mod tests {
         assert!("gauss".parse::<KernelChoice>().is_err());
     }
 }
+
+/// Highest polynomial degree a [`KernelTable`] uses.
+pub const MAX_DEGREE: usize = 20;
+
+/// Fast kernel weights: for each tap, `phi` as a polynomial in the
+/// sample's fractional position, fitted once at Chebyshev nodes, so a
+/// frame evaluates `W` weights per axis by Horner's rule instead of `W`
+/// exponentials and square roots.
+///
+/// Tap `t` of the stencil starting at `q0 = first_tap(u)` has distance
+/// `d = u - q0 - t`, and `x = u - q0 - (w/2 - 1)` lies in `(0, 1]`; each
+/// tap's weight is smooth in `x` there (the kernel's kinks sit at the ends),
+/// so a low-degree polynomial in `z = 2x - 1` reproduces it to near machine
+/// precision.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KernelTable {
+    kernel: Kernel,
+    degree: usize,
+    /// `coeffs[d * width + t]`: coefficient of `z^d` for tap `t`.
+    coeffs: Vec<f64>,
+    /// Largest fitting error seen on a fine check grid.
+    fit_error: f64,
+}
+
+impl KernelTable {
+    /// Fits the kernel's taps, raising the degree until the fit error is
+    /// below a twentieth of the kernel's own error at sigma = 2 (and at most
+    /// 1e-14 for the piecewise-polynomial kernels, which are fitted exactly),
+    /// or [`MAX_DEGREE`] is reached. The exponential of semicircle has a
+    /// square-root edge of height `exp(-beta)`, which is what limits its fit.
+    pub fn new(kernel: Kernel) -> Self {
+        let w = kernel.width();
+        let target = match kernel {
+            Kernel::ExpSemicircle { .. } => (5e-2 * kernel.predicted_error(2.0)).max(1e-14),
+            _ => 1e-14,
+        };
+        let mut best: Option<KernelTable> = None;
+        for degree in 1..=MAX_DEGREE {
+            let table = Self::fit(kernel, degree);
+            let good = table.fit_error < target;
+            if best.as_ref().is_none_or(|b| table.fit_error < b.fit_error) {
+                best = Some(table);
+            }
+            if good || (w <= 2 && degree >= 1 && matches!(kernel, Kernel::Nearest | Kernel::Trilinear)) {
+                break;
+            }
+        }
+        best.expect("at least one degree is tried")
+    }
+
+    fn fit(kernel: Kernel, degree: usize) -> Self {
+        use std::f64::consts::PI;
+        let w = kernel.width();
+        let half = w as f64 / 2.0 - 1.0;
+        let n = degree + 1;
+        // Chebyshev nodes in z, the tap's weight there, then the monomial
+        // coefficients of the interpolating polynomial (solve the small
+        // Vandermonde system; n <= 21, nodes well spread).
+        let nodes: Vec<f64> = (0..n).map(|i| (PI * (i as f64 + 0.5) / n as f64).cos()).collect();
+        let mut coeffs = vec![0.0; n * w];
+        for t in 0..w {
+            let values: Vec<f64> = nodes
+                .iter()
+                .map(|&z| {
+                    let x = (z + 1.0) / 2.0;
+                    kernel.eval(x + half - t as f64)
+                })
+                .collect();
+            let c = solve_vandermonde(&nodes, &values);
+            for (d, cd) in c.iter().enumerate() {
+                coeffs[d * w + t] = *cd;
+            }
+        }
+        let mut table = Self { kernel, degree, coeffs, fit_error: 0.0 };
+        let mut err: f64 = 0.0;
+        let mut ws = [0.0f64; MAX_WIDTH];
+        for i in 1..=997 {
+            let x = i as f64 / 997.0;
+            table.eval_into(2.0 * x - 1.0, &mut ws[..w]);
+            for (t, &wt) in ws[..w].iter().enumerate() {
+                err = err.max((wt - kernel.eval(x + half - t as f64)).abs());
+            }
+        }
+        table.fit_error = err;
+        table
+    }
+
+    fn eval_into(&self, z: f64, out: &mut [f64]) {
+        let w = self.kernel.width();
+        for (t, o) in out.iter_mut().enumerate() {
+            let mut acc = self.coeffs[self.degree * w + t];
+            for d in (0..self.degree).rev() {
+                acc = acc * z + self.coeffs[d * w + t];
+            }
+            *o = acc;
+        }
+    }
+
+    /// The kernel this table evaluates.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+    /// Polynomial degree used.
+    pub fn degree(&self) -> usize {
+        self.degree
+    }
+    /// Largest absolute fitting error found when the table was built.
+    pub fn fit_error(&self) -> f64 {
+        self.fit_error
+    }
+
+    /// The first tap and the `W` weights around grid coordinate `u`.
+    ///
+    /// # Panics
+    /// If `W` is not the kernel's width (debug builds).
+    #[inline(always)]
+    pub fn weights<const W: usize>(&self, u: f64) -> (i64, [f64; W]) {
+        debug_assert_eq!(W, self.kernel.width());
+        let q0 = (u - W as f64 / 2.0).ceil();
+        let x = u - q0 - (W as f64 / 2.0 - 1.0);
+        let z = 2.0 * x - 1.0;
+        let mut out = [0.0; W];
+        let c = &self.coeffs[..(self.degree + 1) * W];
+        out.copy_from_slice(&c[self.degree * W..(self.degree + 1) * W]);
+        for d in (0..self.degree).rev() {
+            let row = &c[d * W..(d + 1) * W];
+            for (o, &cd) in out.iter_mut().zip(row) {
+                *o = *o * z + cd;
+            }
+        }
+        (q0 as i64, out)
+    }
+}
+
+/// Solves `sum_d c_d z_i^d = v_i` by Gaussian elimination with partial pivoting.
+fn solve_vandermonde(z: &[f64], v: &[f64]) -> Vec<f64> {
+    let n = z.len();
+    let mut a: Vec<Vec<f64>> = z
+        .iter()
+        .zip(v)
+        .map(|(&zi, &vi)| {
+            let mut row: Vec<f64> = (0..n).map(|d| zi.powi(d as i32)).collect();
+            row.push(vi);
+            row
+        })
+        .collect();
+    for col in 0..n {
+        let piv = (col..n).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap_or(col);
+        a.swap(col, piv);
+        let p = a[col][col];
+        if p == 0.0 {
+            continue;
+        }
+        for row in col + 1..n {
+            let f = a[row][col] / p;
+            if f != 0.0 {
+                for k in col..=n {
+                    a[row][k] -= f * a[col][k];
+                }
+            }
+        }
+    }
+    let mut c = vec![0.0; n];
+    for row in (0..n).rev() {
+        let mut s = a[row][n];
+        for k in row + 1..n {
+            s -= a[row][k] * c[k];
+        }
+        c[row] = if a[row][row] != 0.0 { s / a[row][row] } else { 0.0 };
+    }
+    c
+}
+
+#[cfg(test)]
+mod table_tests {
+    use super::*;
+
+    #[test]
+    fn tables_reproduce_the_kernels() {
+        for k in [Kernel::Nearest, Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(4, 2.0), Kernel::exp_semicircle(6, 2.0), Kernel::exp_semicircle(8, 2.0), Kernel::exp_semicircle(12, 2.0)] {
+            let t = KernelTable::new(k);
+            println!("{}: degree {} fit error {:.2e}", k.describe(), t.degree(), t.fit_error());
+            // Far below the kernel's own aliasing error.
+            let bound = (5e-2 * k.predicted_error(2.0)).max(1e-14);
+            assert!(t.fit_error() < bound, "{k:?}: {} >= {bound}", t.fit_error());
+        }
+    }
+}

@@ -25,7 +25,7 @@ use realfft::{ComplexToReal, RealFftPlanner};
 use rustfft::{Fft, FftPlanner};
 use thiserror::Error;
 
-use crate::geometry::{box_chord, ImageGeometry, View};
+use crate::geometry::{ImageGeometry, View};
 use crate::image::Image;
 use crate::real::Real;
 use crate::slice::{gather, with_width, GridMap, MAX_TERMS};
@@ -135,7 +135,6 @@ struct FrameBuffers<T: Real> {
     scratch_c2r: Vec<Vec<Complex<T>>>,
     phase_u: Vec<Complex<T>>,
     phase_v: Vec<Complex<T>>,
-    chords: Vec<f32>,
 }
 
 /// Column blocks per parallel slice task, and rows per tile.
@@ -163,7 +162,6 @@ impl<T: Real> FrameBuffers<T> {
             scratch_c2r,
             phase_u: vec![zero; ku],
             phase_v: vec![zero; mv + 1],
-            chords: vec![0.0; grid.image.width * grid.image.height],
         }
     }
 }
@@ -261,59 +259,30 @@ impl<T: Real> Renderer<T> {
             *ph = Complex::new(T::cast(c.re), T::cast(c.im));
         }
 
-        // Term coefficients, relative to the largest term scale.
+        // Term coefficients, relative to the largest term scale: term t's
+        // slice is multiplied by c_t + i g_t.w, and g_t.w is linear along a
+        // slice column, so it is carried as (g_t.right du, g_t.up dv).
         let scale_ref = spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale));
-        let mut coef = [(0.0f64, DVec3::ZERO); MAX_TERMS];
+        let mut coef = [TermCoef::default(); MAX_TERMS];
         for (t, w) in weights.iter().enumerate() {
             let r = spec.terms()[t].scale / scale_ref;
-            coef[t] = (w.constant * r, w.gradient * (tau * r));
+            let g = w.gradient * (tau * r);
+            coef[t] = TermCoef { constant: w.constant * r, per_k: g.dot(right) * du, per_l: g.dot(up) * dv };
         }
-        let coef = &coef[..nt];
-        let map = GridMap::new(spec);
-
-        // Slice: parallel over blocks of k, tiles of l inside.
-        let phase_u = &f.phase_u;
-        let phase_v = &f.phase_v;
+        let ctx = SliceContext {
+            coef: &coef[..nt],
+            map: GridMap::new(spec),
+            mv,
+            du,
+            dv,
+            right,
+            up,
+            phase_u: &f.phase_u,
+            phase_v: &f.phase_v,
+        };
         let width = spec.kernel().width();
         f.slice.par_chunks_mut(K_BLOCK * mv).enumerate().for_each(|(blk, chunk)| {
-            let k0 = blk * K_BLOCK;
-            let rows_here = chunk.len() / mv;
-            let zero = Complex::new(T::zero(), T::zero());
-            let mut acc = [zero; MAX_TERMS];
-            let mut sample = |w: DVec3| -> Complex<f64> {
-                let wa = w.to_array();
-                if !map.inside(wa) {
-                    return Complex::new(0.0, 0.0);
-                }
-                let u = [wa[0] * map.to_grid[0], wa[1] * map.to_grid[1], wa[2] * map.to_grid[2]];
-                with_width!(width, W, gather::<T, W>(spec, u, &mut acc));
-                let mut sum = Complex::new(0.0, 0.0);
-                for (t, &(c, g)) in coef.iter().enumerate() {
-                    let a = Complex::new(acc[t].re.widen(), acc[t].im.widen());
-                    sum += a * Complex::new(c, g.dot(w));
-                }
-                sum
-            };
-            for l0 in (0..mv).step_by(L_BLOCK) {
-                let l1 = (l0 + L_BLOCK).min(mv);
-                for kk in 0..rows_here {
-                    let k = k0 + kk;
-                    let wk = right * (k as f64 * du);
-                    let row = &mut chunk[kk * mv..(kk + 1) * mv];
-                    for (l, out) in row[l0..l1].iter_mut().enumerate().map(|(i, o)| (i + l0, o)) {
-                        let ls = if l as i64 >= half_v { l as i64 - mv as i64 } else { l as i64 };
-                        let mut v = sample(wk + up * (ls as f64 * dv)) * phase_u[k].to_f64c() * phase_v[(ls + half_v) as usize].to_f64c();
-                        if ls == -half_v {
-                            // Image Nyquist row: mean of the two sides.
-                            let vp = sample(wk + up * (half_v as f64 * dv))
-                                * phase_u[k].to_f64c()
-                                * phase_v[(2 * half_v) as usize].to_f64c();
-                            v = (v + vp) * 0.5;
-                        }
-                        *out = Complex::new(T::cast(v.re), T::cast(v.im));
-                    }
-                }
-            }
+            with_width!(width, W, slice_block::<T, W>(spec, &ctx, blk * K_BLOCK, chunk));
         });
         let t1 = Instant::now();
 
@@ -352,40 +321,186 @@ impl<T: Real> Renderer<T> {
         let (wd, ht) = (img.width, img.height);
         let half_w = (wd / 2) as i64;
         let top = (ht.div_ceil(2) as i64) - 1;
-        let dir = view.direction();
-        let h = spec.half_extent();
+        let chord = ChordLine::new(view, &img, spec.half_extent());
         let real = &f.real;
-        let chords = &mut f.chords;
-        let add_bg = background != 0.0;
-        out.data_mut()
-            .par_chunks_mut(wd)
-            .zip(chords.par_chunks_mut(wd))
-            .enumerate()
-            .for_each(|(r, (orow, crow))| {
-                let b = (top - r as i64).rem_euclid(mv as i64) as usize;
-                let src = &real[b * mu..(b + 1) * mu];
-                for (c, (o, ch)) in orow.iter_mut().zip(crow.iter_mut()).enumerate() {
-                    let a = (c as i64 - half_w).rem_euclid(mu as i64) as usize;
-                    let mut v = src[a].widen() * g;
-                    if add_bg {
-                        let centre = img.pixel_center(view, c, r);
-                        *ch = box_chord(centre, dir, h) as f32;
-                        v += background * *ch as f64;
-                    }
-                    *o = v as f32;
+        out.data_mut().par_chunks_mut(wd).enumerate().for_each(|(r, orow)| {
+            let b = (top - r as i64).rem_euclid(mv as i64) as usize;
+            let src = &real[b * mu..(b + 1) * mu];
+            for (c, o) in orow.iter_mut().enumerate() {
+                let a = (c as i64 - half_w).rem_euclid(mu as i64) as usize;
+                let mut v = src[a].widen() * g;
+                if background != 0.0 {
+                    v += background * chord.at(c, r);
                 }
-            });
+                *o = v as f32;
+            }
+        });
         let t3 = Instant::now();
         Ok(FrameTimings { slice: t1 - t0, inverse_fft: t2 - t1, finish: t3 - t2 })
     }
 }
 
-trait ToF64C {
-    fn to_f64c(self) -> Complex<f64>;
+/// Chord length of the pixel rays through the volume box, evaluated with
+/// the per-axis slab bounds linear in the pixel indices.
+struct ChordLine {
+    /// Per axis: ray-parameter bound at pixel (0, 0) and its steps per column and row.
+    base: [f64; 3],
+    dc: [f64; 3],
+    dr: [f64; 3],
+    /// Half-width of each slab in ray-parameter units (`h_a / |d_a|`), infinite when parallel.
+    half: [f64; 3],
+    /// Pixel-centre coordinate per axis for the parallel case.
+    o0: [f64; 3],
+    oc: [f64; 3],
+    or: [f64; 3],
+    h: [f64; 3],
+    parallel: [bool; 3],
 }
-impl<T: Real> ToF64C for Complex<T> {
+
+impl ChordLine {
+    fn new(view: &View, img: &ImageGeometry, h: [f64; 3]) -> Self {
+        let d = view.direction().to_array();
+        let o0 = img.pixel_center(view, 0, 0).to_array();
+        let (pc, pr) = (view.right() * img.pixel_size, -view.up() * img.pixel_size);
+        let (oc, or) = (pc.to_array(), pr.to_array());
+        let mut s = Self { base: [0.0; 3], dc: [0.0; 3], dr: [0.0; 3], half: [0.0; 3], o0, oc, or, h, parallel: [false; 3] };
+        for a in 0..3 {
+            if d[a].abs() < 1e-300 {
+                s.parallel[a] = true;
+            } else {
+                // The slab centre along the ray is at t = -o_a / d_a.
+                s.base[a] = -o0[a] / d[a];
+                s.dc[a] = -oc[a] / d[a];
+                s.dr[a] = -or[a] / d[a];
+                s.half[a] = h[a] / d[a].abs();
+            }
+        }
+        s
+    }
+
     #[inline(always)]
-    fn to_f64c(self) -> Complex<f64> {
-        Complex::new(self.re.widen(), self.im.widen())
+    fn at(&self, c: usize, r: usize) -> f64 {
+        let (cf, rf) = (c as f64, r as f64);
+        let mut lo = f64::NEG_INFINITY;
+        let mut hi = f64::INFINITY;
+        for a in 0..3 {
+            if self.parallel[a] {
+                if (self.o0[a] + cf * self.oc[a] + rf * self.or[a]).abs() > self.h[a] {
+                    return 0.0;
+                }
+            } else {
+                let mid = self.base[a] + cf * self.dc[a] + rf * self.dr[a];
+                lo = lo.max(mid - self.half[a]);
+                hi = hi.min(mid + self.half[a]);
+            }
+        }
+        (hi - lo).max(0.0)
+    }
+}
+
+/// A term's coefficient on the slice: `constant + i (per_k k + per_l l)`.
+#[derive(Debug, Clone, Copy, Default)]
+struct TermCoef {
+    constant: f64,
+    per_k: f64,
+    per_l: f64,
+}
+
+/// What every slice task reads.
+struct SliceContext<'a, T: Real> {
+    coef: &'a [TermCoef],
+    map: GridMap,
+    mv: usize,
+    du: f64,
+    dv: f64,
+    right: DVec3,
+    up: DVec3,
+    phase_u: &'a [Complex<T>],
+    phase_v: &'a [Complex<T>],
+}
+
+/// The signed range `[lo, hi]` of `l` for which `u0 + l step` stays in the
+/// Nyquist box `|u_a| <= M_a / 2`, clipped to `[-half, half]`.
+fn inside_range(u0: [f64; 3], step: [f64; 3], half_grid: [f64; 3], half: i64) -> (i64, i64) {
+    let mut lo = -half as f64;
+    let mut hi = half as f64;
+    for a in 0..3 {
+        let lim = half_grid[a] * (1.0 + 1e-12);
+        if step[a].abs() < 1e-300 {
+            if u0[a].abs() > lim {
+                return (1, 0);
+            }
+        } else {
+            let t1 = (-lim - u0[a]) / step[a];
+            let t2 = (lim - u0[a]) / step[a];
+            lo = lo.max(t1.min(t2));
+            hi = hi.min(t1.max(t2));
+        }
+    }
+    (lo.ceil() as i64, hi.floor() as i64)
+}
+
+/// Slices `chunk` (rows `k0..` of the `[k][l]` slice buffer): per column the
+/// in-box range is found once, then every sample is one stencil gather,
+/// the term combination and the phase. Tiles of `L_BLOCK` keep the
+/// stencils of neighbouring samples in cache.
+fn slice_block<T: Real, const W: usize>(spec: &SpectralVolume<T>, ctx: &SliceContext<'_, T>, k0: usize, chunk: &mut [Complex<T>]) {
+    let mv = ctx.mv;
+    let half_v = (mv / 2) as i64;
+    let rows_here = chunk.len() / mv;
+    let table = spec.kernel_table();
+    let g = ctx.map.to_grid;
+    let grid = spec.shape().grid;
+    let half_grid = [grid[0] as f64 / 2.0, grid[1] as f64 / 2.0, grid[2] as f64 / 2.0];
+    let step_w = ctx.up * ctx.dv;
+    let step = [step_w.x * g[0], step_w.y * g[1], step_w.z * g[2]];
+    let zero = Complex::new(T::zero(), T::zero());
+    let nt = ctx.coef.len();
+    let single = nt == 1 && ctx.coef[0].per_k == 0.0 && ctx.coef[0].per_l == 0.0;
+    let c0 = T::cast(ctx.coef[0].constant);
+    let mut acc = [zero; MAX_TERMS];
+    let mut u0s = [[0.0f64; 3]; K_BLOCK];
+    let mut ranges = [(1i64, 0i64); K_BLOCK];
+    for kk in 0..rows_here {
+        let wk = ctx.right * ((k0 + kk) as f64 * ctx.du);
+        u0s[kk] = [wk.x * g[0], wk.y * g[1], wk.z * g[2]];
+        ranges[kk] = inside_range(u0s[kk], step, half_grid, half_v);
+    }
+    let sample = |u0: [f64; 3], k: usize, ls: i64, acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
+        let lf = ls as f64;
+        let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
+        gather::<T, W>(spec, table, u, acc);
+        let v = if single {
+            acc[0] * c0
+        } else {
+            let mut sum = zero;
+            for (a, c) in acc[..nt].iter().zip(ctx.coef) {
+                let im = c.per_k * k as f64 + c.per_l * lf;
+                sum = sum + *a * Complex::new(T::cast(c.constant), T::cast(im));
+            }
+            sum
+        };
+        v * ctx.phase_v[(ls + half_v) as usize]
+    };
+    for l0 in (0..mv).step_by(L_BLOCK) {
+        let l1 = (l0 + L_BLOCK).min(mv);
+        for kk in 0..rows_here {
+            let k = k0 + kk;
+            let (lo, hi) = ranges[kk];
+            let u0 = u0s[kk];
+            let pu = ctx.phase_u[k];
+            let row = &mut chunk[kk * mv + l0..kk * mv + l1];
+            for (i, out) in row.iter_mut().enumerate() {
+                let l = l0 + i;
+                let ls = if l as i64 >= half_v { l as i64 - mv as i64 } else { l as i64 };
+                let mut v = if ls >= lo && ls <= hi { sample(u0, k, ls, &mut acc) } else { zero };
+                if ls == -half_v {
+                    // Image Nyquist row: the mean of both sides.
+                    let vp = if half_v >= lo && half_v <= hi { sample(u0, k, half_v, &mut acc) } else { zero };
+                    v = (v + vp) * T::cast(0.5);
+                }
+                *out = v * pu;
+            }
+        }
     }
 }

@@ -9,7 +9,7 @@
 
 use num_complex::Complex;
 
-use crate::kernel::Kernel;
+use crate::kernel::KernelTable;
 use crate::real::Real;
 use crate::spectrum::SpectralVolume;
 
@@ -42,56 +42,41 @@ impl GridMap {
     }
 }
 
-/// Weights of the `W` taps around `u` and the first tap's index.
-#[inline(always)]
-fn axis_weights<T: Real, const W: usize>(kernel: &Kernel, u: f64) -> (i64, [T; W]) {
-    let q0 = kernel.first_tap(u);
-    let mut w = [T::zero(); W];
-    let d0 = u - q0 as f64;
-    match *kernel {
-        Kernel::Trilinear => {
-            // W == 2: taps at distance d0 and d0 - 1.
-            w[0] = T::cast(1.0 - d0);
-            if W > 1 {
-                w[1] = T::cast(d0);
-            }
-        }
-        _ => {
-            for (t, wt) in w.iter_mut().enumerate() {
-                *wt = T::cast(kernel.eval(d0 - t as f64));
-            }
-        }
-    }
-    (q0, w)
-}
-
 /// Interpolates every term of `spec` at grid coordinates `u` (already
-/// inside the Nyquist box) into `acc[..terms]`.
+/// inside the Nyquist box) into `acc[..terms]`, with weights from `table`.
 #[inline(always)]
-pub(crate) fn gather<T: Real, const W: usize>(spec: &SpectralVolume<T>, u: [f64; 3], acc: &mut [Complex<T>]) {
-    let kernel = spec.kernel();
-    let sh = spec.shape();
-    let nt = sh.terms;
+pub(crate) fn gather<T: Real, const W: usize>(
+    spec: &SpectralVolume<T>,
+    table: &KernelTable,
+    u: [f64; 3],
+    acc: &mut [Complex<T>],
+) {
     let conj = u[0] < 0.0;
     let u = if conj { [-u[0], -u[1], -u[2]] } else { u };
-    let (qx, wx) = axis_weights::<T, W>(&kernel, u[0]);
-    let (qy, wy) = axis_weights::<T, W>(&kernel, u[1]);
-    let (qz, wz) = axis_weights::<T, W>(&kernel, u[2]);
+    let (qx, wx) = table.weights::<W>(u[0]);
+    let (qy, wy) = table.weights::<W>(u[1]);
+    let (qz, wz) = table.weights::<W>(u[2]);
+    let sh = spec.shape();
+    let nt = sh.terms;
     let [nxs, nys, _] = sh.stored;
     let [ox, oy, oz] = sh.offset;
     let x0 = (qx + ox as i64) as usize;
     let y0 = (qy + oy as i64) as usize;
     let z0 = (qz + oz as i64) as usize;
+    let wx: [T; W] = wx.map(T::cast);
+    let wy: [T; W] = wy.map(T::cast);
+    let wz: [T; W] = wz.map(T::cast);
     let data = spec.data();
     let zero = Complex::new(T::zero(), T::zero());
     let acc = &mut acc[..nt];
-    acc.iter_mut().for_each(|a| *a = zero);
     if nt == 1 {
-        let mut sum = zero;
+        let mut sre = T::zero();
+        let mut sim = T::zero();
         for (tz, &wzt) in wz.iter().enumerate() {
+            let plane = (z0 + tz) * nys + y0;
             for (ty, &wyt) in wy.iter().enumerate() {
-                let start = ((z0 + tz) * nys + y0 + ty) * nxs + x0;
-                let row = &data[start..start + W];
+                let start = (plane + ty) * nxs + x0;
+                let row: &[Complex<T>; W] = data[start..start + W].try_into().expect("W taps");
                 let mut re = T::zero();
                 let mut im = T::zero();
                 for (v, &w) in row.iter().zip(wx.iter()) {
@@ -99,13 +84,14 @@ pub(crate) fn gather<T: Real, const W: usize>(spec: &SpectralVolume<T>, u: [f64;
                     im = im + v.im * w;
                 }
                 let wyz = wzt * wyt;
-                sum.re = sum.re + re * wyz;
-                sum.im = sum.im + im * wyz;
+                sre = sre + re * wyz;
+                sim = sim + im * wyz;
             }
         }
-        acc[0] = sum;
+        acc[0] = if conj { Complex::new(sre, -sim) } else { Complex::new(sre, sim) };
     } else {
-        let mut line = [zero; crate::slice::MAX_TERMS];
+        acc.iter_mut().for_each(|a| *a = zero);
+        let mut line = [zero; MAX_TERMS];
         let line = &mut line[..nt];
         for (tz, &wzt) in wz.iter().enumerate() {
             for (ty, &wyt) in wy.iter().enumerate() {
@@ -125,9 +111,9 @@ pub(crate) fn gather<T: Real, const W: usize>(spec: &SpectralVolume<T>, u: [f64;
                 }
             }
         }
-    }
-    if conj {
-        acc.iter_mut().for_each(|a| *a = a.conj());
+        if conj {
+            acc.iter_mut().for_each(|a| *a = a.conj());
+        }
     }
 }
 
@@ -176,7 +162,7 @@ impl<T: Real> SpectralVolume<T> {
         }
         let u = [w[0] * map.to_grid[0], w[1] * map.to_grid[1], w[2] * map.to_grid[2]];
         let mut acc = [Complex::new(T::zero(), T::zero()); MAX_TERMS];
-        with_width!(self.kernel().width(), W, gather::<T, W>(self, u, &mut acc));
+        with_width!(self.kernel().width(), W, gather::<T, W>(self, self.kernel_table(), u, &mut acc));
         let eps = self.center_shift();
         let s = self.spacing();
         let shift = w[0] * eps[0] * s[0] + w[1] * eps[1] * s[1] + w[2] * eps[2] * s[2];

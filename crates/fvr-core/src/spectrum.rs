@@ -27,7 +27,7 @@ use realfft::RealFftPlanner;
 use rustfft::FftPlanner;
 use thiserror::Error;
 
-use crate::kernel::{Kernel, MAX_WIDTH};
+use crate::kernel::{Kernel, KernelTable, MAX_WIDTH};
 use crate::real::Real;
 use crate::volume::{Volume, VolumeError};
 
@@ -185,6 +185,7 @@ pub struct SpectralVolume<T: Real> {
     spacing: [f64; 3],
     center_shift: [f64; 3],
     kernel: Kernel,
+    table: KernelTable,
     sigma: f64,
     terms: Vec<TermSpectrum>,
     data: Vec<Complex<T>>,
@@ -227,7 +228,8 @@ impl<T: Real> SpectralVolume<T> {
         let total = shape.len();
         let data = vec![Complex::new(T::zero(), T::zero()); total as usize];
         let center_shift = dims.map(|n| if n % 2 == 0 { 0.5 } else { 0.0 });
-        let mut sv = Self { shape, dims, spacing, center_shift, kernel, sigma, terms: Vec::with_capacity(nt), data };
+        let table = KernelTable::new(kernel);
+        let mut sv = Self { shape, dims, spacing, center_shift, kernel, table, sigma, terms: Vec::with_capacity(nt), data };
         let deapod = sv.deapodization();
         for (t, v) in volumes.iter().enumerate() {
             let background = v.border_mean();
@@ -346,7 +348,6 @@ impl<T: Real> SpectralVolume<T> {
         let [nxs, nys, _] = sh.stored;
         let [ox, oy, oz] = sh.offset;
         let nt = sh.terms;
-        let h = sh.halo as i64;
         let wrap = |s: i64, m: usize| s.rem_euclid(m as i64) as usize;
         self.data.par_chunks_mut(nys * nxs * nt).enumerate().for_each(|(zs, plane)| {
             let zsig = zs as i64 - oz as i64;
@@ -361,18 +362,12 @@ impl<T: Real> SpectralVolume<T> {
                 let out = &mut plane[ys * nxs * nt..(ys + 1) * nxs * nt];
                 for xs in 0..nxs {
                     let xsig = xs as i64 - ox as i64;
-                    let value = if (0..mxh as i64).contains(&xsig) {
-                        row[xsig as usize]
-                    } else if xsig < 0 {
-                        mirror[(-xsig) as usize].conj()
-                    } else {
-                        mirror[(mx as i64 - xsig) as usize].conj()
-                    };
+                    let xw = xsig.rem_euclid(mx as i64) as usize;
+                    let value = if xw < mxh { row[xw] } else { mirror[mx - xw].conj() };
                     out[xs * nt + t] = value;
                 }
             }
         });
-        debug_assert!(h >= 1);
         report(Stage::Layout, 1.0);
     }
 
@@ -395,6 +390,10 @@ impl<T: Real> SpectralVolume<T> {
     /// The kernel the spectrum was deapodized for.
     pub fn kernel(&self) -> Kernel {
         self.kernel
+    }
+    /// The kernel's fast weight table.
+    pub fn kernel_table(&self) -> &KernelTable {
+        &self.table
     }
     /// The requested oversampling factor (the grid may be a little finer per axis).
     pub fn sigma(&self) -> f64 {
