@@ -23,7 +23,36 @@
 //!   the voxel volume, which is the transform of the band-limited (sinc)
 //!   interpolant of the samples inside the Nyquist box `|w_a| <= 1/(2 s_a)`.
 //!   FVR renders the projection of that band-limited volume.
-#![doc = ""]
+//!
+//! ## Rendering in ten lines
+//! ```
+//! use std::sync::Arc;
+//! use fvr_core::phantom::{self, PhantomKind};
+//! use fvr_core::plan::{PlanRequest, RenderPlan};
+//! use fvr_core::renderer::{Renderer, TermWeight};
+//! use fvr_core::spectrum::SpectralVolume;
+//! use fvr_core::{io, DVec3, ImageGeometry, View};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let (_, volume) = phantom::build(PhantomKind::Spheres, [64, 64, 64], [1.0; 3]);
+//! let request = PlanRequest { tolerance: Some(1e-4), ..Default::default() };
+//! let plan = RenderPlan::choose(volume.dims(), 1, &request)?;
+//! let spectrum = SpectralVolume::<f32>::build(&[&volume], plan.kernel, plan.sigma, |_| {})?;
+//! let geometry = ImageGeometry::covering(256, 256, volume.bounding_radius())?;
+//! let mut renderer = Renderer::new(Arc::new(spectrum), geometry);
+//! let mut image = renderer.new_image();
+//! let view = View::looking(DVec3::new(1.0, -0.5, -0.3))?;
+//! renderer.render(&view, &[TermWeight::constant(1.0)], &mut image)?;
+//! io::save_image(&image, &std::env::temp_dir().join("fvr-doc.png"), &Default::default())?;
+//! # Ok(()) }
+//! ```
+//!
+//! ## Data flow
+//! `Volume` -> (terms) -> [`spectrum::SpectralVolume`] (background,
+//! deapodization, padding, real 3D FFT, haloed half spectrum) ->
+//! [`renderer::Renderer`] per frame: slice with the kernel
+//! ([`slice`]), combine terms, inverse 2D FFT, crop, scale -> [`Image`].
+//! [`raycast`] is the spatial-domain reference renderer; [`reference`]
+//! holds the direct-summation references the tests use.
 
 pub mod geometry;
 pub mod image;
