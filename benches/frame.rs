@@ -40,7 +40,11 @@ fn frame(c: &mut Criterion) {
     for n in sizes() {
         let vol = volume(n);
         let geom = ImageGeometry::covering(512, 512, vol.bounding_radius()).expect("fixed geometry");
-        for kernel in [Kernel::Trilinear, Kernel::exp_semicircle(4, 2.0), Kernel::exp_semicircle(6, 2.0)] {
+        for kernel in [
+            Kernel::Trilinear,
+            Kernel::exp_semicircle(4, 2.0),
+            Kernel::exp_semicircle(6, 2.0),
+        ] {
             let spec = Arc::new(SpectralVolume::<f32>::build(&[&vol], kernel, 2.0, |_| {}).expect("spectrum"));
             let mut r = Renderer::new(spec, geom);
             let mut img = r.new_image();
@@ -69,7 +73,11 @@ fn raycast(c: &mut Criterion) {
         let v = view();
         let mut img = fvr_core::Image::new(512, 512);
         group.bench_with_input(BenchmarkId::new("trilinear_step_0.5", format!("{n}^3")), &n, |b, _| {
-            b.iter(|| caster.render(black_box(&vol), black_box(&v), &geom, &mut img).expect("raycast"))
+            b.iter(|| {
+                caster
+                    .render(black_box(&vol), black_box(&v), &geom, &mut img)
+                    .expect("raycast")
+            })
         });
     }
     group.finish();

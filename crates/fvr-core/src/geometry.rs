@@ -53,7 +53,10 @@ impl View {
             return Err(GeometryError::BadDirection(direction.to_array()));
         }
         let d = direction / len;
-        let bad_up = || GeometryError::BadUp { up: up.to_array(), view: direction.to_array() };
+        let bad_up = || GeometryError::BadUp {
+            up: up.to_array(),
+            view: direction.to_array(),
+        };
         let ulen = up.length();
         if !(ulen.is_finite() && ulen > 0.0) {
             return Err(bad_up());
@@ -65,7 +68,11 @@ impl View {
         }
         let right = r / rl;
         let up = right.cross(d);
-        Ok(Self { direction: d, up, right })
+        Ok(Self {
+            direction: d,
+            up,
+            right,
+        })
     }
 
     /// A view along `direction` with a default up hint: +z, or +y when the
@@ -114,7 +121,11 @@ impl ImageGeometry {
         if !(pixel_size.is_finite() && pixel_size > 0.0) {
             return Err(GeometryError::BadPixelSize(pixel_size));
         }
-        Ok(Self { width, height, pixel_size })
+        Ok(Self {
+            width,
+            height,
+            pixel_size,
+        })
     }
 
     /// The pixel size at which a circle of `radius` fits the smaller image side.

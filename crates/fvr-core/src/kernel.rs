@@ -137,14 +137,29 @@ impl Kernel {
     /// (accurate to about 1e-15).
     pub fn transform(&self, t: f64) -> f64 {
         use std::f64::consts::PI;
-        let sinc = |x: f64| if x.abs() < 1e-12 { 1.0 } else { (PI * x).sin() / (PI * x) };
+        let sinc = |x: f64| {
+            if x.abs() < 1e-12 {
+                1.0
+            } else {
+                (PI * x).sin() / (PI * x)
+            }
+        };
         match *self {
             Kernel::Nearest => sinc(t),
             Kernel::Trilinear => sinc(t).powi(2),
             Kernel::KeysCubic => {
                 // Smooth on [0,1] and [1,2]; even, so 2 * integral over [0, 2].
-                2.0 * (gauss_legendre(|u| self.eval(u) * (2.0 * PI * u * t).cos(), 0.0, 1.0, 4 + (2.0 * t.abs()).ceil() as usize)
-                    + gauss_legendre(|u| self.eval(u) * (2.0 * PI * u * t).cos(), 1.0, 2.0, 4 + (2.0 * t.abs()).ceil() as usize))
+                2.0 * (gauss_legendre(
+                    |u| self.eval(u) * (2.0 * PI * u * t).cos(),
+                    0.0,
+                    1.0,
+                    4 + (2.0 * t.abs()).ceil() as usize,
+                ) + gauss_legendre(
+                    |u| self.eval(u) * (2.0 * PI * u * t).cos(),
+                    1.0,
+                    2.0,
+                    4 + (2.0 * t.abs()).ceil() as usize,
+                ))
             }
             Kernel::ExpSemicircle { width, .. } => {
                 // Even: 2 * integral over [0, w/2]. The square-root edge is
@@ -319,7 +334,12 @@ mod tests {
 
     #[test]
     fn transforms_match_brute_force() {
-        for k in [Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(6, 2.0), Kernel::exp_semicircle(8, 2.0)] {
+        for k in [
+            Kernel::Trilinear,
+            Kernel::KeysCubic,
+            Kernel::exp_semicircle(6, 2.0),
+            Kernel::exp_semicircle(8, 2.0),
+        ] {
             for t in [0.0, 0.1, 0.25, 0.7, 1.3] {
                 let a = k.transform(t);
                 let b = brute_transform(&k, t);
@@ -444,7 +464,12 @@ impl KernelTable {
                 coeffs[d * w + t] = *cd;
             }
         }
-        let mut table = Self { kernel, degree, coeffs, fit_error: 0.0 };
+        let mut table = Self {
+            kernel,
+            degree,
+            coeffs,
+            fit_error: 0.0,
+        };
         let mut err: f64 = 0.0;
         let mut ws = [0.0f64; MAX_WIDTH];
         for i in 1..=997 {
@@ -518,17 +543,20 @@ fn solve_vandermonde(z: &[f64], v: &[f64]) -> Vec<f64> {
         })
         .collect();
     for col in 0..n {
-        let piv = (col..n).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap_or(col);
+        let piv = (col..n)
+            .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+            .unwrap_or(col);
         a.swap(col, piv);
         let p = a[col][col];
         if p == 0.0 {
             continue;
         }
-        for row in col + 1..n {
-            let f = a[row][col] / p;
+        let pivot_row = a[col].clone();
+        for row in a.iter_mut().skip(col + 1) {
+            let f = row[col] / p;
             if f != 0.0 {
-                for k in col..=n {
-                    a[row][k] -= f * a[col][k];
+                for (x, &pv) in row.iter_mut().zip(&pivot_row).skip(col) {
+                    *x -= f * pv;
                 }
             }
         }
@@ -550,9 +578,22 @@ mod table_tests {
 
     #[test]
     fn tables_reproduce_the_kernels() {
-        for k in [Kernel::Nearest, Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(4, 2.0), Kernel::exp_semicircle(6, 2.0), Kernel::exp_semicircle(8, 2.0), Kernel::exp_semicircle(12, 2.0)] {
+        for k in [
+            Kernel::Nearest,
+            Kernel::Trilinear,
+            Kernel::KeysCubic,
+            Kernel::exp_semicircle(4, 2.0),
+            Kernel::exp_semicircle(6, 2.0),
+            Kernel::exp_semicircle(8, 2.0),
+            Kernel::exp_semicircle(12, 2.0),
+        ] {
             let t = KernelTable::new(k);
-            println!("{}: degree {} fit error {:.2e}", k.describe(), t.degree(), t.fit_error());
+            println!(
+                "{}: degree {} fit error {:.2e}",
+                k.describe(),
+                t.degree(),
+                t.fit_error()
+            );
             // Far below the kernel's own aliasing error.
             let bound = (5e-2 * k.predicted_error(2.0)).max(1e-14);
             assert!(t.fit_error() < bound, "{k:?}: {} >= {bound}", t.fit_error());

@@ -106,12 +106,7 @@ impl Ellipsoid {
 
     /// Integral over space: `4/3 pi a b c` times the density.
     pub fn mass(&self) -> f64 {
-        4.0 / 3.0
-            * std::f64::consts::PI
-            * self.semi_axes.x
-            * self.semi_axes.y
-            * self.semi_axes.z
-            * self.density
+        4.0 / 3.0 * std::f64::consts::PI * self.semi_axes.x * self.semi_axes.y * self.semi_axes.z * self.density
     }
 
     /// Half-widths of the axis-aligned box around the ellipsoid.
@@ -119,8 +114,7 @@ impl Ellipsoid {
         // Extent along world axis i: sqrt(sum_j (R_ij s_j)^2).
         let m = self.rotation;
         let s = self.semi_axes;
-        let row =
-            |i: usize| DVec3::new(m.x_axis[i] * s.x, m.y_axis[i] * s.y, m.z_axis[i] * s.z).length();
+        let row = |i: usize| DVec3::new(m.x_axis[i] * s.x, m.y_axis[i] * s.y, m.z_axis[i] * s.z).length();
         DVec3::new(row(0), row(1), row(2))
     }
 }
@@ -200,11 +194,7 @@ impl Blob {
 
     /// Integral over space: `a (2 pi)^{3/2} sqrt(det Sigma)`.
     pub fn mass(&self) -> f64 {
-        self.amplitude
-            * std::f64::consts::TAU.powf(1.5)
-            * self.sigmas.x
-            * self.sigmas.y
-            * self.sigmas.z
+        self.amplitude * std::f64::consts::TAU.powf(1.5) * self.sigmas.x * self.sigmas.y * self.sigmas.z
     }
 
     /// Half-widths of the axis-aligned box outside which the blob is below
@@ -326,12 +316,7 @@ impl Phantom {
     /// `sigma_range` (world units). Centres keep the 6.5-sigma margin from
     /// the faces where the box allows; where a blob is too wide for that its
     /// centre coordinate is 0 and the face bound does not hold.
-    pub fn blobs_with_sigmas(
-        half_extent: [f64; 3],
-        count: usize,
-        seed: u64,
-        sigma_range: [f64; 2],
-    ) -> Self {
+    pub fn blobs_with_sigmas(half_extent: [f64; 3], count: usize, seed: u64, sigma_range: [f64; 2]) -> Self {
         let mut rng = SplitMix64(seed);
         let h = DVec3::from_array(half_extent);
         let blobs = (0..count)
@@ -365,14 +350,12 @@ impl Phantom {
 
     /// Value at world point `p`.
     pub fn value(&self, p: DVec3) -> f64 {
-        self.ellipsoids.iter().map(|e| e.value(p)).sum::<f64>()
-            + self.blobs.iter().map(|b| b.value(p)).sum::<f64>()
+        self.ellipsoids.iter().map(|e| e.value(p)).sum::<f64>() + self.blobs.iter().map(|b| b.value(p)).sum::<f64>()
     }
 
     /// Integral over all space (ellipsoids and blobs in full, not cut to a box).
     pub fn mass(&self) -> f64 {
-        self.ellipsoids.iter().map(Ellipsoid::mass).sum::<f64>()
-            + self.blobs.iter().map(Blob::mass).sum::<f64>()
+        self.ellipsoids.iter().map(Ellipsoid::mass).sum::<f64>() + self.blobs.iter().map(Blob::mass).sum::<f64>()
     }
 
     /// Exact integral along the infinite line `origin + t dir_unit`.
@@ -428,9 +411,7 @@ impl Phantom {
         let ss = supersample.max(1);
         let s = DVec3::from_array(spacing);
         // Sub-sample offsets in units of the spacing, centred on the voxel.
-        let sub: Vec<f64> = (0..ss)
-            .map(|m| (m as f64 + 0.5) / ss as f64 - 0.5)
-            .collect();
+        let sub: Vec<f64> = (0..ss).map(|m| (m as f64 + 0.5) / ss as f64 - 0.5).collect();
         let weight = 1.0 / (ss * ss * ss) as f64;
         let centre = DVec3::new(
             (nx as f64 - 1.0) / 2.0,
@@ -440,89 +421,83 @@ impl Phantom {
         let ell_box: Vec<DVec3> = self.ellipsoids.iter().map(Ellipsoid::aabb_half).collect();
         let blob_box: Vec<DVec3> = self.blobs.iter().map(Blob::aabb_half).collect();
         let mut values = vec![0.0f32; nx * ny * nz];
-        values
-            .par_chunks_mut(nx * ny)
-            .enumerate()
-            .for_each(|(k, slice)| {
-                let z = (k as f64 - centre.z) * s.z;
-                // Components whose bounding box meets this slab (z +- sz/2).
-                let near = |c: f64, hz: f64| (c - z).abs() <= hz + 0.5 * s.z;
-                let ells: Vec<usize> = (0..self.ellipsoids.len())
-                    .filter(|&n| near(self.ellipsoids[n].center.z, ell_box[n].z))
-                    .collect();
-                let blobs: Vec<usize> = (0..self.blobs.len())
-                    .filter(|&n| near(self.blobs[n].center.z, blob_box[n].z))
-                    .collect();
-                let mut row_ells = Vec::with_capacity(ells.len());
-                let mut row_blobs = Vec::with_capacity(blobs.len());
-                for (j, row) in slice.chunks_mut(nx).enumerate() {
-                    let y = (j as f64 - centre.y) * s.y;
-                    let near_y = |c: f64, hy: f64| (c - y).abs() <= hy + 0.5 * s.y;
-                    row_ells.clear();
-                    row_ells.extend(
-                        ells.iter()
-                            .copied()
-                            .filter(|&n| near_y(self.ellipsoids[n].center.y, ell_box[n].y)),
-                    );
-                    row_blobs.clear();
-                    row_blobs.extend(
-                        blobs
-                            .iter()
-                            .copied()
-                            .filter(|&n| near_y(self.blobs[n].center.y, blob_box[n].y)),
-                    );
-                    if row_ells.is_empty() && row_blobs.is_empty() {
-                        continue;
-                    }
-                    for (i, out) in row.iter_mut().enumerate() {
-                        let x = (i as f64 - centre.x) * s.x;
-                        let p0 = DVec3::new(x, y, z);
-                        let mut acc = 0.0f64;
-                        for &n in &row_ells {
-                            if (self.ellipsoids[n].center.x - x).abs() > ell_box[n].x + 0.5 * s.x {
-                                continue;
+        values.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slice)| {
+            let z = (k as f64 - centre.z) * s.z;
+            // Components whose bounding box meets this slab (z +- sz/2).
+            let near = |c: f64, hz: f64| (c - z).abs() <= hz + 0.5 * s.z;
+            let ells: Vec<usize> = (0..self.ellipsoids.len())
+                .filter(|&n| near(self.ellipsoids[n].center.z, ell_box[n].z))
+                .collect();
+            let blobs: Vec<usize> = (0..self.blobs.len())
+                .filter(|&n| near(self.blobs[n].center.z, blob_box[n].z))
+                .collect();
+            let mut row_ells = Vec::with_capacity(ells.len());
+            let mut row_blobs = Vec::with_capacity(blobs.len());
+            for (j, row) in slice.chunks_mut(nx).enumerate() {
+                let y = (j as f64 - centre.y) * s.y;
+                let near_y = |c: f64, hy: f64| (c - y).abs() <= hy + 0.5 * s.y;
+                row_ells.clear();
+                row_ells.extend(
+                    ells.iter()
+                        .copied()
+                        .filter(|&n| near_y(self.ellipsoids[n].center.y, ell_box[n].y)),
+                );
+                row_blobs.clear();
+                row_blobs.extend(
+                    blobs
+                        .iter()
+                        .copied()
+                        .filter(|&n| near_y(self.blobs[n].center.y, blob_box[n].y)),
+                );
+                if row_ells.is_empty() && row_blobs.is_empty() {
+                    continue;
+                }
+                for (i, out) in row.iter_mut().enumerate() {
+                    let x = (i as f64 - centre.x) * s.x;
+                    let p0 = DVec3::new(x, y, z);
+                    let mut acc = 0.0f64;
+                    for &n in &row_ells {
+                        if (self.ellipsoids[n].center.x - x).abs() > ell_box[n].x + 0.5 * s.x {
+                            continue;
+                        }
+                        let e = &self.ellipsoids[n];
+                        let mut inside = 0usize;
+                        for &oz in &sub {
+                            for &oy in &sub {
+                                for &ox in &sub {
+                                    inside += usize::from(e.contains(p0 + DVec3::new(ox, oy, oz) * s));
+                                }
                             }
-                            let e = &self.ellipsoids[n];
-                            let mut inside = 0usize;
+                        }
+                        acc += e.density * inside as f64 * weight;
+                    }
+                    for &n in &row_blobs {
+                        if (self.blobs[n].center.x - x).abs() > blob_box[n].x + 0.5 * s.x {
+                            continue;
+                        }
+                        let b = &self.blobs[n];
+                        if ss == 1 {
+                            acc += b.value_cut(p0);
+                        } else {
+                            let mut sum = 0.0;
                             for &oz in &sub {
                                 for &oy in &sub {
                                     for &ox in &sub {
-                                        inside += usize::from(
-                                            e.contains(p0 + DVec3::new(ox, oy, oz) * s),
-                                        );
+                                        sum += b.value_cut(p0 + DVec3::new(ox, oy, oz) * s);
                                     }
                                 }
                             }
-                            acc += e.density * inside as f64 * weight;
+                            acc += sum * weight;
                         }
-                        for &n in &row_blobs {
-                            if (self.blobs[n].center.x - x).abs() > blob_box[n].x + 0.5 * s.x {
-                                continue;
-                            }
-                            let b = &self.blobs[n];
-                            if ss == 1 {
-                                acc += b.value_cut(p0);
-                            } else {
-                                let mut sum = 0.0;
-                                for &oz in &sub {
-                                    for &oy in &sub {
-                                        for &ox in &sub {
-                                            sum += b.value_cut(p0 + DVec3::new(ox, oy, oz) * s);
-                                        }
-                                    }
-                                }
-                                acc += sum * weight;
-                            }
-                        }
-                        // No subnormals: they are meaningless here and make
-                        // arithmetic on the volume (in any renderer) crawl.
-                        let v = acc as f32;
-                        *out = if v.abs() < f32::MIN_POSITIVE { 0.0 } else { v };
                     }
+                    // No subnormals: they are meaningless here and make
+                    // arithmetic on the volume (in any renderer) crawl.
+                    let v = acc as f32;
+                    *out = if v.abs() < f32::MIN_POSITIVE { 0.0 } else { v };
                 }
-            });
-        Volume::from_vec(dims, spacing, values)
-            .expect("phantom sample: spacing must be positive and finite")
+            }
+        });
+        Volume::from_vec(dims, spacing, values).expect("phantom sample: spacing must be positive and finite")
     }
 }
 

@@ -121,7 +121,13 @@ pub const DEFAULT_MEMORY_LIMIT: u64 = 8 << 30;
 
 impl Default for PlanRequest {
     fn default() -> Self {
-        Self { kernel: None, oversampling: None, tolerance: None, precision: None, memory_limit: DEFAULT_MEMORY_LIMIT }
+        Self {
+            kernel: None,
+            oversampling: None,
+            tolerance: None,
+            precision: None,
+            memory_limit: DEFAULT_MEMORY_LIMIT,
+        }
     }
 }
 
@@ -167,7 +173,10 @@ impl RenderPlan {
         };
         let check_memory = |p: RenderPlan| {
             if p.spectrum_bytes() > req.memory_limit {
-                Err(PlanError::TooLarge { need_mib: p.spectrum_bytes() >> 20, limit_mib: req.memory_limit >> 20 })
+                Err(PlanError::TooLarge {
+                    need_mib: p.spectrum_bytes() >> 20,
+                    limit_mib: req.memory_limit >> 20,
+                })
             } else {
                 Ok(p)
             }
@@ -181,7 +190,9 @@ impl RenderPlan {
             return check_memory(make(choice.at(sigma), sigma, precision));
         }
         let tol = req.tolerance.unwrap_or(DEFAULT_TOLERANCE);
-        let precision = req.precision.unwrap_or(if tol < 5e-7 { Precision::F64 } else { Precision::F32 });
+        let precision = req
+            .precision
+            .unwrap_or(if tol < 5e-7 { Precision::F64 } else { Precision::F32 });
         let sigmas: Vec<f64> = match req.oversampling {
             Some(s) => vec![s],
             None => vec![2.0, 1.5, 1.25],
@@ -190,8 +201,8 @@ impl RenderPlan {
         let mut best_error = f64::INFINITY;
         let mut smallest_fit: Option<RenderPlan> = None;
         for &sigma in &sigmas {
-            let candidates = std::iter::once(Kernel::Trilinear)
-                .chain((3..=MAX_WIDTH).map(|w| Kernel::exp_semicircle(w, sigma)));
+            let candidates =
+                std::iter::once(Kernel::Trilinear).chain((3..=MAX_WIDTH).map(|w| Kernel::exp_semicircle(w, sigma)));
             for kernel in candidates {
                 let plan = make(kernel, sigma, precision);
                 best_error = best_error.min(plan.predicted_error);
@@ -211,8 +222,15 @@ impl RenderPlan {
         }
         match (best, smallest_fit) {
             (Some(p), _) => Ok(p),
-            (None, Some(s)) => Err(PlanError::TooLarge { need_mib: s.spectrum_bytes() >> 20, limit_mib: req.memory_limit >> 20 }),
-            (None, None) => Err(PlanError::Unreachable { tolerance: tol, sigma: sigmas[0], best: best_error }),
+            (None, Some(s)) => Err(PlanError::TooLarge {
+                need_mib: s.spectrum_bytes() >> 20,
+                limit_mib: req.memory_limit >> 20,
+            }),
+            (None, None) => Err(PlanError::Unreachable {
+                tolerance: tol,
+                sigma: sigmas[0],
+                best: best_error,
+            }),
         }
     }
 }
@@ -225,8 +243,22 @@ mod tests {
     fn tolerance_picks_the_narrowest_kernel_that_meets_it() {
         let dims = [64, 64, 64];
         for tol in [1e-1, 1e-2, 1e-3, 1e-5, 1e-7] {
-            let p = RenderPlan::choose(dims, 1, &PlanRequest { tolerance: Some(tol), ..Default::default() }).unwrap();
-            println!("tol {tol:e}: {} sigma {} {} predicted {:.2e}", p.kernel.describe(), p.sigma, p.precision, p.predicted_error);
+            let p = RenderPlan::choose(
+                dims,
+                1,
+                &PlanRequest {
+                    tolerance: Some(tol),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            println!(
+                "tol {tol:e}: {} sigma {} {} predicted {:.2e}",
+                p.kernel.describe(),
+                p.sigma,
+                p.precision,
+                p.predicted_error
+            );
             assert!(p.predicted_error <= tol);
             // The next narrower kernel at the same sigma would not meet it.
             if let Kernel::ExpSemicircle { width, .. } = p.kernel {
@@ -235,27 +267,58 @@ mod tests {
                 }
             }
         }
-        let p = RenderPlan::choose(dims, 1, &PlanRequest { tolerance: Some(1e-7), ..Default::default() }).unwrap();
+        let p = RenderPlan::choose(
+            dims,
+            1,
+            &PlanRequest {
+                tolerance: Some(1e-7),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(p.precision, Precision::F64);
     }
 
     #[test]
     fn memory_limit_lowers_oversampling_or_refuses() {
         let dims = [256, 256, 256];
-        let req = PlanRequest { tolerance: Some(1e-5), memory_limit: 400 << 20, ..Default::default() };
+        let req = PlanRequest {
+            tolerance: Some(1e-5),
+            memory_limit: 400 << 20,
+            ..Default::default()
+        };
         let p = RenderPlan::choose(dims, 1, &req).unwrap();
         assert!(p.sigma < 2.0 && p.spectrum_bytes() <= 400 << 20);
-        let req = PlanRequest { tolerance: Some(1e-5), memory_limit: 10 << 20, ..Default::default() };
-        assert!(matches!(RenderPlan::choose(dims, 1, &req), Err(PlanError::TooLarge { .. })));
+        let req = PlanRequest {
+            tolerance: Some(1e-5),
+            memory_limit: 10 << 20,
+            ..Default::default()
+        };
+        assert!(matches!(
+            RenderPlan::choose(dims, 1, &req),
+            Err(PlanError::TooLarge { .. })
+        ));
     }
 
     #[test]
     fn bad_requests_are_refused() {
         for t in [0.0, -1.0, 1.0, f64::NAN] {
-            let r = PlanRequest { tolerance: Some(t), ..Default::default() };
-            assert!(matches!(RenderPlan::choose([8, 8, 8], 1, &r), Err(PlanError::BadTolerance(_))));
+            let r = PlanRequest {
+                tolerance: Some(t),
+                ..Default::default()
+            };
+            assert!(matches!(
+                RenderPlan::choose([8, 8, 8], 1, &r),
+                Err(PlanError::BadTolerance(_))
+            ));
         }
-        let r = PlanRequest { oversampling: Some(0.5), ..Default::default() };
-        assert!(matches!(RenderPlan::choose([8, 8, 8], 1, &r), Err(PlanError::BadOversampling(_))));
+        let r = PlanRequest {
+            oversampling: Some(0.5),
+            ..Default::default()
+        };
+        assert!(matches!(
+            RenderPlan::choose([8, 8, 8], 1, &r),
+            Err(PlanError::BadOversampling(_))
+        ));
     }
 }

@@ -136,21 +136,19 @@ impl PreparedVolume {
         let src = volume.as_slice();
         let clamp = |q: usize, n: usize| q.saturating_sub(PAD).min(n - 1);
         let mut data = vec![0.0f32; px * py * padded[2]];
-        data.par_chunks_mut(px * py)
-            .enumerate()
-            .for_each(|(kp, slab)| {
-                let k = clamp(kp, nz);
-                for (jp, row) in slab.chunks_mut(px).enumerate() {
-                    let j = clamp(jp, ny);
-                    let line = &src[(k * ny + j) * nx..][..nx];
-                    for (dst, &v) in row[PAD..PAD + nx].iter_mut().zip(line) {
-                        *dst = flush_subnormal(v);
-                    }
-                    let (first, last) = (row[PAD], row[PAD + nx - 1]);
-                    row[..PAD].fill(first);
-                    row[PAD + nx..].fill(last);
+        data.par_chunks_mut(px * py).enumerate().for_each(|(kp, slab)| {
+            let k = clamp(kp, nz);
+            for (jp, row) in slab.chunks_mut(px).enumerate() {
+                let j = clamp(jp, ny);
+                let line = &src[(k * ny + j) * nx..][..nx];
+                for (dst, &v) in row[PAD..PAD + nx].iter_mut().zip(line) {
+                    *dst = flush_subnormal(v);
                 }
-            });
+                let (first, last) = (row[PAD], row[PAD + nx - 1]);
+                row[..PAD].fill(first);
+                row[PAD + nx..].fill(last);
+            }
+        });
         Self {
             data,
             dims,
@@ -233,10 +231,7 @@ impl RayCaster {
     /// A ray caster with `step` (voxels of the smallest spacing) and
     /// `interpolation`.
     pub fn new(step: f64, interpolation: Interpolation) -> Self {
-        Self {
-            step,
-            interpolation,
-        }
+        Self { step, interpolation }
     }
 
     fn check_step(&self) -> Result<(), RaycastError> {
@@ -264,12 +259,7 @@ impl RayCaster {
     }
 
     /// [`RayCaster::render`] into a new image.
-    pub fn render_new(
-        &self,
-        volume: &Volume,
-        view: &View,
-        geom: &ImageGeometry,
-    ) -> Result<Image, RaycastError> {
+    pub fn render_new(&self, volume: &Volume, view: &View, geom: &ImageGeometry) -> Result<Image, RaycastError> {
         let mut out = Image::new(geom.width, geom.height);
         self.render(volume, view, geom, &mut out)?;
         Ok(out)
@@ -319,11 +309,7 @@ impl RayCaster {
         self.check_step()?;
         check_size(geom, out)?;
         let s = DVec3::from_array(volume.spacing);
-        let n = DVec3::new(
-            volume.dims[0] as f64,
-            volume.dims[1] as f64,
-            volume.dims[2] as f64,
-        );
+        let n = DVec3::new(volume.dims[0] as f64, volume.dims[1] as f64, volume.dims[2] as f64);
         let pad = PAD as f64;
         let frame = Frame {
             data: &volume.data,
@@ -358,14 +344,8 @@ fn check_size(geom: &ImageGeometry, out: &Image) -> Result<(), RaycastError> {
 
 /// Runs `sample` (the interpolant at a padded index position) along every
 /// ray; generic so each interpolation gets its own inlined loop.
-fn render_with<F>(
-    frame: &Frame<'_>,
-    view: &View,
-    geom: &ImageGeometry,
-    width: usize,
-    out: &mut Image,
-    sample: F,
-) where
+fn render_with<F>(frame: &Frame<'_>, view: &View, geom: &ImageGeometry, width: usize, out: &mut Image, sample: F)
+where
     F: Fn(&Frame<'_>, DVec3) -> f64 + Sync,
 {
     let d = view.direction();
@@ -485,10 +465,7 @@ fn tricubic(f: &Frame<'_>, u: DVec3) -> f64 {
         for (dy, &wyv) in wy.iter().enumerate() {
             let at = base + dz * f.sz + dy * f.sy;
             let row: &[f32; 4] = f.data[at..at + 4].try_into().expect("a 4-tap row");
-            let line = wx[0] * row[0] as f64
-                + wx[1] * row[1] as f64
-                + wx[2] * row[2] as f64
-                + wx[3] * row[3] as f64;
+            let line = wx[0] * row[0] as f64 + wx[1] * row[1] as f64 + wx[2] * row[2] as f64 + wx[3] * row[3] as f64;
             plane += wyv * line;
         }
         acc += wzv * plane;

@@ -84,7 +84,10 @@ pub fn band_limited_projection(volume: &Volume, view: &View, image: &ImageGeomet
     let mut partial = vec![Complex::new(0.0, 0.0); ls.len() * wd];
     for c in 0..wd {
         let (sc, _) = image.pixel_offset(c as f64, 0.0);
-        let e: Vec<Complex<f64>> = ks.iter().map(|&k| Complex::from_polar(1.0, tau * k as f64 * du * sc)).collect();
+        let e: Vec<Complex<f64>> = ks
+            .iter()
+            .map(|&k| Complex::from_polar(1.0, tau * k as f64 * du * sc))
+            .collect();
         for li in 0..ls.len() {
             let row = &spec[li * ks.len()..(li + 1) * ks.len()];
             partial[li * wd + c] = row.iter().zip(&e).map(|(a, b)| a * b).sum();
@@ -93,7 +96,10 @@ pub fn band_limited_projection(volume: &Volume, view: &View, image: &ImageGeomet
     let h = volume.half_extent();
     for r in 0..ht {
         let (_, tr) = image.pixel_offset(0.0, r as f64);
-        let e: Vec<Complex<f64>> = ls.iter().map(|&l| Complex::from_polar(1.0, tau * l as f64 * dv * tr)).collect();
+        let e: Vec<Complex<f64>> = ls
+            .iter()
+            .map(|&l| Complex::from_polar(1.0, tau * l as f64 * dv * tr))
+            .collect();
         for c in 0..wd {
             let v: Complex<f64> = (0..ls.len()).map(|li| partial[li * wd + c] * e[li]).sum();
             let chord = box_chord(image.pixel_center(view, c, r), view.direction(), h);

@@ -74,7 +74,10 @@ pub struct TermWeight {
 impl TermWeight {
     /// The term itself with weight `c`.
     pub const fn constant(c: f64) -> Self {
-        Self { constant: c, gradient: DVec3::ZERO }
+        Self {
+            constant: c,
+            gradient: DVec3::ZERO,
+        }
     }
 }
 
@@ -116,7 +119,11 @@ impl FrameGrid {
             let r = (radius / p).ceil() as usize;
             next_fast_even(side.max(r + side.div_ceil(2) + 2))
         };
-        Self { image, mu: need(image.width), mv: need(image.height) }
+        Self {
+            image,
+            mu: need(image.width),
+            mv: need(image.height),
+        }
     }
 }
 
@@ -149,7 +156,9 @@ impl<T: Real> FrameBuffers<T> {
         let ifft_v = FftPlanner::<T>::new().plan_fft_inverse(mv);
         let c2r = RealFftPlanner::<T>::new().plan_fft_inverse(mu);
         let chunks = (rayon::current_num_threads() * 4).max(1);
-        let scratch_v = (0..chunks).map(|_| vec![zero; ifft_v.get_inplace_scratch_len()]).collect();
+        let scratch_v = (0..chunks)
+            .map(|_| vec![zero; ifft_v.get_inplace_scratch_len()])
+            .collect();
         let scratch_c2r = (0..chunks).map(|_| c2r.make_scratch_vec()).collect();
         Self {
             grid,
@@ -178,7 +187,10 @@ impl<T: Real> Renderer<T> {
     /// A renderer for `spectrum` producing images of `image` geometry.
     pub fn new(spectrum: Arc<SpectralVolume<T>>, image: ImageGeometry) -> Self {
         let grid = FrameGrid::new(image, spectrum.bounding_radius());
-        Self { spectrum, frame: FrameBuffers::new(grid) }
+        Self {
+            spectrum,
+            frame: FrameBuffers::new(grid),
+        }
     }
 
     /// Changes the image geometry (reallocates the frame buffers if it differs).
@@ -210,14 +222,22 @@ impl<T: Real> Renderer<T> {
     }
 
     /// Renders `view` with one weight per term into `out`. Allocates nothing.
-    pub fn render(&mut self, view: &View, weights: &[TermWeight], out: &mut Image) -> Result<FrameTimings, RenderError> {
+    pub fn render(
+        &mut self,
+        view: &View,
+        weights: &[TermWeight],
+        out: &mut Image,
+    ) -> Result<FrameTimings, RenderError> {
         let spec = &*self.spectrum;
         let nt = spec.shape().terms;
         if nt > MAX_TERMS {
             return Err(RenderError::TooManyTerms(nt));
         }
         if weights.len() != nt {
-            return Err(RenderError::TermCount { got: weights.len(), want: nt });
+            return Err(RenderError::TermCount {
+                got: weights.len(),
+                want: nt,
+            });
         }
         let f = &mut self.frame;
         let img = f.grid.image;
@@ -267,7 +287,11 @@ impl<T: Real> Renderer<T> {
         for (t, w) in weights.iter().enumerate() {
             let r = spec.terms()[t].scale / scale_ref;
             let g = w.gradient * (tau * r);
-            coef[t] = TermCoef { constant: w.constant * r, per_k: g.dot(right) * du, per_l: g.dot(up) * dv };
+            coef[t] = TermCoef {
+                constant: w.constant * r,
+                per_k: g.dot(right) * du,
+                per_l: g.dot(up) * dv,
+            };
         }
         let ctx = SliceContext {
             coef: &coef[..nt],
@@ -281,17 +305,23 @@ impl<T: Real> Renderer<T> {
             phase_v: &f.phase_v,
         };
         let width = spec.kernel().width();
-        f.slice.par_chunks_mut(K_BLOCK * mv).enumerate().for_each(|(blk, chunk)| {
-            with_width!(width, W, slice_block::<T, W>(spec, &ctx, blk * K_BLOCK, chunk));
-        });
+        f.slice
+            .par_chunks_mut(K_BLOCK * mv)
+            .enumerate()
+            .for_each(|(blk, chunk)| {
+                with_width!(width, W, slice_block::<T, W>(spec, &ctx, blk * K_BLOCK, chunk));
+            });
         let t1 = Instant::now();
 
         // Inverse FFT along v for every k (contiguous columns).
         let per = ku.div_ceil(f.scratch_v.len()).max(1);
         let ifft_v = &f.ifft_v;
-        f.slice.par_chunks_mut(per * mv).zip(f.scratch_v.par_iter_mut()).for_each(|(chunk, scratch)| {
-            ifft_v.process_with_scratch(chunk, scratch);
-        });
+        f.slice
+            .par_chunks_mut(per * mv)
+            .zip(f.scratch_v.par_iter_mut())
+            .for_each(|(chunk, scratch)| {
+                ifft_v.process_with_scratch(chunk, scratch);
+            });
         // Transpose to rows along u; the k = 0 and k = mu/2 columns take
         // their real part (the trapezoid rule at the image Nyquist column).
         let slice = &f.slice;
@@ -310,14 +340,19 @@ impl<T: Real> Renderer<T> {
             .zip(f.scratch_c2r.par_iter_mut())
             .for_each(|((rows, real), scratch)| {
                 for (row, out) in rows.chunks_exact_mut(ku).zip(real.chunks_exact_mut(mu)) {
-                    c2r.process_with_scratch(row, out, scratch).expect("Nyquist imaginary parts are zeroed");
+                    c2r.process_with_scratch(row, out, scratch)
+                        .expect("Nyquist imaginary parts are zeroed");
                 }
             });
         let t2 = Instant::now();
 
         // Crop, scale, add the background back (constant x chord length).
         let g = du * dv * spec.voxel_volume() * scale_ref;
-        let background: f64 = weights.iter().zip(spec.terms()).map(|(w, t)| w.constant * t.background).sum();
+        let background: f64 = weights
+            .iter()
+            .zip(spec.terms())
+            .map(|(w, t)| w.constant * t.background)
+            .sum();
         let (wd, ht) = (img.width, img.height);
         let half_w = (wd / 2) as i64;
         let top = (ht.div_ceil(2) as i64) - 1;
@@ -336,7 +371,11 @@ impl<T: Real> Renderer<T> {
             }
         });
         let t3 = Instant::now();
-        Ok(FrameTimings { slice: t1 - t0, inverse_fft: t2 - t1, finish: t3 - t2 })
+        Ok(FrameTimings {
+            slice: t1 - t0,
+            inverse_fft: t2 - t1,
+            finish: t3 - t2,
+        })
     }
 }
 
@@ -363,7 +402,17 @@ impl ChordLine {
         let o0 = img.pixel_center(view, 0, 0).to_array();
         let (pc, pr) = (view.right() * img.pixel_size, -view.up() * img.pixel_size);
         let (oc, or) = (pc.to_array(), pr.to_array());
-        let mut s = Self { base: [0.0; 3], dc: [0.0; 3], dr: [0.0; 3], half: [0.0; 3], o0, oc, or, h, parallel: [false; 3] };
+        let mut s = Self {
+            base: [0.0; 3],
+            dc: [0.0; 3],
+            dr: [0.0; 3],
+            half: [0.0; 3],
+            o0,
+            oc,
+            or,
+            h,
+            parallel: [false; 3],
+        };
         for a in 0..3 {
             if d[a].abs() < 1e-300 {
                 s.parallel[a] = true;
@@ -444,7 +493,12 @@ fn inside_range(u0: [f64; 3], step: [f64; 3], half_grid: [f64; 3], half: i64) ->
 /// in-box range is found once, then every sample is one stencil gather,
 /// the term combination and the phase. Tiles of `L_BLOCK` keep the
 /// stencils of neighbouring samples in cache.
-fn slice_block<T: Real, const W: usize>(spec: &SpectralVolume<T>, ctx: &SliceContext<'_, T>, k0: usize, chunk: &mut [Complex<T>]) {
+fn slice_block<T: Real, const W: usize>(
+    spec: &SpectralVolume<T>,
+    ctx: &SliceContext<'_, T>,
+    k0: usize,
+    chunk: &mut [Complex<T>],
+) {
     let mv = ctx.mv;
     let half_v = (mv / 2) as i64;
     let rows_here = chunk.len() / mv;
@@ -492,11 +546,23 @@ fn slice_block<T: Real, const W: usize>(spec: &SpectralVolume<T>, ctx: &SliceCon
             let row = &mut chunk[kk * mv + l0..kk * mv + l1];
             for (i, out) in row.iter_mut().enumerate() {
                 let l = l0 + i;
-                let ls = if l as i64 >= half_v { l as i64 - mv as i64 } else { l as i64 };
-                let mut v = if ls >= lo && ls <= hi { sample(u0, k, ls, &mut acc) } else { zero };
+                let ls = if l as i64 >= half_v {
+                    l as i64 - mv as i64
+                } else {
+                    l as i64
+                };
+                let mut v = if ls >= lo && ls <= hi {
+                    sample(u0, k, ls, &mut acc)
+                } else {
+                    zero
+                };
                 if ls == -half_v {
                     // Image Nyquist row: the mean of both sides.
-                    let vp = if half_v >= lo && half_v <= hi { sample(u0, k, half_v, &mut acc) } else { zero };
+                    let vp = if half_v >= lo && half_v <= hi {
+                        sample(u0, k, half_v, &mut acc)
+                    } else {
+                        zero
+                    };
                     v = (v + vp) * T::cast(0.5);
                 }
                 *out = v * pu;

@@ -29,7 +29,10 @@ impl GridMap {
     pub(crate) fn new<T: Real>(spec: &SpectralVolume<T>) -> Self {
         let s = spec.spacing();
         let g = spec.shape().grid;
-        Self { to_grid: [s[0] * g[0] as f64, s[1] * g[1] as f64, s[2] * g[2] as f64], spacing: s }
+        Self {
+            to_grid: [s[0] * g[0] as f64, s[1] * g[1] as f64, s[2] * g[2] as f64],
+            spacing: s,
+        }
     }
 
     /// Whether `w` lies in the volume's Nyquist box `|w_a s_a| <= 1/2`.
@@ -88,7 +91,11 @@ pub(crate) fn gather<T: Real, const W: usize>(
                 sim = sim + im * wyz;
             }
         }
-        acc[0] = if conj { Complex::new(sre, -sim) } else { Complex::new(sre, sim) };
+        acc[0] = if conj {
+            Complex::new(sre, -sim)
+        } else {
+            Complex::new(sre, sim)
+        };
     } else {
         acc.iter_mut().for_each(|a| *a = zero);
         let mut line = [zero; MAX_TERMS];
@@ -121,22 +128,70 @@ pub(crate) fn gather<T: Real, const W: usize>(
 macro_rules! with_width {
     ($width:expr, $w:ident, $body:expr) => {
         match $width {
-            1 => { const $w: usize = 1; $body }
-            2 => { const $w: usize = 2; $body }
-            3 => { const $w: usize = 3; $body }
-            4 => { const $w: usize = 4; $body }
-            5 => { const $w: usize = 5; $body }
-            6 => { const $w: usize = 6; $body }
-            7 => { const $w: usize = 7; $body }
-            8 => { const $w: usize = 8; $body }
-            9 => { const $w: usize = 9; $body }
-            10 => { const $w: usize = 10; $body }
-            11 => { const $w: usize = 11; $body }
-            12 => { const $w: usize = 12; $body }
-            13 => { const $w: usize = 13; $body }
-            14 => { const $w: usize = 14; $body }
-            15 => { const $w: usize = 15; $body }
-            16 => { const $w: usize = 16; $body }
+            1 => {
+                const $w: usize = 1;
+                $body
+            }
+            2 => {
+                const $w: usize = 2;
+                $body
+            }
+            3 => {
+                const $w: usize = 3;
+                $body
+            }
+            4 => {
+                const $w: usize = 4;
+                $body
+            }
+            5 => {
+                const $w: usize = 5;
+                $body
+            }
+            6 => {
+                const $w: usize = 6;
+                $body
+            }
+            7 => {
+                const $w: usize = 7;
+                $body
+            }
+            8 => {
+                const $w: usize = 8;
+                $body
+            }
+            9 => {
+                const $w: usize = 9;
+                $body
+            }
+            10 => {
+                const $w: usize = 10;
+                $body
+            }
+            11 => {
+                const $w: usize = 11;
+                $body
+            }
+            12 => {
+                const $w: usize = 12;
+                $body
+            }
+            13 => {
+                const $w: usize = 13;
+                $body
+            }
+            14 => {
+                const $w: usize = 14;
+                $body
+            }
+            15 => {
+                const $w: usize = 15;
+                $body
+            }
+            16 => {
+                const $w: usize = 16;
+                $body
+            }
             other => unreachable!("kernel width {other} is checked when the spectrum is built"),
         }
     };
@@ -162,7 +217,11 @@ impl<T: Real> SpectralVolume<T> {
         }
         let u = [w[0] * map.to_grid[0], w[1] * map.to_grid[1], w[2] * map.to_grid[2]];
         let mut acc = [Complex::new(T::zero(), T::zero()); MAX_TERMS];
-        with_width!(self.kernel().width(), W, gather::<T, W>(self, self.kernel_table(), u, &mut acc));
+        with_width!(
+            self.kernel().width(),
+            W,
+            gather::<T, W>(self, self.kernel_table(), u, &mut acc)
+        );
         let eps = self.center_shift();
         let s = self.spacing();
         let shift = w[0] * eps[0] * s[0] + w[1] * eps[1] * s[1] + w[2] * eps[2] * s[2];

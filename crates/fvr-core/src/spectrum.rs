@@ -38,7 +38,9 @@ pub enum SpectrumError {
     #[error("a spectral volume needs at least one term volume")]
     NoTerms,
     /// Term volumes disagree in dimensions or spacing.
-    #[error("term volume {index} has dimensions {got:?}, spacing {got_spacing:?}; term 0 has {want:?}, {want_spacing:?}")]
+    #[error(
+        "term volume {index} has dimensions {got:?}, spacing {got_spacing:?}; term 0 has {want:?}, {want_spacing:?}"
+    )]
     Mismatch {
         /// Which term.
         index: usize,
@@ -158,7 +160,13 @@ impl SpectrumShape {
             grid[2] + 2 * halo + 1,
         ];
         let offset = [halo, grid[1] / 2 + halo, grid[2] / 2 + halo];
-        Self { grid, halo, stored, offset, terms }
+        Self {
+            grid,
+            halo,
+            stored,
+            offset,
+            terms,
+        }
     }
 
     /// Complex values stored.
@@ -214,7 +222,8 @@ impl<T: Real> SpectralVolume<T> {
                     want_spacing: spacing,
                 });
             }
-            v.check_finite().map_err(|source| SpectrumError::NonFinite { term: index, source })?;
+            v.check_finite()
+                .map_err(|source| SpectrumError::NonFinite { term: index, source })?;
         }
         if !(1.0..=4.0).contains(&sigma) {
             return Err(SpectrumError::BadOversampling(sigma));
@@ -229,15 +238,33 @@ impl<T: Real> SpectralVolume<T> {
         let data = vec![Complex::new(T::zero(), T::zero()); total as usize];
         let center_shift = dims.map(|n| if n % 2 == 0 { 0.5 } else { 0.0 });
         let table = KernelTable::new(kernel);
-        let mut sv = Self { shape, dims, spacing, center_shift, kernel, table, sigma, terms: Vec::with_capacity(nt), data };
+        let mut sv = Self {
+            shape,
+            dims,
+            spacing,
+            center_shift,
+            kernel,
+            table,
+            sigma,
+            terms: Vec::with_capacity(nt),
+            data,
+        };
         let deapod = sv.deapodization();
         for (t, v) in volumes.iter().enumerate() {
             let background = v.border_mean();
-            let dev = v.as_slice().iter().fold(0.0f64, |m, &x| m.max((x as f64 - background).abs()));
+            let dev = v
+                .as_slice()
+                .iter()
+                .fold(0.0f64, |m, &x| m.max((x as f64 - background).abs()));
             let scale = if dev > 0.0 { dev } else { 1.0 };
             sv.terms.push(TermSpectrum { background, scale });
             let mut report = |stage: Stage, within: f64| {
-                progress(Progress { term: t, terms: nt, stage, fraction: (t as f64 + within) / nt as f64 })
+                progress(Progress {
+                    term: t,
+                    terms: nt,
+                    stage,
+                    fraction: (t as f64 + within) / nt as f64,
+                })
             };
             sv.transform_term(t, v, background, scale, &deapod, &mut report);
         }
@@ -251,7 +278,9 @@ impl<T: Real> SpectralVolume<T> {
         std::array::from_fn(|a| {
             let n = self.dims[a];
             let c = n / 2;
-            (0..n).map(|i| 1.0 / k.transform((i as f64 - c as f64) / g[a] as f64)).collect()
+            (0..n)
+                .map(|i| 1.0 / k.transform((i as f64 - c as f64) / g[a] as f64))
+                .collect()
         })
     }
 
@@ -287,7 +316,8 @@ impl<T: Real> SpectralVolume<T> {
                     let p = (i + mx - cx) % mx;
                     row[p] = T::cast((x as f64 - background) * deapod[0][i] * w_jk);
                 }
-                r2c.process_with_scratch(row, out, scratch).expect("buffer sizes come from the plan");
+                r2c.process_with_scratch(row, out, scratch)
+                    .expect("buffer sizes come from the plan");
             },
         );
 
@@ -349,25 +379,28 @@ impl<T: Real> SpectralVolume<T> {
         let [ox, oy, oz] = sh.offset;
         let nt = sh.terms;
         let wrap = |s: i64, m: usize| s.rem_euclid(m as i64) as usize;
-        self.data.par_chunks_mut(nys * nxs * nt).enumerate().for_each(|(zs, plane)| {
-            let zsig = zs as i64 - oz as i64;
-            let z = wrap(zsig, mz);
-            let zneg = wrap(-zsig, mz);
-            for ys in 0..nys {
-                let ysig = ys as i64 - oy as i64;
-                let y = wrap(ysig, my);
-                let yneg = wrap(-ysig, my);
-                let row = &c[(y * mz + z) * mxh..(y * mz + z + 1) * mxh];
-                let mirror = &c[(yneg * mz + zneg) * mxh..(yneg * mz + zneg + 1) * mxh];
-                let out = &mut plane[ys * nxs * nt..(ys + 1) * nxs * nt];
-                for xs in 0..nxs {
-                    let xsig = xs as i64 - ox as i64;
-                    let xw = xsig.rem_euclid(mx as i64) as usize;
-                    let value = if xw < mxh { row[xw] } else { mirror[mx - xw].conj() };
-                    out[xs * nt + t] = value;
+        self.data
+            .par_chunks_mut(nys * nxs * nt)
+            .enumerate()
+            .for_each(|(zs, plane)| {
+                let zsig = zs as i64 - oz as i64;
+                let z = wrap(zsig, mz);
+                let zneg = wrap(-zsig, mz);
+                for ys in 0..nys {
+                    let ysig = ys as i64 - oy as i64;
+                    let y = wrap(ysig, my);
+                    let yneg = wrap(-ysig, my);
+                    let row = &c[(y * mz + z) * mxh..(y * mz + z + 1) * mxh];
+                    let mirror = &c[(yneg * mz + zneg) * mxh..(yneg * mz + zneg + 1) * mxh];
+                    let out = &mut plane[ys * nxs * nt..(ys + 1) * nxs * nt];
+                    for xs in 0..nxs {
+                        let xsig = xs as i64 - ox as i64;
+                        let xw = xsig.rem_euclid(mx as i64) as usize;
+                        let value = if xw < mxh { row[xw] } else { mirror[mx - xw].conj() };
+                        out[xs * nt + t] = value;
+                    }
                 }
-            }
-        });
+            });
         report(Stage::Layout, 1.0);
     }
 

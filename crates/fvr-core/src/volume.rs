@@ -78,19 +78,26 @@ impl Volume {
         if nx == 0 || ny == 0 || nz == 0 {
             return Err(VolumeError::EmptyDimension(nx, ny, nz));
         }
-        let want = nx
-            .checked_mul(ny)
-            .and_then(|v| v.checked_mul(nz))
-            .unwrap_or(usize::MAX);
+        let want = nx.checked_mul(ny).and_then(|v| v.checked_mul(nz)).unwrap_or(usize::MAX);
         if values.len() != want {
-            return Err(VolumeError::LengthMismatch { got: values.len(), want, nx, ny, nz });
+            return Err(VolumeError::LengthMismatch {
+                got: values.len(),
+                want,
+                nx,
+                ny,
+                nz,
+            });
         }
         let data = Array3::from_shape_vec((nz, ny, nx), values).expect("length checked above");
         Self::new(data, spacing)
     }
 
     /// Builds a volume by evaluating `f(x, y, z)` at every sample's world position.
-    pub fn from_fn(dims: [usize; 3], spacing: [f64; 3], mut f: impl FnMut(f64, f64, f64) -> f64) -> Result<Self, VolumeError> {
+    pub fn from_fn(
+        dims: [usize; 3],
+        spacing: [f64; 3],
+        mut f: impl FnMut(f64, f64, f64) -> f64,
+    ) -> Result<Self, VolumeError> {
         let [nx, ny, nz] = dims;
         let mut values = Vec::with_capacity(nx.saturating_mul(ny).saturating_mul(nz));
         let c = [
@@ -129,7 +136,9 @@ impl Volume {
 
     /// The samples as one x-fastest slice.
     pub fn as_slice(&self) -> &[f32] {
-        self.data.as_slice().expect("standard layout is enforced on construction")
+        self.data
+            .as_slice()
+            .expect("standard layout is enforced on construction")
     }
 
     /// Number of voxels.
@@ -228,7 +237,9 @@ impl Volume {
     pub fn value_range(&self) -> (f32, f32) {
         self.as_slice()
             .iter()
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            })
     }
 
     /// Largest absolute value, in f64.

@@ -14,10 +14,21 @@ use num_complex::Complex;
 /// A smooth anisotropic test volume: two Gaussians, off-centre, on a
 /// non-cubic grid with anisotropic spacing, plus a constant background.
 fn test_volume(dims: [usize; 3], spacing: [f64; 3], background: f64) -> Volume {
-    let h = [dims[0] as f64 * spacing[0] / 2.0, dims[1] as f64 * spacing[1] / 2.0, dims[2] as f64 * spacing[2] / 2.0];
+    let h = [
+        dims[0] as f64 * spacing[0] / 2.0,
+        dims[1] as f64 * spacing[1] / 2.0,
+        dims[2] as f64 * spacing[2] / 2.0,
+    ];
     Volume::from_fn(dims, spacing, |x, y, z| {
-        let g1 = (-0.5 * ((x - 0.1 * h[0]).powi(2) / (0.18 * h[0]).powi(2) + (y + 0.15 * h[1]).powi(2) / (0.12 * h[1]).powi(2) + z.powi(2) / (0.2 * h[2]).powi(2))).exp();
-        let g2 = 0.6 * (-0.5 * ((x + 0.25 * h[0]).powi(2) + (y - 0.2 * h[1]).powi(2) + (z - 0.1 * h[2]).powi(2)) / (0.1 * h[0].min(h[1]).min(h[2])).powi(2)).exp();
+        let g1 = (-0.5
+            * ((x - 0.1 * h[0]).powi(2) / (0.18 * h[0]).powi(2)
+                + (y + 0.15 * h[1]).powi(2) / (0.12 * h[1]).powi(2)
+                + z.powi(2) / (0.2 * h[2]).powi(2)))
+        .exp();
+        let g2 = 0.6
+            * (-0.5 * ((x + 0.25 * h[0]).powi(2) + (y - 0.2 * h[1]).powi(2) + (z - 0.1 * h[2]).powi(2))
+                / (0.1 * h[0].min(h[1]).min(h[2])).powi(2))
+            .exp();
         background + g1 + g2
     })
     .unwrap()
@@ -100,8 +111,14 @@ fn slice_error_stays_within_the_error_model_on_white_noise() {
     for (kernel, sigma) in kernels {
         let (rmse, maxe) = slice_error::<f64>(&vol, kernel, sigma, &view);
         let predicted = kernel.predicted_error(sigma);
-        println!("noise {:<32} sigma={sigma}: rel RMSE {rmse:.3e}, rel max {maxe:.3e} (model {predicted:.3e})", kernel.describe());
-        assert!(rmse <= predicted, "{kernel:?}: {rmse:e} above the model's {predicted:e}");
+        println!(
+            "noise {:<32} sigma={sigma}: rel RMSE {rmse:.3e}, rel max {maxe:.3e} (model {predicted:.3e})",
+            kernel.describe()
+        );
+        assert!(
+            rmse <= predicted,
+            "{kernel:?}: {rmse:e} above the model's {predicted:e}"
+        );
     }
 }
 
@@ -119,7 +136,10 @@ fn slice_matches_direct_dtft_on_smooth_data() {
         ];
         for (kernel, bound) in cases {
             let (rmse, maxe) = slice_error::<f64>(&vol, kernel, 2.0, &view);
-            println!("smooth {dims:?} {:<32} f64: rel RMSE {rmse:.3e}, rel max {maxe:.3e} (bound {bound:.0e})", kernel.describe());
+            println!(
+                "smooth {dims:?} {:<32} f64: rel RMSE {rmse:.3e}, rel max {maxe:.3e} (bound {bound:.0e})",
+                kernel.describe()
+            );
             assert!(rmse <= bound, "{kernel:?}: {rmse:e} > {bound:e}");
         }
         let (e6, _) = slice_error::<f32>(&vol, Kernel::exp_semicircle(6, 2.0), 2.0, &view);
@@ -132,7 +152,10 @@ fn slice_matches_direct_dtft_on_smooth_data() {
 #[test]
 fn image_matches_band_limited_projection() {
     let vol = test_volume([20, 26, 15], [1.0, 0.8, 1.3], 0.25);
-    for (view, (w, h)) in [(oblique(), (33, 28)), (View::looking(DVec3::new(1.0, 1.0, 1.0)).unwrap(), (32, 32))] {
+    for (view, (w, h)) in [
+        (oblique(), (33, 28)),
+        (View::looking(DVec3::new(1.0, 1.0, 1.0)).unwrap(), (32, 32)),
+    ] {
         let geom = ImageGeometry::covering(w, h, vol.bounding_radius()).unwrap();
         let exact = band_limited_projection(&vol, &view, &geom);
         for (kernel, bound) in [(Kernel::Trilinear, 3e-3), (Kernel::exp_semicircle(6, 2.0), 2e-6)] {
@@ -141,7 +164,10 @@ fn image_matches_band_limited_projection() {
             let mut img = r.new_image();
             r.render(&view, &[TermWeight::constant(1.0)], &mut img).unwrap();
             let e = fvr_core::image::relative_rmse(img.data(), exact.data());
-            println!("{w}x{h} {}: image rel RMSE vs exact band-limited projection {e:.3e} (bound {bound:.0e})", kernel.describe());
+            println!(
+                "{w}x{h} {}: image rel RMSE vs exact band-limited projection {e:.3e} (bound {bound:.0e})",
+                kernel.describe()
+            );
             assert!(e <= bound);
         }
     }

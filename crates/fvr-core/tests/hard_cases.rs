@@ -34,14 +34,20 @@ fn views() -> Vec<(&'static str, View)> {
         ("-y", View::looking(-DVec3::Y).unwrap()),
         ("+z", View::looking(DVec3::Z).unwrap()),
         ("diagonal", View::looking(DVec3::new(1.0, 1.0, 1.0)).unwrap()),
-        ("oblique", View::new(DVec3::new(-0.3, 0.8, 0.52), DVec3::new(0.2, 0.1, 1.0)).unwrap()),
+        (
+            "oblique",
+            View::new(DVec3::new(-0.3, 0.8, 0.52), DVec3::new(0.2, 0.1, 1.0)).unwrap(),
+        ),
     ]
 }
 
 fn smooth(dims: [usize; 3], spacing: [f64; 3]) -> Volume {
     let h: Vec<f64> = (0..3).map(|a| dims[a] as f64 * spacing[a] / 2.0).collect();
     Volume::from_fn(dims, spacing, |x, y, z| {
-        0.2 + (-0.5 * ((x - 0.1 * h[0]) / (0.22 * h[0])).powi(2) - 0.5 * ((y + 0.1 * h[1]) / (0.16 * h[1])).powi(2) - 0.5 * (z / (0.2 * h[2])).powi(2)).exp()
+        0.2 + (-0.5 * ((x - 0.1 * h[0]) / (0.22 * h[0])).powi(2)
+            - 0.5 * ((y + 0.1 * h[1]) / (0.16 * h[1])).powi(2)
+            - 0.5 * (z / (0.2 * h[2])).powi(2))
+        .exp()
     })
     .unwrap()
 }
@@ -65,13 +71,23 @@ fn prime_non_cubic_anisotropic_every_view() {
 fn constant_and_tiny_volumes_give_value_times_chord() {
     // The background is the border mean, added back as value x chord
     // length of the voxel-cell box: exact for constant volumes (bound 1e-6).
-    for (dims, spacing) in [([1, 1, 1], [2.0, 1.0, 0.5]), ([9, 4, 13], [1.0, 1.3, 0.7]), ([2, 2, 2], [1.0, 1.0, 1.0])] {
+    for (dims, spacing) in [
+        ([1, 1, 1], [2.0, 1.0, 0.5]),
+        ([9, 4, 13], [1.0, 1.3, 0.7]),
+        ([2, 2, 2], [1.0, 1.0, 1.0]),
+    ] {
         let vol = Volume::from_vec(dims, spacing, vec![3.5; dims.iter().product()]).unwrap();
         for (name, view) in views() {
             let geom = ImageGeometry::covering(16, 16, vol.bounding_radius()).unwrap();
             let img = render(&vol, es6(), &view, geom);
             let want: Vec<f32> = (0..16 * 16)
-                .map(|p| (3.5 * box_chord(geom.pixel_center(&view, p % 16, p / 16), view.direction(), vol.half_extent())) as f32)
+                .map(|p| {
+                    (3.5 * box_chord(
+                        geom.pixel_center(&view, p % 16, p / 16),
+                        view.direction(),
+                        vol.half_extent(),
+                    )) as f32
+                })
                 .collect();
             let e = relative_max_error(img.data(), &want);
             assert!(e <= 1e-6, "{dims:?} {name}: {e:e}");
@@ -81,7 +97,12 @@ fn constant_and_tiny_volumes_give_value_times_chord() {
 
 #[test]
 fn two_cubed_and_single_voxel_match_the_exact_projection() {
-    let v2 = Volume::from_vec([2, 2, 2], [1.0, 1.0, 1.0], vec![1.0, 0.0, 0.5, 2.0, -1.0, 0.25, 0.0, 3.0]).unwrap();
+    let v2 = Volume::from_vec(
+        [2, 2, 2],
+        [1.0, 1.0, 1.0],
+        vec![1.0, 0.0, 0.5, 2.0, -1.0, 0.25, 0.0, 3.0],
+    )
+    .unwrap();
     let mut impulse = vec![0.0f32; 15 * 12 * 17];
     impulse[(8 * 12 + 5) * 15 + 7] = 1.0;
     let v1 = Volume::from_vec([15, 12, 17], [1.0, 0.8, 1.1], impulse).unwrap();
@@ -109,7 +130,11 @@ fn nyquist_checkerboard_matches_the_exact_projection() {
     let vals = (0..dims.iter().product::<usize>())
         .map(|p| {
             let (i, j, k) = (p % 12, (p / 12) % 10, p / 120);
-            if (i + j + k) % 2 == 0 { 1.0 } else { -1.0 }
+            if (i + j + k) % 2 == 0 {
+                1.0
+            } else {
+                -1.0
+            }
         })
         .collect();
     let vol = Volume::from_vec(dims, [1.0, 1.0, 1.0], vals).unwrap();
@@ -121,7 +146,13 @@ fn nyquist_checkerboard_matches_the_exact_projection() {
         // Along an axis the exact projection vanishes (even sizes), so the
         // error is measured against the data's scale: max|f| x diameter.
         let scale = 2.0 * vol.bounding_radius() * vol.max_abs();
-        let e = img.data().iter().zip(exact.data()).map(|(a, b)| (*a as f64 - *b as f64).abs()).fold(0.0, f64::max) / scale;
+        let e = img
+            .data()
+            .iter()
+            .zip(exact.data())
+            .map(|(a, b)| (*a as f64 - *b as f64).abs())
+            .fold(0.0, f64::max)
+            / scale;
         println!("checkerboard {name:>8}: es6 max error / (max|f| D) {e:.3e} (bound 1e-5)");
         assert!(e <= 1e-5, "{name}: {e:e}");
     }
@@ -140,7 +171,12 @@ fn extreme_magnitudes_neither_overflow_nor_underflow() {
     let mut unit = r.new_image();
     r.render(&view, &[TermWeight::constant(1.0)], &mut unit).unwrap();
     for scale in [1e30f32, 1e-30f32] {
-        let scaled = Volume::from_vec(base.dims(), base.spacing(), base.as_slice().iter().map(|v| v * scale).collect()).unwrap();
+        let scaled = Volume::from_vec(
+            base.dims(),
+            base.spacing(),
+            base.as_slice().iter().map(|v| v * scale).collect(),
+        )
+        .unwrap();
         let mut r = Renderer::new(spec(&scaled), geom);
         let mut img = r.new_image();
         r.render(&view, &[TermWeight::constant(1.0)], &mut img).unwrap();
@@ -161,7 +197,10 @@ fn non_finite_input_is_refused_naming_the_voxel() {
     let err = SpectralVolume::<f32>::build(&[&vol], Kernel::Trilinear, 2.0, |_| {}).unwrap_err();
     let msg = err.to_string();
     assert!(matches!(err, SpectrumError::NonFinite { .. }));
-    assert!(msg.contains("i=4") && msg.contains("j=3") && msg.contains("k=2") && msg.contains("NaN"), "{msg}");
+    assert!(
+        msg.contains("i=4") && msg.contains("j=3") && msg.contains("k=2") && msg.contains("NaN"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -180,14 +219,21 @@ fn tolerance_plan_meets_closed_form_gaussian_projections() {
     let view = views()[4].1;
     let geom = ImageGeometry::covering(64, 60, vol.bounding_radius()).unwrap();
     let exact = phantom.project(&view, &geom);
-    let req = PlanRequest { tolerance: Some(1e-5), ..Default::default() };
+    let req = PlanRequest {
+        tolerance: Some(1e-5),
+        ..Default::default()
+    };
     let plan = RenderPlan::choose(dims, 1, &req).unwrap();
     let spec = Arc::new(SpectralVolume::<f32>::build(&[&vol], plan.kernel, plan.sigma, |_| {}).unwrap());
     let mut r = Renderer::new(spec, geom);
     let mut img = r.new_image();
     r.render(&view, &[TermWeight::constant(1.0)], &mut img).unwrap();
     let e = relative_rmse(img.data(), exact.data());
-    println!("blobs, tolerance 1e-5 ({} sigma {}): rel RMSE vs closed form {e:.3e} (bound 1e-4)", plan.kernel.describe(), plan.sigma);
+    println!(
+        "blobs, tolerance 1e-5 ({} sigma {}): rel RMSE vs closed form {e:.3e} (bound 1e-4)",
+        plan.kernel.describe(),
+        plan.sigma
+    );
     assert!(e <= 1e-4, "{e:e}");
     // Classic trilinear FVR for comparison (the figure the docs quote).
     let spec = Arc::new(SpectralVolume::<f32>::build(&[&vol], Kernel::Trilinear, 2.0, |_| {}).unwrap());

@@ -2,18 +2,15 @@
 //! hostile input (every failure is an `Err` naming the file, never a panic).
 
 use fvr_core::io::{
-    load_volume, load_volume_with_info, percentile_window, probe, save_image, BitDepth, DType,
-    Endian, ImageFormat, LoadError, LoadOptions, RawLayout, SaveError, SaveOptions, VolumeFormat,
+    load_volume, load_volume_with_info, percentile_window, probe, save_image, BitDepth, DType, Endian, ImageFormat,
+    LoadError, LoadOptions, RawLayout, SaveError, SaveOptions, VolumeFormat,
 };
 use fvr_core::Image;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-const COLIN: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../assets/colin27_t1.nii.gz"
-);
+const COLIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/colin27_t1.nii.gz");
 
 // ---------------------------------------------------------------- helpers
 
@@ -41,11 +38,7 @@ fn opts() -> LoadOptions {
 
 /// Asserts `r` failed and its message names the file and contains every `needles` item.
 #[track_caller]
-fn assert_err<T: std::fmt::Debug>(
-    r: Result<T, LoadError>,
-    path: &Path,
-    needles: &[&str],
-) -> LoadError {
+fn assert_err<T: std::fmt::Debug>(r: Result<T, LoadError>, path: &Path, needles: &[&str]) -> LoadError {
     let e = r.expect_err("expected an error");
     let msg = e.to_string();
     assert!(
@@ -106,11 +99,7 @@ fn encode(vals: &[f64], d: DType, big: bool) -> Vec<u8> {
         ($t:ty) => {
             for &v in vals {
                 let x = v as $t;
-                out.extend_from_slice(&if big {
-                    x.to_be_bytes()
-                } else {
-                    x.to_le_bytes()
-                });
+                out.extend_from_slice(&if big { x.to_be_bytes() } else { x.to_le_bytes() });
             }
         };
     }
@@ -228,11 +217,7 @@ fn check_grid(v: &fvr_core::Volume, dims: [usize; 3], d: DType) {
     for k in 0..dims[2] {
         for j in 0..dims[1] {
             for i in 0..dims[0] {
-                assert_eq!(
-                    v.get(i, j, k),
-                    value(d, i, j, k) as f32,
-                    "{d} voxel ({i},{j},{k})"
-                );
+                assert_eq!(v.get(i, j, k), value(d, i, j, k) as f32, "{d} voxel ({i},{j},{k})");
             }
         }
     }
@@ -283,10 +268,7 @@ fn nifti_gz_round_trip_with_scaling() {
     h.slope = 0.5;
     h.inter = -3.0;
     let p = dir.join("s.nii.gz");
-    write(
-        &p,
-        &gzip(&h.file(&encode(&grid(dims, DType::I16), DType::I16, false))),
-    );
+    write(&p, &gzip(&h.file(&encode(&grid(dims, DType::I16), DType::I16, false))));
     let (v, info) = load_volume_with_info(&p, &opts()).unwrap();
     assert_eq!(info.format, VolumeFormat::NiftiGz);
     assert_eq!(info.scaling, Some((0.5, -3.0)));
@@ -302,10 +284,7 @@ fn nifti_gz_round_trip_with_scaling() {
     // slope 0 means "no scaling"; the intercept alone is then ignored.
     h.slope = 0.0;
     h.inter = 100.0;
-    write(
-        &p,
-        &gzip(&h.file(&encode(&grid(dims, DType::I16), DType::I16, false))),
-    );
+    write(&p, &gzip(&h.file(&encode(&grid(dims, DType::I16), DType::I16, false))));
     let (v, info) = load_volume_with_info(&p, &opts()).unwrap();
     assert_eq!(info.scaling, None);
     check_grid(&v, dims, DType::I16);
@@ -341,11 +320,7 @@ fn nifti_details_pixdim_abs_extension_offset_4d_2d_override() {
     let (v, info) = load_volume_with_info(&p, &opts()).unwrap();
     check_grid(&v, dims, DType::F32);
     assert_eq!(info.volumes, 3);
-    assert!(
-        info.warnings.iter().any(|w| w.contains("first")),
-        "{:?}",
-        info.warnings
-    );
+    assert!(info.warnings.iter().any(|w| w.contains("first")), "{:?}", info.warnings);
 
     // 2D: one slice, z spacing 1 whatever pixdim[3] says.
     let mut h = Nii::new([4, 3, 0], DType::F32);
@@ -439,9 +414,7 @@ fn npy_c_and_fortran_order_several_dtypes() {
     macro_rules! case {
         ($t:ty, $d:expr) => {{
             let d: DType = $d;
-            let arr = Array3::from_shape_fn((dims[2], dims[1], dims[0]), |(k, j, i)| {
-                value(d, i, j, k) as $t
-            });
+            let arr = Array3::from_shape_fn((dims[2], dims[1], dims[0]), |(k, j, i)| value(d, i, j, k) as $t);
             // C order.
             let p = dir.join(format!("c_{d}.npy"));
             arr.write_npy(std::fs::File::create(&p).unwrap()).unwrap();
@@ -503,10 +476,7 @@ fn npy_big_endian_and_header_variants() {
     // Double quotes, other key order, no trailing comma, Python 2 longs.
     let p = dir.join("odd.npy");
     let hdr = "{\"shape\": (2L, 3L, 4L), \"fortran_order\": False, \"descr\": \"<f4\"}";
-    write(
-        &p,
-        &npy_bytes(hdr, &encode(&grid(dims, DType::F32), DType::F32, false)),
-    );
+    write(&p, &npy_bytes(hdr, &encode(&grid(dims, DType::F32), DType::F32, false)));
     check_grid(&load_volume(&p, &opts()).unwrap(), dims, DType::F32);
 }
 
@@ -521,11 +491,7 @@ fn raw_both_endians() {
             let p = dir.join(format!("v_{d}_{endian}.raw"));
             write(&p, &encode(&grid(dims, d), d, endian == Endian::Big));
             let o = LoadOptions {
-                raw: Some(RawLayout {
-                    dims,
-                    dtype: d,
-                    endian,
-                }),
+                raw: Some(RawLayout { dims, dtype: d, endian }),
                 spacing: Some([1.0, 2.0, 3.0]),
                 ..opts()
             };
@@ -577,11 +543,7 @@ fn raw_size_mismatch_and_layout_errors() {
         }),
         ..opts()
     };
-    assert_err(
-        load_volume(&p, &o),
-        &p,
-        &["expected 500 bytes", "found 1000"],
-    );
+    assert_err(load_volume(&p, &o), &p, &["expected 500 bytes", "found 1000"]);
     let o = LoadOptions {
         raw: Some(RawLayout {
             dims: [10, 0, 5],
@@ -640,11 +602,7 @@ fn hostile_nifti_headers() {
     // Truncated data.
     let f = good.file(&data);
     write(&p, &f[..f.len() - 10]);
-    assert_err(
-        load_volume(&p, &opts()),
-        &p,
-        &["expected 448 bytes", "found 438"],
-    );
+    assert_err(load_volume(&p, &opts()), &p, &["expected 448 bytes", "found 438"]);
     // Truncated header.
     write(&p, &f[..100]);
     assert_err(load_volume(&p, &opts()), &p, &["header", "found 100"]);
@@ -703,11 +661,7 @@ fn hostile_nifti_headers() {
         let mut h = good.clone();
         h.datatype = code;
         write(&p, &h.file(&data));
-        assert_err(
-            load_volume(&p, &opts()),
-            &p,
-            &["unsupported data type", needle],
-        );
+        assert_err(load_volume(&p, &opts()), &p, &["unsupported data type", needle]);
     }
 }
 
@@ -723,12 +677,7 @@ fn absurd_sizes_are_refused_before_allocating() {
     assert_err(
         load_volume(&p, &opts()),
         &p,
-        &[
-            "32767x32767x32767",
-            "35181150961663 voxels",
-            "limit",
-            "352 bytes",
-        ],
+        &["32767x32767x32767", "35181150961663 voxels", "limit", "352 bytes"],
     );
     let p = dir.join("huge.nii.gz");
     write(&p, &gzip(&h.bytes()));
@@ -781,12 +730,14 @@ fn absurd_sizes_are_refused_before_allocating() {
             &[],
         ),
     );
-    assert_err(
-        load_volume(&p, &opts()),
+    assert_err(load_volume(&p, &opts()), &p, &["100000x100000x100000", "limit"]);
+    write(
         &p,
-        &["100000x100000x100000", "limit"],
+        &npy_bytes(
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (18446744073709551615, 18446744073709551615, 2), }",
+            &[],
+        ),
     );
-    write(&p, &npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (18446744073709551615, 18446744073709551615, 2), }", &[]));
     assert_err(load_volume(&p, &opts()), &p, &["limit"]);
     write(
         &p,
@@ -821,11 +772,7 @@ fn absurd_sizes_are_refused_before_allocating() {
         ..opts()
     };
     assert_err(load_volume(&p, &o), &p, &["limit"]);
-    assert!(
-        t.elapsed() < Duration::from_secs(5),
-        "refusals took {:?}",
-        t.elapsed()
-    );
+    assert!(t.elapsed() < Duration::from_secs(5), "refusals took {:?}", t.elapsed());
 }
 
 #[test]
@@ -835,15 +782,7 @@ fn gzip_ending_early_or_corrupt() {
     let vals: Vec<f64> = (0..4096).map(|v| ((v * 7919) % 3001) as f64).collect();
     let full = gzip(&h.file(&encode(&vals, DType::I16, false)));
     let p = dir.join("cut.nii.gz");
-    for cut in [
-        full.len() - 4,
-        full.len() - 9,
-        full.len() / 2,
-        200,
-        20,
-        11,
-        2,
-    ] {
+    for cut in [full.len() - 4, full.len() - 9, full.len() / 2, 200, 20, 11, 2] {
         write(&p, &full[..cut]);
         let e = assert_err(load_volume(&p, &opts()), &p, &[]);
         eprintln!("cut at {cut}: {e}");
@@ -910,10 +849,7 @@ fn hostile_npy_headers() {
             "{'descr': '<f4', 'fortran_order': False, 'shape': (3, 4), }",
             "2 dimensions",
         ),
-        (
-            "{'descr': '<f4', 'fortran_order': False, 'shape': (2, 0, 4), }",
-            "zero",
-        ),
+        ("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 0, 4), }", "zero"),
         (
             "{'descr': '<c8', 'fortran_order': False, 'shape': (2, 3, 4), }",
             "unsupported data type",
@@ -951,16 +887,9 @@ fn hostile_npy_headers() {
     write(&p, b"\x93NUMPY\x02\x00\xff\xff\xff\xff{}");
     assert_err(load_volume(&p, &opts()), &p, &["header length"]);
     // Truncated data.
-    let f = npy_bytes(
-        "{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3, 4), }",
-        &data,
-    );
+    let f = npy_bytes("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3, 4), }", &data);
     write(&p, &f[..f.len() - 1]);
-    assert_err(
-        load_volume(&p, &opts()),
-        &p,
-        &["expected 224 bytes", "found 223"],
-    );
+    assert_err(load_volume(&p, &opts()), &p, &["expected 224 bytes", "found 223"]);
 }
 
 #[test]
@@ -983,11 +912,7 @@ fn paths_that_are_not_volume_files() {
     assert_err(load_volume(&dir, &o), &dir, &["directory"]);
     let txt = dir.join("notes.txt");
     write(&txt, b"hello");
-    assert_err(
-        load_volume(&txt, &opts()),
-        &txt,
-        &["unknown volume format", ".nii"],
-    );
+    assert_err(load_volume(&txt, &opts()), &txt, &["unknown volume format", ".nii"]);
 }
 
 /// Every prefix and many single-byte corruptions of valid files: errors, never panics.
@@ -995,8 +920,7 @@ fn paths_that_are_not_volume_files() {
 fn mutated_files_never_panic() {
     let dir = tmpdir("mutate");
     let dims = [4usize, 3, 2];
-    let nii =
-        Nii::new([4, 3, 2], DType::I16).file(&encode(&grid(dims, DType::I16), DType::I16, false));
+    let nii = Nii::new([4, 3, 2], DType::I16).file(&encode(&grid(dims, DType::I16), DType::I16, false));
     let npy = npy_bytes(
         "{'descr': '<i2', 'fortran_order': False, 'shape': (2, 3, 4), }",
         &encode(&grid(dims, DType::I16), DType::I16, false),
@@ -1014,10 +938,7 @@ fn mutated_files_never_panic() {
         let p = dir.join(name);
         for cut in 0..good.len() {
             write(&p, &good[..cut]);
-            assert!(
-                load_volume(&p, &opts()).is_err(),
-                "{name} cut at {cut} loaded"
-            );
+            assert!(load_volume(&p, &opts()).is_err(), "{name} cut at {cut} loaded");
         }
         for _ in 0..400 {
             let mut m = good.clone();
@@ -1052,9 +973,7 @@ fn png_8_and_16_bit_follow_the_window() {
     let dir = tmpdir("png");
     let img = ramp(5, 4); // -3 .. 25.5
     let (lo, hi) = (0.0f32, 20.0f32);
-    let expect = |v: f32, max: f64| {
-        (((v as f64 - lo as f64) / (hi as f64 - lo as f64)).clamp(0.0, 1.0) * max).round()
-    };
+    let expect = |v: f32, max: f64| (((v as f64 - lo as f64) / (hi as f64 - lo as f64)).clamp(0.0, 1.0) * max).round();
 
     let p = dir.join("a.png");
     let o = SaveOptions {
@@ -1137,9 +1056,7 @@ fn exr_and_npy_are_exact() {
     use ndarray::Array2;
     use ndarray_npy::ReadNpyExt;
     let dir = tmpdir("exact");
-    let mut data: Vec<f32> = (0..7 * 3)
-        .map(|v| (v as f32 * 0.37 - 2.0).powi(3))
-        .collect();
+    let mut data: Vec<f32> = (0..7 * 3).map(|v| (v as f32 * 0.37 - 2.0).powi(3)).collect();
     data[4] = 1e-30;
     data[5] = -3.4e38;
     data[6] = f32::MIN_POSITIVE / 8.0;
@@ -1224,10 +1141,7 @@ fn failed_writes_leave_nothing() {
 
     // Unknown extension, bad options, empty image: nothing is created.
     let p = dir.join("a.jpg");
-    assert!(matches!(
-        save_image(&img, &p, &o),
-        Err(SaveError::UnknownFormat { .. })
-    ));
+    assert!(matches!(save_image(&img, &p, &o), Err(SaveError::UnknownFormat { .. })));
     assert!(!p.exists());
     let p = dir.join("w.png");
     for bad in [
@@ -1261,10 +1175,7 @@ fn failed_writes_leave_nothing() {
     let p = dir.join("over.npy");
     save_image(&ramp(8, 8), &p, &o).unwrap();
     save_image(&ramp(2, 2), &p, &o).unwrap();
-    let arr = <ndarray::Array2<f32> as ndarray_npy::ReadNpyExt>::read_npy(
-        std::fs::File::open(&p).unwrap(),
-    )
-    .unwrap();
+    let arr = <ndarray::Array2<f32> as ndarray_npy::ReadNpyExt>::read_npy(std::fs::File::open(&p).unwrap()).unwrap();
     assert_eq!(arr.dim(), (2, 2));
     no_temp_files(&dir);
 }
@@ -1283,10 +1194,7 @@ fn percentile_window_edge_cases() {
     // Constant images: finite, lo < hi, the value maps to mid grey.
     for c in [0.0f32, 5.0, -7.0, 1e-30, 3.0e38, -3.0e38] {
         let (lo, hi) = percentile_window(&[c; 50], 0.5, 99.5);
-        assert!(
-            lo.is_finite() && hi.is_finite() && lo < hi,
-            "{c}: ({lo}, {hi})"
-        );
+        assert!(lo.is_finite() && hi.is_finite() && lo < hi, "{c}: ({lo}, {hi})");
         let t = (c as f64 - lo as f64) / (hi as f64 - lo as f64);
         assert!((0.0..=1.0).contains(&t), "{c}: t = {t}");
         if c.abs() < 1e30 {
@@ -1308,12 +1216,7 @@ fn percentile_window_edge_cases() {
     // Saving such images works and gives mid grey / no NaN.
     let dir = tmpdir("pwin_save");
     let p = dir.join("c.png");
-    save_image(
-        &Image::from_vec(3, 2, vec![5.0; 6]),
-        &p,
-        &SaveOptions::default(),
-    )
-    .unwrap();
+    save_image(&Image::from_vec(3, 2, vec![5.0; 6]), &p, &SaveOptions::default()).unwrap();
     let g = image::ImageReader::open(&p).unwrap().decode().unwrap();
     assert!(g
         .as_luma8()
@@ -1321,12 +1224,7 @@ fn percentile_window_edge_cases() {
         .pixels()
         .all(|px| px.0[0] == 128 || px.0[0] == 127));
     let p = dir.join("n.png");
-    save_image(
-        &Image::from_vec(2, 2, vec![f32::NAN; 4]),
-        &p,
-        &SaveOptions::default(),
-    )
-    .unwrap();
+    save_image(&Image::from_vec(2, 2, vec![f32::NAN; 4]), &p, &SaveOptions::default()).unwrap();
     let g = image::ImageReader::open(&p).unwrap().decode().unwrap();
     assert!(g.as_luma8().unwrap().pixels().all(|px| px.0[0] == 0));
     let p = dir.join("wide.png");

@@ -35,13 +35,7 @@ fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Composite Gauss-Legendre of `f` over `[a, b]` with `panels` panels.
-fn integrate(
-    f: impl Fn(f64) -> f64,
-    a: f64,
-    b: f64,
-    panels: usize,
-    rule: &(Vec<f64>, Vec<f64>),
-) -> f64 {
+fn integrate(f: impl Fn(f64) -> f64, a: f64, b: f64, panels: usize, rule: &(Vec<f64>, Vec<f64>)) -> f64 {
     let h = (b - a) / panels as f64;
     let mut sum = 0.0;
     for p in 0..panels {
@@ -97,11 +91,7 @@ fn blob_line_integral_matches_quadrature() {
             // Lines passing within ~3 sigma of the centre, origins far along
             // the line; every fourth direction is not unit length.
             let o = blob.center
-                + DVec3::new(
-                    rng.sym(3.0 * smax),
-                    rng.sym(3.0 * smax),
-                    rng.sym(3.0 * smax),
-                )
+                + DVec3::new(rng.sym(3.0 * smax), rng.sym(3.0 * smax), rng.sym(3.0 * smax))
                 + d * rng.sym(50.0);
             let dir = if n % 4 == 0 { d * 2.7 } else { d };
             let exact = blob.line_integral(o, dir);
@@ -119,9 +109,7 @@ fn blob_line_integral_matches_quadrature() {
             checked += 1;
         }
     }
-    println!(
-        "blob line integral vs Gauss-Legendre: {checked} lines, max relative error {worst:.3e}"
-    );
+    println!("blob line integral vs Gauss-Legendre: {checked} lines, max relative error {worst:.3e}");
     assert!(worst < 1e-10, "blob line integral off by {worst:e}");
 }
 
@@ -150,12 +138,7 @@ fn ellipsoid_chord_matches_sphere_and_bisection() {
     // Rotated ellipsoid: the chord against the entry/exit points found by
     // bisection on `contains`, which shares no algebra with `chord`.
     let rot = DMat3::from_rotation_z(0.7) * DMat3::from_rotation_x(-0.4);
-    let e = Ellipsoid::new(
-        DVec3::new(0.3, 0.2, -0.5),
-        DVec3::new(2.0, 0.9, 1.4),
-        rot,
-        1.0,
-    );
+    let e = Ellipsoid::new(DVec3::new(0.3, 0.2, -0.5), DVec3::new(2.0, 0.9, 1.4), rot, 1.0);
     let mut worst = 0.0f64;
     for _ in 0..100 {
         let d = rng.dir();
@@ -211,11 +194,7 @@ fn generated_blobs_vanish_on_the_faces() {
     for seed in 0..4 {
         let h = [20.0, 26.0, 23.4];
         let phantom = Phantom::blobs(h, 10, seed);
-        assert_eq!(
-            phantom,
-            Phantom::blobs(h, 10, seed),
-            "blobs must be reproducible"
-        );
+        assert_eq!(phantom, Phantom::blobs(h, 10, seed), "blobs must be reproducible");
         for b in &phantom.blobs {
             // Maximum over each face plane: exp(-1/2 (h_a - |c_a|)^2 / Sigma_aa).
             let cov = b.covariance();
@@ -314,9 +293,6 @@ fn phantom_kind_names_round_trip() {
     for k in PhantomKind::ALL {
         assert_eq!(k.to_string().parse::<PhantomKind>().unwrap(), k);
     }
-    assert_eq!(
-        "Shepp_Logan".parse::<PhantomKind>().unwrap(),
-        PhantomKind::SheppLogan
-    );
+    assert_eq!("Shepp_Logan".parse::<PhantomKind>().unwrap(), PhantomKind::SheppLogan);
     assert!("cube".parse::<PhantomKind>().is_err());
 }

@@ -18,10 +18,7 @@ const DIMS: [usize; 3] = [40, 52, 36];
 const SPACING: [f64; 3] = [1.0, 0.8, 1.3];
 
 fn caster(step: f64, interpolation: Interpolation) -> RayCaster {
-    RayCaster {
-        step,
-        interpolation,
-    }
+    RayCaster { step, interpolation }
 }
 
 /// Three rotated blobs for the [`DIMS`] box with standard deviations of
@@ -73,8 +70,7 @@ fn constant_volume_integrates_to_the_chord() {
             let (mut worst, mut hits, mut misses) = (0.0f64, 0, 0);
             for r in 0..geom.height {
                 for col in 0..geom.width {
-                    let want =
-                        c as f64 * box_chord(geom.pixel_center(view, col, r), view.direction(), h);
+                    let want = c as f64 * box_chord(geom.pixel_center(view, col, r), view.direction(), h);
                     let got = img.get(col, r) as f64;
                     if want > 0.0 {
                         worst = worst.max((got - want).abs() / want);
@@ -104,10 +100,7 @@ fn axis_view_of_blobs_matches_closed_form() {
     let view = View::looking(DVec3::Y).unwrap();
     let geom = ImageGeometry::covering(64, 64, 24.0).unwrap();
     let truth = phantom.project(&view, &geom);
-    for (interp, bound) in [
-        (Interpolation::Trilinear, 1e-2),
-        (Interpolation::Tricubic, 1e-3),
-    ] {
+    for (interp, bound) in [(Interpolation::Trilinear, 1e-2), (Interpolation::Tricubic, 1e-3)] {
         let img = RayCaster {
             interpolation: interp,
             ..RayCaster::default()
@@ -133,10 +126,7 @@ fn oblique_anisotropic_blobs_match_closed_form() {
         View::new(DVec3::new(-0.3, 0.8, -0.5), DVec3::new(0.2, 0.1, 1.0)).unwrap(),
     ] {
         let truth = phantom.project(&view, &geom);
-        for (interp, bound) in [
-            (Interpolation::Trilinear, 1e-2),
-            (Interpolation::Tricubic, 1e-3),
-        ] {
+        for (interp, bound) in [(Interpolation::Trilinear, 1e-2), (Interpolation::Tricubic, 1e-3)] {
             for step in [0.5, 0.25] {
                 let img = caster(step, interp).render_new(&vol, &view, &geom).unwrap();
                 let err = relative_rmse(img.data(), truth.data());
@@ -177,10 +167,7 @@ fn step_refinement_converges() {
                 steps[n - 1],
                 steps[n]
             );
-            assert!(
-                change < 0.6 * prev,
-                "{interp}: change {change:e} after {prev:e}"
-            );
+            assert!(change < 0.6 * prev, "{interp}: change {change:e} after {prev:e}");
             prev = change;
         }
     }
@@ -206,9 +193,7 @@ fn single_voxel_conserves_mass() {
     for interp in BOTH {
         for view in [oblique(), View::looking(DVec3::Z).unwrap()] {
             let img = caster(0.1, interp).render_new(&vol, &view, &geom).unwrap();
-            let got: f64 = img.data().iter().map(|&x| x as f64).sum::<f64>()
-                * geom.pixel_size
-                * geom.pixel_size;
+            let got: f64 = img.data().iter().map(|&x| x as f64).sum::<f64>() * geom.pixel_size * geom.pixel_size;
             let rel = (got - want).abs() / want;
             println!(
                 "single voxel, {interp}, view {:?}: mass {got:.6} vs {want:.6}, relative {rel:.3e}",
@@ -228,32 +213,18 @@ fn bad_steps_and_sizes_are_errors() {
         let err = caster(step, Interpolation::Trilinear)
             .render_new(&vol, &view, &geom)
             .unwrap_err();
-        assert!(
-            matches!(err, RaycastError::BadStep(_)),
-            "step {step}: {err}"
-        );
+        assert!(matches!(err, RaycastError::BadStep(_)), "step {step}: {err}");
         println!("step {step}: {err}");
     }
     let mut wrong = Image::new(8, 7);
-    let err = RayCaster::default()
-        .render(&vol, &view, &geom, &mut wrong)
-        .unwrap_err();
-    assert!(
-        matches!(err, RaycastError::ImageSizeMismatch { .. }),
-        "{err}"
-    );
+    let err = RayCaster::default().render(&vol, &view, &geom, &mut wrong).unwrap_err();
+    assert!(matches!(err, RaycastError::ImageSizeMismatch { .. }), "{err}");
     println!("{err}");
 }
 
 /// A deliberately naive ray caster: world-to-index per sample, `floor`, and
 /// clamped taps read through `Volume::get`. Slow and obviously right.
-fn naive(
-    vol: &Volume,
-    view: &View,
-    geom: &ImageGeometry,
-    step: f64,
-    interp: Interpolation,
-) -> Image {
+fn naive(vol: &Volume, view: &View, geom: &ImageGeometry, step: f64, interp: Interpolation) -> Image {
     let [nx, ny, nz] = vol.dims();
     let s = vol.spacing();
     let h = vol.half_extent();
@@ -301,11 +272,7 @@ fn naive(
                     p.z / s[2] + (nz as f64 - 1.0) / 2.0,
                 ];
                 let f = u.map(f64::floor);
-                let (wx, wy, wz) = (
-                    weights(u[0] - f[0]),
-                    weights(u[1] - f[1]),
-                    weights(u[2] - f[2]),
-                );
+                let (wx, wy, wz) = (weights(u[0] - f[0]), weights(u[1] - f[1]), weights(u[2] - f[2]));
                 let (i, j, k) = (f[0] as i64, f[1] as i64, f[2] as i64);
                 for &(dz, az) in &wz {
                     for &(dy, ay) in &wy {
@@ -384,11 +351,7 @@ fn prepared_and_one_shot_renders_agree() {
     let mut want = 0u64;
     for r in 0..geom.height {
         for c in 0..geom.width {
-            let chord = box_chord(
-                geom.pixel_center(&view, c, r),
-                view.direction(),
-                vol.half_extent(),
-            );
+            let chord = box_chord(geom.pixel_center(&view, c, r), view.direction(), vol.half_extent());
             if chord > 0.0 {
                 want += (chord / h).ceil() as u64;
             }

@@ -14,9 +14,7 @@ mod npy;
 mod raw;
 mod save;
 
-pub use save::{
-    percentile_window, save_image, BitDepth, ImageFormat, SaveError, SaveOptions, SavedImage,
-};
+pub use save::{percentile_window, save_image, BitDepth, ImageFormat, SaveError, SaveOptions, SavedImage};
 
 use crate::volume::{Volume, VolumeError};
 use ndarray::{Array3, ShapeBuilder};
@@ -210,12 +208,13 @@ impl FromStr for DType {
             "i64" | "int64" => DType::I64,
             "f32" | "float32" | "float" => DType::F32,
             "f64" | "float64" | "double" => DType::F64,
-            _ => return Err(ParseError {
-                kind: "data type",
-                given: s.to_string(),
-                expected:
-                    "u8, i8, u16, i16, u32, i32, u64, i64, f32, f64 (or uint8, int16, float32, ...)",
-            }),
+            _ => {
+                return Err(ParseError {
+                    kind: "data type",
+                    given: s.to_string(),
+                    expected: "u8, i8, u16, i16, u32, i32, u64, i64, f32, f64 (or uint8, int16, float32, ...)",
+                })
+            }
         })
     }
 }
@@ -376,10 +375,7 @@ pub fn load_volume(path: &Path, opts: &LoadOptions) -> Result<Volume, LoadError>
 
 /// Like [`load_volume`], also returning the header information and the
 /// warnings (e.g. "4D file: first volume loaded") for the caller to show.
-pub fn load_volume_with_info(
-    path: &Path,
-    opts: &LoadOptions,
-) -> Result<(Volume, VolumeInfo), LoadError> {
+pub fn load_volume_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume, VolumeInfo), LoadError> {
     check_spacing_override(path, opts)?;
     let (info, values) = match detect_format(path, opts)? {
         Detected::Nifti => nii::load(path, opts)?,
@@ -391,11 +387,10 @@ pub fn load_volume_with_info(
         Samples::Fortran(v) => {
             // Fortran order of shape (nz, ny, nx): k fastest in memory.
             let [nx, ny, nz] = info.dims;
-            let arr =
-                Array3::from_shape_vec((nz, ny, nx).f(), v).map_err(|e| LoadError::BadHeader {
-                    path: path.to_path_buf(),
-                    reason: format!("internal: Fortran-order reshape failed: {e}"),
-                })?;
+            let arr = Array3::from_shape_vec((nz, ny, nx).f(), v).map_err(|e| LoadError::BadHeader {
+                path: path.to_path_buf(),
+                reason: format!("internal: Fortran-order reshape failed: {e}"),
+            })?;
             Volume::new(arr, info.spacing)
         }
     }
@@ -444,15 +439,12 @@ fn detect_format(path: &Path, opts: &LoadOptions) -> Result<Detected, LoadError>
     } else if name.ends_with(".raw") || name.ends_with(".bin") || name.ends_with(".img") {
         Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
-            hint:
-                "a raw file needs its layout (dimensions, data type, byte order) given explicitly"
-                    .into(),
+            hint: "a raw file needs its layout (dimensions, data type, byte order) given explicitly".into(),
         })
     } else {
         Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
-            hint: "expected a .nii, .nii.gz or .npy file, or a raw file with its layout given"
-                .into(),
+            hint: "expected a .nii, .nii.gz or .npy file, or a raw file with its layout given".into(),
         })
     }
 }
@@ -462,9 +454,7 @@ fn check_spacing_override(path: &Path, opts: &LoadOptions) -> Result<(), LoadErr
         if s.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return Err(LoadError::BadSpacing {
                 path: path.to_path_buf(),
-                reason: format!(
-                    "spacing {s:?} given for this file must be positive and finite on every axis"
-                ),
+                reason: format!("spacing {s:?} given for this file must be positive and finite on every axis"),
             });
         }
     }
@@ -474,13 +464,7 @@ fn check_spacing_override(path: &Path, opts: &LoadOptions) -> Result<(), LoadErr
 fn volume_error(path: &Path, e: VolumeError) -> LoadError {
     let path = path.to_path_buf();
     match e {
-        VolumeError::NonFinite { i, j, k, value } => LoadError::NonFinite {
-            path,
-            i,
-            j,
-            k,
-            value,
-        },
+        VolumeError::NonFinite { i, j, k, value } => LoadError::NonFinite { path, i, j, k, value },
         VolumeError::BadSpacing(s) => LoadError::BadSpacing {
             path,
             reason: format!("voxel spacing {s:?} must be positive and finite on every axis"),
@@ -513,10 +497,7 @@ pub(crate) fn open_file(path: &Path) -> Result<(File, u64), LoadError> {
 
 /// `nx x ny x nz` as text.
 pub(crate) fn dims_text(d: &[u64]) -> String {
-    d.iter()
-        .map(|v| v.to_string())
-        .collect::<Vec<_>>()
-        .join("x")
+    d.iter().map(|v| v.to_string()).collect::<Vec<_>>().join("x")
 }
 
 /// Checks the voxel count against the limit (in u128, so nothing overflows)

@@ -6,8 +6,8 @@
 //! compression is decided by the gzip magic bytes, not the extension.
 
 use super::{
-    check_count, dims_text, fill, open_file, read_samples, DType, Endian, LoadError, LoadOptions,
-    Samples, VolumeFormat, VolumeInfo,
+    check_count, dims_text, fill, open_file, read_samples, DType, Endian, LoadError, LoadOptions, Samples,
+    VolumeFormat, VolumeInfo,
 };
 use ::nifti::{Endianness, NiftiError, NiftiHeader};
 use flate2::bufread::MultiGzDecoder;
@@ -36,8 +36,7 @@ pub(crate) fn load(path: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, Sampl
         compressed,
     } = open(path, opts)?;
     let skip = info.data_offset - HEADER_LEN as u64;
-    let skipped =
-        skip_bytes(&mut reader, skip).map_err(|e| io_err(path, "reading header extensions", e))?;
+    let skipped = skip_bytes(&mut reader, skip).map_err(|e| io_err(path, "reading header extensions", e))?;
     if skipped < skip {
         return Err(LoadError::SizeMismatch {
             path: path.to_path_buf(),
@@ -55,11 +54,7 @@ pub(crate) fn load(path: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, Sampl
         dims_text(&info.dims.map(|d| d as u64)),
         info.dtype,
         info.data_offset,
-        if compressed {
-            " of the decompressed stream"
-        } else {
-            ""
-        }
+        if compressed { " of the decompressed stream" } else { "" }
     );
     let v = read_samples(
         path,
@@ -75,13 +70,8 @@ pub(crate) fn load(path: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, Sampl
         // Read the stream to its end so the gzip checksum and length are
         // verified: a corrupt or cut stream must not load silently. (Skipped
         // for 4D files, where it would mean decompressing every volume.)
-        drain(&mut reader).map_err(|e| {
-            io_err(
-                path,
-                "the gzip stream is cut short or corrupt after the voxel data",
-                e,
-            )
-        })?;
+        drain(&mut reader)
+            .map_err(|e| io_err(path, "the gzip stream is cut short or corrupt after the voxel data", e))?;
     }
     Ok((info, Samples::C(v)))
 }
@@ -185,11 +175,7 @@ fn open(path: &Path, opts: &LoadOptions) -> Result<Opened, LoadError> {
             path: path.to_path_buf(),
             what: format!(
                 "a NIfTI-1 header{} (the file is too short)",
-                if compressed {
-                    " after decompression"
-                } else {
-                    ""
-                }
+                if compressed { " after decompression" } else { "" }
             ),
             expected: HEADER_LEN as u64,
             found: got as u64,
@@ -234,10 +220,7 @@ fn open(path: &Path, opts: &LoadOptions) -> Result<Opened, LoadError> {
     let dim = h.dim.map(|d| d as i16);
     // The crate picks the byte order from dim[0]; sizeof_hdr must then agree.
     if h.sizeof_hdr != 348 || !(1..=7).contains(&dim[0]) {
-        return Err(bad(
-            path,
-            format!("dim[0] = {} must be between 1 and 7", dim[0]),
-        ));
+        return Err(bad(path, format!("dim[0] = {} must be between 1 and 7", dim[0])));
     }
     let ndim = dim[0] as usize;
     let mut dims = [1u64; 3];
@@ -256,10 +239,7 @@ fn open(path: &Path, opts: &LoadOptions) -> Result<Opened, LoadError> {
     let mut volumes = 1u64;
     for (a, &v) in dim.iter().enumerate().take(ndim + 1).skip(4) {
         if v < 1 {
-            return Err(bad(
-                path,
-                format!("dim[{a}] = {v}: every dimension must be at least 1"),
-            ));
+            return Err(bad(path, format!("dim[{a}] = {v}: every dimension must be at least 1")));
         }
         volumes *= v as u64;
     }

@@ -5,8 +5,8 @@
 //! and so one loader handles every dtype.
 
 use super::{
-    check_count, dims_text, fill, open_file, read_samples, DType, Endian, LoadError, LoadOptions,
-    Samples, VolumeFormat, VolumeInfo,
+    check_count, dims_text, fill, open_file, read_samples, DType, Endian, LoadError, LoadOptions, Samples,
+    VolumeFormat, VolumeInfo,
 };
 use std::io::{BufReader, Read};
 use std::path::Path;
@@ -37,26 +37,14 @@ pub(crate) fn load(path: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, Sampl
     let (info, n) = info(path, opts, &h, file_size)?;
     let what = format!("{} {} array", shape_text(&h.dims), h.dtype);
     let v = read_samples(path, &mut r, n, h.dtype, h.endian, None, true, &what)?;
-    Ok((
-        info,
-        if h.fortran {
-            Samples::Fortran(v)
-        } else {
-            Samples::C(v)
-        },
-    ))
+    Ok((info, if h.fortran { Samples::Fortran(v) } else { Samples::C(v) }))
 }
 
 fn shape_text(dims: &[u64; 3]) -> String {
     format!("({}, {}, {})", dims[2], dims[1], dims[0])
 }
 
-fn info(
-    path: &Path,
-    opts: &LoadOptions,
-    h: &Header,
-    file_size: u64,
-) -> Result<(VolumeInfo, usize), LoadError> {
+fn info(path: &Path, opts: &LoadOptions, h: &Header, file_size: u64) -> Result<(VolumeInfo, usize), LoadError> {
     let (n, bytes) = check_count(path, h.dims, h.dtype, opts, file_size)?;
     let need = h.data_offset.saturating_add(bytes);
     let mut warnings = Vec::new();
@@ -75,10 +63,7 @@ fn info(
         });
     }
     if need < file_size {
-        warnings.push(format!(
-            "{} bytes after the array are ignored",
-            file_size - need
-        ));
+        warnings.push(format!("{} bytes after the array are ignored", file_size - need));
     }
     let info = VolumeInfo {
         format: VolumeFormat::Npy,
@@ -138,7 +123,9 @@ fn read_header<R: Read>(path: &Path, r: &mut R, file_size: u64) -> Result<Header
     if hlen > MAX_HEADER_LEN || (prefix + hlen) as u64 > file_size {
         return Err(bad(
             path,
-            format!("npy header length {hlen} is impossible for a file of {file_size} bytes (or above {MAX_HEADER_LEN})"),
+            format!(
+                "npy header length {hlen} is impossible for a file of {file_size} bytes (or above {MAX_HEADER_LEN})"
+            ),
         ));
     }
     let mut text = vec![0u8; hlen];
@@ -149,14 +136,10 @@ fn read_header<R: Read>(path: &Path, r: &mut R, file_size: u64) -> Result<Header
     if !utf8 && !text.is_ascii() {
         return Err(bad(path, "the npy header is not ASCII"));
     }
-    let text =
-        String::from_utf8(text).map_err(|_| bad(path, "the npy header is not valid UTF-8"))?;
-    let dict = Parser::new(&text).dict().map_err(|e| {
-        bad(
-            path,
-            format!("cannot parse the npy header {:?}: {e}", text.trim_end()),
-        )
-    })?;
+    let text = String::from_utf8(text).map_err(|_| bad(path, "the npy header is not valid UTF-8"))?;
+    let dict = Parser::new(&text)
+        .dict()
+        .map_err(|e| bad(path, format!("cannot parse the npy header {:?}: {e}", text.trim_end())))?;
 
     let get = |key: &str| dict.iter().find(|(k, _)| k == key).map(|(_, v)| v);
     let descr = match get("descr") {
@@ -167,12 +150,7 @@ fn read_header<R: Read>(path: &Path, r: &mut R, file_size: u64) -> Result<Header
                 dtype: format!("npy structured dtype with {} fields", fields.len()),
             })
         }
-        Some(other) => {
-            return Err(bad(
-                path,
-                format!("the npy 'descr' is {other:?}, not a type string"),
-            ))
-        }
+        Some(other) => return Err(bad(path, format!("the npy 'descr' is {other:?}, not a type string"))),
         None => return Err(bad(path, "the npy header has no 'descr'")),
     };
     let (dtype, endian) = parse_descr(&descr).ok_or_else(|| LoadError::UnsupportedType {
@@ -188,10 +166,7 @@ fn read_header<R: Read>(path: &Path, r: &mut R, file_size: u64) -> Result<Header
             .iter()
             .map(|v| match v {
                 Py::Int(i) => Ok(*i),
-                _ => Err(bad(
-                    path,
-                    "the npy 'shape' holds something other than integers",
-                )),
+                _ => Err(bad(path, "the npy 'shape' holds something other than integers")),
             })
             .collect::<Result<Vec<u64>, _>>()?,
         _ => return Err(bad(path, "the npy header has no tuple 'shape'")),
@@ -206,10 +181,7 @@ fn read_header<R: Read>(path: &Path, r: &mut R, file_size: u64) -> Result<Header
         ));
     }
     if shape.contains(&0) {
-        return Err(bad(
-            path,
-            format!("npy array shape {shape:?} has a zero dimension"),
-        ));
+        return Err(bad(path, format!("npy array shape {shape:?} has a zero dimension")));
     }
     Ok(Header {
         dtype,
@@ -283,10 +255,7 @@ impl<'a> Parser<'a> {
             Py::Dict(d) => {
                 self.ws();
                 if self.pos != self.s.len() {
-                    return Err(format!(
-                        "unexpected text after the dict at byte {}",
-                        self.pos
-                    ));
+                    return Err(format!("unexpected text after the dict at byte {}", self.pos));
                 }
                 Ok(d)
             }
@@ -315,11 +284,7 @@ impl<'a> Parser<'a> {
     }
 
     /// Items up to `close`, comma-separated, trailing comma allowed.
-    fn seq<T>(
-        &mut self,
-        close: u8,
-        mut item: impl FnMut(&mut Self) -> Result<T, String>,
-    ) -> Result<Vec<T>, String> {
+    fn seq<T>(&mut self, close: u8, mut item: impl FnMut(&mut Self) -> Result<T, String>) -> Result<Vec<T>, String> {
         let mut out = Vec::new();
         loop {
             if self.peek() == Some(close) {
@@ -330,12 +295,7 @@ impl<'a> Parser<'a> {
             match self.peek() {
                 Some(b',') => self.pos += 1,
                 Some(c) if c == close => {}
-                _ => {
-                    return Err(format!(
-                        "expected ',' or '{}' at byte {}",
-                        close as char, self.pos
-                    ))
-                }
+                _ => return Err(format!("expected ',' or '{}' at byte {}", close as char, self.pos)),
             }
         }
     }

@@ -1,21 +1,15 @@
 //! Headerless raw samples, and the byte-to-`f32` conversion every loader shares.
 
 use super::{
-    check_count, dims_text, open_file, read_samples, DType, Endian, LoadError, LoadOptions,
-    RawLayout, Samples, VolumeFormat, VolumeInfo,
+    check_count, dims_text, open_file, read_samples, DType, Endian, LoadError, LoadOptions, RawLayout, Samples,
+    VolumeFormat, VolumeInfo,
 };
 use std::io::BufReader;
 use std::path::Path;
 
 /// Converts whole samples in `bytes` to `f32`, applying `v * slope + inter`
 /// (in f64) when `scale` is set, and appends them to `out`.
-pub(crate) fn decode(
-    bytes: &[u8],
-    dtype: DType,
-    endian: Endian,
-    scale: Option<(f64, f64)>,
-    out: &mut Vec<f32>,
-) {
+pub(crate) fn decode(bytes: &[u8], dtype: DType, endian: Endian, scale: Option<(f64, f64)>, out: &mut Vec<f32>) {
     macro_rules! conv {
         ($t:ty) => {{
             const N: usize = std::mem::size_of::<$t>();
@@ -47,38 +41,17 @@ pub(crate) fn decode(
     }
 }
 
-pub(crate) fn probe(
-    path: &Path,
-    opts: &LoadOptions,
-    layout: &RawLayout,
-) -> Result<VolumeInfo, LoadError> {
+pub(crate) fn probe(path: &Path, opts: &LoadOptions, layout: &RawLayout) -> Result<VolumeInfo, LoadError> {
     let (_, file_size) = open_file(path)?;
     check(path, opts, layout, file_size).map(|(info, _)| info)
 }
 
-pub(crate) fn load(
-    path: &Path,
-    opts: &LoadOptions,
-    layout: &RawLayout,
-) -> Result<(VolumeInfo, Samples), LoadError> {
+pub(crate) fn load(path: &Path, opts: &LoadOptions, layout: &RawLayout) -> Result<(VolumeInfo, Samples), LoadError> {
     let (file, file_size) = open_file(path)?;
     let (info, n) = check(path, opts, layout, file_size)?;
-    let what = format!(
-        "{} {}",
-        dims_text(&layout.dims.map(|d| d as u64)),
-        layout.dtype
-    );
+    let what = format!("{} {}", dims_text(&layout.dims.map(|d| d as u64)), layout.dtype);
     let mut r = BufReader::new(file);
-    let v = read_samples(
-        path,
-        &mut r,
-        n,
-        layout.dtype,
-        layout.endian,
-        None,
-        true,
-        &what,
-    )?;
+    let v = read_samples(path, &mut r, n, layout.dtype, layout.endian, None, true, &what)?;
     Ok((info, Samples::C(v)))
 }
 

@@ -160,9 +160,7 @@ pub fn percentile_window(values: &[f32], lo_pct: f64, hi_pct: f64) -> (f32, f32)
     }
     let (mn, mx) = v
         .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        });
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
     if mx > mn {
         return (mn, mx);
     }
@@ -212,17 +210,12 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
     let (window, bit_depth, bytes) = match format {
         ImageFormat::Png => {
             if !(opts.gamma.is_finite() && opts.gamma > 0.0) {
-                return Err(bad(format!(
-                    "gamma {} must be positive and finite",
-                    opts.gamma
-                )));
+                return Err(bad(format!("gamma {} must be positive and finite", opts.gamma)));
             }
             let window = match opts.window {
                 Some((lo, hi)) => {
                     if !(lo.is_finite() && hi.is_finite() && hi > lo) {
-                        return Err(bad(format!(
-                            "window [{lo}, {hi}] must be finite with lo < hi"
-                        )));
+                        return Err(bad(format!("window [{lo}, {hi}] must be finite with lo < hi")));
                     }
                     (lo, hi)
                 }
@@ -234,9 +227,7 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
                         && (0.0..=100.0).contains(&b)
                         && a < b)
                     {
-                        return Err(bad(format!(
-                            "percentiles ({a}, {b}) must satisfy 0 <= lo < hi <= 100"
-                        )));
+                        return Err(bad(format!("percentiles ({a}, {b}) must satisfy 0 <= lo < hi <= 100")));
                     }
                     percentile_window(image.data(), a, b)
                 }
@@ -260,8 +251,7 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
         }
         ImageFormat::Exr => {
             use ::exr::prelude::{
-                AnyChannel, AnyChannels, Encoding, FlatSamples, LayerAttributes, SmallVec,
-                WritableImage,
+                AnyChannel, AnyChannels, Encoding, FlatSamples, LayerAttributes, SmallVec, WritableImage,
             };
             let channel = AnyChannel::new("Y", FlatSamples::F32(image.data().to_vec()));
             let layer = ::exr::prelude::Layer::new(
@@ -272,9 +262,7 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
             );
             let img = ::exr::prelude::Image::from_layer(layer);
             let bytes = write_atomic(path, |out| {
-                img.write()
-                    .to_buffered(out)
-                    .map_err(|e| encode(e.to_string()))
+                img.write().to_buffered(out).map_err(|e| encode(e.to_string()))
             })?;
             (None, None, bytes)
         }
@@ -282,9 +270,7 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
             use ndarray_npy::WriteNpyExt;
             let arr = ndarray::ArrayView2::from_shape((h, w), image.data())
                 .map_err(|e| encode(format!("image shape: {e}")))?;
-            let bytes = write_atomic(path, |out| {
-                arr.write_npy(out).map_err(|e| encode(e.to_string()))
-            })?;
+            let bytes = write_atomic(path, |out| arr.write_npy(out).map_err(|e| encode(e.to_string())))?;
             (None, None, bytes)
         }
     };
@@ -316,10 +302,7 @@ fn map_to_grey(data: &[f32], (lo, hi): (f32, f32), gamma: f64, depth: BitDepth) 
         }
     };
     match depth {
-        BitDepth::Eight => data
-            .iter()
-            .map(|&v| (unit(v) * 255.0).round() as u8)
-            .collect(),
+        BitDepth::Eight => data.iter().map(|&v| (unit(v) * 255.0).round() as u8).collect(),
         BitDepth::Sixteen => data
             .iter()
             .flat_map(|&v| ((unit(v) * 65535.0).round() as u16).to_ne_bytes())
@@ -365,21 +348,12 @@ fn write_atomic(
         _ => Path::new("."),
     };
     let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-    let temp = dir.join(format!(
-        ".{}.tmp-{}-{n}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let temp = dir.join(format!(".{}.tmp-{}-{n}", name.to_string_lossy(), std::process::id()));
     let file = OpenOptions::new()
         .write(true)
         .create_new(true)
         .open(&temp)
-        .map_err(|e| {
-            io_err(
-                format!("cannot create a temporary file in {}", dir.display()),
-                e,
-            )
-        })?;
+        .map_err(|e| io_err(format!("cannot create a temporary file in {}", dir.display()), e))?;
     let mut guard = TempGuard {
         path: temp.clone(),
         armed: true,
@@ -395,10 +369,7 @@ fn write_atomic(
     drop(file);
     std::fs::rename(&temp, path).map_err(|e| {
         io_err(
-            format!(
-                "cannot rename the temporary file {} onto it",
-                temp.display()
-            ),
+            format!("cannot rename the temporary file {} onto it", temp.display()),
             e,
         )
     })?;

@@ -1,0 +1,210 @@
+//! `fvr`: Fourier volume rendering from the command line.
+//!
+//! * `fvr render` renders a projection of a volume (the bundled Colin27 head
+//!   by default, a file, or an analytic phantom) with Fourier volume
+//!   rendering or the reference ray caster, and reports the plan and the
+//!   time of every stage.
+//! * `fvr info FILE` describes a volume file and what rendering it costs.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use fvr_core::io::{BitDepth, DType, Endian};
+use fvr_core::kernel::KernelChoice;
+use fvr_core::phantom::PhantomKind;
+use fvr_core::plan::Precision;
+use fvr_core::raycast::Interpolation;
+
+mod info;
+mod parse;
+mod render;
+mod source;
+
+/// Writes a line to stdout, ignoring a closed pipe (`fvr info x | head` must not panic).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+pub(crate) use say;
+
+/// Fourier volume rendering: X-ray-like projections of volumes, computed by
+/// slicing their 3D spectrum (the Fourier projection-slice theorem).
+#[derive(Debug, Parser)]
+#[command(name = "fvr", version, arg_required_else_help = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Render a projection (by default of the bundled Colin27 head to fvr.png).
+    Render(Box<RenderArgs>),
+    /// Describe a volume file: format, dimensions, spacing, values, memory needed.
+    Info(InfoArgs),
+}
+
+/// How the projection is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum Method {
+    /// Fourier volume rendering: preprocess once, then slice + 2D inverse FFT per frame.
+    Fvr,
+    /// The reference ray caster: march every ray through the volume.
+    Raycast,
+}
+
+/// How to read a headerless raw file.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct RawArgs {
+    /// Read the input as raw samples with these dimensions (x fastest); needs --dtype.
+    #[arg(long, value_name = "NXxNYxNZ", value_parser = parse::dims, requires = "dtype")]
+    pub(crate) dims: Option<[usize; 3]>,
+    /// Sample type of a raw file: u8, i8, u16, i16, u32, i32, u64, i64, f32, f64.
+    #[arg(long, value_name = "TYPE", requires = "dims")]
+    pub(crate) dtype: Option<DType>,
+    /// Byte order of a raw file's samples [default: little].
+    #[arg(long, value_name = "little|big", requires = "dims")]
+    pub(crate) endian: Option<Endian>,
+    /// Voxel spacing in world units (mm), overriding the file's.
+    #[arg(long, value_name = "SX,SY,SZ", value_parser = parse::spacing)]
+    pub(crate) spacing: Option<[f64; 3]>,
+}
+
+/// Options of `fvr render`.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct RenderArgs {
+    // ---- what to render ----
+    /// Volume file: NIfTI (.nii, .nii.gz), numpy (.npy), or raw with --dims/--dtype
+    /// [default: the bundled assets/colin27_t1.nii.gz].
+    #[arg(long, short, value_name = "PATH", help_heading = "Input")]
+    pub(crate) input: Option<PathBuf>,
+    #[command(flatten, next_help_heading = "Input")]
+    pub(crate) raw: RawArgs,
+    /// Render an analytic phantom instead of a file: spheres, shepp-logan or blobs.
+    #[arg(
+        long,
+        value_name = "KIND",
+        conflicts_with_all = ["input", "dims", "dtype", "endian"],
+        help_heading = "Input"
+    )]
+    pub(crate) phantom: Option<PhantomKind>,
+    /// Phantom grid: N (a cube) or NXxNYxNZ.
+    #[arg(
+        long,
+        value_name = "N|NXxNYxNZ",
+        value_parser = parse::dims,
+        default_value = "128",
+        allow_hyphen_values = true,
+        help_heading = "Input"
+    )]
+    pub(crate) phantom_size: [usize; 3],
+
+    // ---- geometry ----
+    /// Direction the rays travel [default: 0.5,-1,-0.45: the head from front-left-above].
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse::vec3, allow_hyphen_values = true, help_heading = "View")]
+    pub(crate) view: Option<[f64; 3]>,
+    /// Up hint for the image's vertical axis [default: +z, or +y when looking along z].
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse::vec3, allow_hyphen_values = true, help_heading = "View")]
+    pub(crate) up: Option<[f64; 3]>,
+    /// Image size in pixels: W (square) or WxH.
+    #[arg(long, value_name = "W[xH]", value_parser = parse::image_size, default_value = "512", allow_hyphen_values = true, help_heading = "View")]
+    pub(crate) size: (usize, usize),
+    /// Pixel size in world units [default: the volume's bounding sphere fits the image].
+    #[arg(long, value_name = "P", value_parser = parse::number, allow_hyphen_values = true, help_heading = "View")]
+    pub(crate) pixel_size: Option<f64>,
+
+    // ---- method and plan ----
+    /// Renderer.
+    #[arg(long, value_enum, default_value_t = Method::Fvr, help_heading = "Method")]
+    pub(crate) method: Method,
+    /// FVR interpolation kernel: nearest, trilinear, cubic, or esN (exponential of
+    /// semicircle with N = 2..16 taps) [default: the narrowest meeting --tolerance].
+    #[arg(long, value_name = "KERNEL", help_heading = "Method")]
+    pub(crate) kernel: Option<KernelChoice>,
+    /// FVR oversampling factor of the spectrum, 1..4 [default: chosen, usually 2].
+    #[arg(long, value_name = "S", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Method")]
+    pub(crate) oversampling: Option<f64>,
+    /// FVR target relative error (predicted, worst case) [default: 1e-3].
+    #[arg(long, value_name = "EPS", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Method")]
+    pub(crate) tolerance: Option<f64>,
+    /// FVR precision: f32 or f64 [default: f32, f64 below tolerance 5e-7].
+    #[arg(long, value_name = "f32|f64", help_heading = "Method")]
+    pub(crate) precision: Option<Precision>,
+    /// Largest spectral volume FVR may allocate, in MiB.
+    #[arg(long, value_name = "MIB", default_value_t = fvr_core::plan::DEFAULT_MEMORY_LIMIT >> 20, help_heading = "Method")]
+    pub(crate) memory_limit: u64,
+    /// Ray-caster step in voxels (of the smallest spacing).
+    #[arg(long, value_name = "S", value_parser = parse::step, default_value = "0.5", help_heading = "Method")]
+    pub(crate) step: f64,
+    /// Ray-caster interpolation: trilinear or tricubic.
+    #[arg(long, value_name = "INTERP", default_value = "trilinear", help_heading = "Method")]
+    pub(crate) interp: Interpolation,
+
+    // ---- output ----
+    /// Output image: .png (windowed grey), .exr or .npy (exact f32 values).
+    #[arg(long, short, value_name = "FILE", default_value = "fvr.png", help_heading = "Output")]
+    pub(crate) out: PathBuf,
+    /// PNG window: values mapped to black and white [default: 0.5 and 99.5 percentiles].
+    #[arg(long, value_name = "LO,HI", value_parser = parse::window, allow_hyphen_values = true, help_heading = "Output")]
+    pub(crate) window: Option<(f32, f32)>,
+    /// PNG bits per pixel: 8 or 16.
+    #[arg(long, value_name = "8|16", value_parser = parse::bit_depth, default_value = "8", help_heading = "Output")]
+    pub(crate) bit_depth: BitDepth,
+    /// PNG gamma: grey = t^(1/G); G > 1 brightens the mid-tones.
+    #[arg(long, value_name = "G", value_parser = parse::positive, default_value = "1", help_heading = "Output")]
+    pub(crate) gamma: f64,
+
+    // ---- reporting ----
+    /// Print a per-stage timing table.
+    #[arg(long, help_heading = "Report")]
+    pub(crate) timings: bool,
+    /// Render N frames and report the median frame time.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100_000), help_heading = "Report")]
+    pub(crate) repeat: u32,
+}
+
+/// Options of `fvr info`.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct InfoArgs {
+    /// Volume file: NIfTI (.nii, .nii.gz), numpy (.npy), or raw with --dims/--dtype.
+    #[arg(value_name = "PATH")]
+    pub(crate) path: PathBuf,
+    #[command(flatten)]
+    pub(crate) raw: RawArgs,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => render::run(&args),
+        Command::Info(args) => info::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let _ = writeln!(std::io::stderr().lock(), "fvr: error: {}", error_chain(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The error and its causes joined by ": ", leaving out a cause whose text
+/// the message already holds (the core's errors print their source inline).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if msg.contains(&text) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(&text);
+    }
+    msg
+}
