@@ -57,7 +57,7 @@ impl Kernel {
     /// the taps are `first_tap(u) .. first_tap(u) + width`.
     #[inline(always)]
     pub fn first_tap(&self, u: f64) -> i64 {
-        (u - self.width() as f64 / 2.0).ceil() as i64
+        ceil_to_i64(u - self.width() as f64 / 2.0)
     }
 
     /// `phi(u)`, zero outside `|u| <= w/2`.
@@ -514,8 +514,8 @@ impl KernelTable {
     #[inline(always)]
     pub fn weights<const W: usize>(&self, u: f64) -> (i64, [f64; W]) {
         debug_assert_eq!(W, self.kernel.width());
-        let q0 = (u - W as f64 / 2.0).ceil();
-        let x = u - q0 - (W as f64 / 2.0 - 1.0);
+        let q0 = ceil_to_i64(u - W as f64 / 2.0);
+        let x = u - q0 as f64 - (W as f64 / 2.0 - 1.0);
         let z = 2.0 * x - 1.0;
         let mut out = [0.0; W];
         let c = &self.coeffs[..(self.degree + 1) * W];
@@ -526,7 +526,20 @@ impl KernelTable {
                 *o = *o * z + cd;
             }
         }
-        (q0 as i64, out)
+        (q0, out)
+    }
+}
+
+/// `ceil(x)` as an integer without a libm call (baseline x86-64 has no
+/// rounding instruction, and this runs three times per slice sample).
+/// Valid for `|x| < 2^62`.
+#[inline(always)]
+pub fn ceil_to_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) < x {
+        t + 1
+    } else {
+        t
     }
 }
 

@@ -145,7 +145,7 @@ struct FrameBuffers<T: Real> {
 }
 
 /// Column blocks per parallel slice task, and rows per tile.
-const K_BLOCK: usize = 8;
+const K_BLOCK: usize = 16;
 const L_BLOCK: usize = 32;
 
 impl<T: Real> FrameBuffers<T> {
