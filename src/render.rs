@@ -369,6 +369,17 @@ fn report(
             if let Some(fg) = rendered.grid {
                 say!("frame grid  {}x{} inverse FFT", fg.mu, fg.mv);
             }
+            let band = fvr_core::renderer::alias_free_pixel_size(view, volume.spacing());
+            if geom.pixel_size > band * (1.0 + 1e-9) {
+                say!(
+                    "note        pixels ({:.4}) are coarser than the volume's band needs along this view ({:.4}): \
+                     the image is the projection low-passed at the image Nyquist (anti-aliased), \
+                     not point samples of it; use --pixel-size {:.4} or less for exact line integrals",
+                    geom.pixel_size,
+                    band,
+                    band
+                );
+            }
         }
         None => say!(
             "method      ray casting, {} interpolation, step {} voxels",

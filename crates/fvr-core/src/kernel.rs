@@ -173,7 +173,7 @@ impl Kernel {
                     },
                     0.0,
                     PI / 2.0,
-                    8 + 2 * width + (2.0 * width as f64 * t.abs()).ceil() as usize,
+                    4 + width + (width as f64 * t.abs()).ceil() as usize,
                 )
             }
         }

@@ -113,8 +113,8 @@ pub struct PlanRequest {
 }
 
 /// The tolerance used when no kernel and no tolerance are given: visually
-/// exact (a thousandth of the signal) at the cost of a 4-tap kernel.
-pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+/// exact (0.2 % of the signal, worst case) with a 4-tap kernel at sigma = 2.
+pub const DEFAULT_TOLERANCE: f64 = 2e-3;
 
 /// Default limit on spectral memory: 8 GiB.
 pub const DEFAULT_MEMORY_LIMIT: u64 = 8 << 30;

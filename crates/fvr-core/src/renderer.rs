@@ -12,8 +12,11 @@
 //! the frequency `k du right + l dv up'` with `du = 1/(mu P)`; only
 //! `k in [0, mu/2]` is sliced (the projection is real). Frequencies outside
 //! the volume's Nyquist box are zero (the band-limited volume), and the
-//! image Nyquist bins take the mean of both sides (trapezoid rule), so the
-//! image is the band-limited projection sampled at the pixel centres.
+//! image Nyquist bins take the mean of both sides (trapezoid rule). The
+//! image is the projection of the band-limited volume, low-passed at the
+//! image Nyquist `1/(2P)` and sampled at the pixel centres: exact line
+//! integrals whenever the pixel is at most [`alias_free_pixel_size`], an
+//! ideally anti-aliased image when it is coarser.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -79,6 +82,17 @@ impl TermWeight {
             gradient: DVec3::ZERO,
         }
     }
+}
+
+/// The largest pixel size at which the image's Nyquist band holds the whole
+/// spectrum of the volume along both image axes: `1 / sum_a |e_a| / s_a`,
+/// minimised over `e = right, up'`. With coarser pixels FVR's image is the
+/// projection low-passed at the image Nyquist (ideal anti-aliasing), which
+/// differs from point line integrals where the projection has detail
+/// finer than a pixel.
+pub fn alias_free_pixel_size(view: &View, spacing: [f64; 3]) -> f64 {
+    let band = |e: DVec3| (e.x.abs() / spacing[0]) + (e.y.abs() / spacing[1]) + (e.z.abs() / spacing[2]);
+    1.0 / band(view.right()).max(band(view.up()))
 }
 
 /// Wall-clock time of each stage of one frame.

@@ -305,9 +305,11 @@ impl<T: Real> SpectralVolume<T> {
         report(Stage::RowsX, 0.0);
         let r2c = RealFftPlanner::<T>::new().plan_fft_forward(mx);
         let mut a = vec![zero; nz * ny * mxh];
-        a.par_chunks_mut(mxh).enumerate().for_each_init(
+        par_units_reporting(
+            &mut a,
+            mxh,
             || (r2c.make_input_vec(), r2c.make_scratch_vec()),
-            |(row, scratch), (r, out)| {
+            |(row, scratch), r, out| {
                 let (k, j) = (r / ny, r % ny);
                 let w_jk = deapod[1][j] * deapod[2][k] * inv;
                 row.iter_mut().for_each(|x| *x = T::zero());
@@ -319,15 +321,18 @@ impl<T: Real> SpectralVolume<T> {
                 r2c.process_with_scratch(row, out, scratch)
                     .expect("buffer sizes come from the plan");
             },
+            |f| report(Stage::RowsX, 0.25 * f),
         );
 
         // Stage B: y columns. b[k][y][x], nz planes of my*mxh.
         report(Stage::ColumnsY, 0.25);
         let fft_y = FftPlanner::<T>::new().plan_fft_forward(my);
         let mut b = vec![zero; nz * my * mxh];
-        b.par_chunks_mut(my * mxh).enumerate().for_each_init(
+        par_units_reporting(
+            &mut b,
+            my * mxh,
             || (vec![zero; mxh * my], vec![zero; fft_y.get_inplace_scratch_len()]),
-            |(buf, scratch), (k, plane)| {
+            |(buf, scratch), k, plane| {
                 buf.iter_mut().for_each(|c| *c = zero);
                 for j in 0..ny {
                     let y = (j + my - cy) % my;
@@ -343,6 +348,7 @@ impl<T: Real> SpectralVolume<T> {
                     }
                 }
             },
+            |f| report(Stage::ColumnsY, 0.25 + 0.25 * f),
         );
         drop(a);
 
@@ -350,9 +356,11 @@ impl<T: Real> SpectralVolume<T> {
         report(Stage::ColumnsZ, 0.5);
         let fft_z = FftPlanner::<T>::new().plan_fft_forward(mz);
         let mut c = vec![zero; my * mz * mxh];
-        c.par_chunks_mut(mz * mxh).enumerate().for_each_init(
+        par_units_reporting(
+            &mut c,
+            mz * mxh,
             || (vec![zero; mxh * mz], vec![zero; fft_z.get_inplace_scratch_len()]),
-            |(buf, scratch), (y, slab)| {
+            |(buf, scratch), y, slab| {
                 buf.iter_mut().for_each(|c| *c = zero);
                 for k in 0..nz {
                     let z = (k + mz - cz) % mz;
@@ -368,6 +376,7 @@ impl<T: Real> SpectralVolume<T> {
                     }
                 }
             },
+            |f| report(Stage::ColumnsZ, 0.5 + 0.35 * f),
         );
         drop(b);
 
@@ -458,6 +467,31 @@ impl<T: Real> SpectralVolume<T> {
             .map(|a| (self.dims[a] as f64 * self.spacing[a] / 2.0).powi(2))
             .sum::<f64>()
             .sqrt()
+    }
+}
+
+/// Runs `body(state, index, unit)` over the `unit`-sized chunks of `data`
+/// in parallel, in eight sequential groups, calling `tick` with the
+/// fraction done after each group (so progress moves while a stage runs).
+fn par_units_reporting<E, S>(
+    data: &mut [E],
+    unit: usize,
+    init: impl Fn() -> S + Sync + Send,
+    body: impl Fn(&mut S, usize, &mut [E]) + Sync + Send,
+    mut tick: impl FnMut(f64),
+) where
+    E: Send,
+    S: Send,
+{
+    let units = data.len() / unit.max(1);
+    let per_group = units.div_ceil(8).max(1);
+    for (g, group) in data.chunks_mut(per_group * unit).enumerate() {
+        let base = g * per_group;
+        group
+            .par_chunks_mut(unit)
+            .enumerate()
+            .for_each_init(&init, |s, (i, chunk)| body(s, base + i, chunk));
+        tick(((g + 1) * per_group).min(units) as f64 / units.max(1) as f64);
     }
 }
 
