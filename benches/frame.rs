@@ -70,12 +70,14 @@ fn raycast(c: &mut Criterion) {
         let vol = volume(n);
         let geom = ImageGeometry::covering(512, 512, vol.bounding_radius()).expect("fixed geometry");
         let caster = RayCaster::default();
+        // The padded copy is built once, as FVR's spectrum is: only the frame is timed.
+        let prepared = caster.prepare(&vol);
         let v = view();
         let mut img = fvr_core::Image::new(512, 512);
         group.bench_with_input(BenchmarkId::new("trilinear_step_0.5", format!("{n}^3")), &n, |b, _| {
             b.iter(|| {
                 caster
-                    .render(black_box(&vol), black_box(&v), &geom, &mut img)
+                    .render_prepared(black_box(&prepared), black_box(&v), &geom, &mut img)
                     .expect("raycast")
             })
         });
