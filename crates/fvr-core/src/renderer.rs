@@ -372,16 +372,20 @@ impl<T: Real> Renderer<T> {
         let top = (ht.div_ceil(2) as i64) - 1;
         let chord = ChordLine::new(view, &img, spec.half_extent());
         let real = &f.real;
+        let half_w = half_w as usize;
         out.data_mut().par_chunks_mut(wd).enumerate().for_each(|(r, orow)| {
+            // Column c reads grid index c - W/2 (mod mu): two contiguous runs.
             let b = (top - r as i64).rem_euclid(mv as i64) as usize;
             let src = &real[b * mu..(b + 1) * mu];
-            for (c, o) in orow.iter_mut().enumerate() {
-                let a = (c as i64 - half_w).rem_euclid(mu as i64) as usize;
-                let mut v = src[a].widen() * g;
-                if background != 0.0 {
-                    v += background * chord.at(c, r);
-                }
-                *o = v as f32;
+            let (left, right) = orow.split_at_mut(half_w);
+            for (o, &v) in left.iter_mut().zip(&src[mu - half_w..]) {
+                *o = (v.widen() * g) as f32;
+            }
+            for (o, &v) in right.iter_mut().zip(src) {
+                *o = (v.widen() * g) as f32;
+            }
+            if background != 0.0 {
+                chord.add_row(r, background, orow);
             }
         });
         let t3 = Instant::now();
@@ -394,20 +398,25 @@ impl<T: Real> Renderer<T> {
 }
 
 /// Chord length of the pixel rays through the volume box, evaluated with
-/// the per-axis slab bounds linear in the pixel indices.
+/// the per-axis slab bounds linear in the pixel indices (branch-free, so
+/// the per-pixel loop vectorises).
 struct ChordLine {
-    /// Per axis: ray-parameter bound at pixel (0, 0) and its steps per column and row.
+    /// Per axis: ray-parameter slab centre at pixel (0, 0) and its steps per
+    /// column and row (zero for an axis parallel to the rays).
     base: [f64; 3],
     dc: [f64; 3],
     dr: [f64; 3],
-    /// Half-width of each slab in ray-parameter units (`h_a / |d_a|`), infinite when parallel.
+    /// Half-width of each slab in ray-parameter units (`h_a / |d_a|`),
+    /// infinite for an axis parallel to the rays.
     half: [f64; 3],
-    /// Pixel-centre coordinate per axis for the parallel case.
+    /// Pixel-centre coordinate per axis and its steps, for the parallel
+    /// axes' in-slab test.
     o0: [f64; 3],
     oc: [f64; 3],
     or: [f64; 3],
+    /// Slab half-width for the in-slab test: `h_a` on parallel axes,
+    /// infinite on the others (which always pass).
     h: [f64; 3],
-    parallel: [bool; 3],
 }
 
 impl ChordLine {
@@ -420,16 +429,15 @@ impl ChordLine {
             base: [0.0; 3],
             dc: [0.0; 3],
             dr: [0.0; 3],
-            half: [0.0; 3],
+            half: [f64::INFINITY; 3],
             o0,
             oc,
             or,
-            h,
-            parallel: [false; 3],
+            h: [f64::INFINITY; 3],
         };
         for a in 0..3 {
             if d[a].abs() < 1e-300 {
-                s.parallel[a] = true;
+                s.h[a] = h[a];
             } else {
                 // The slab centre along the ray is at t = -o_a / d_a.
                 s.base[a] = -o0[a] / d[a];
@@ -441,23 +449,100 @@ impl ChordLine {
         s
     }
 
-    #[inline(always)]
-    fn at(&self, c: usize, r: usize) -> f64 {
-        let (cf, rf) = (c as f64, r as f64);
-        let mut lo = f64::NEG_INFINITY;
-        let mut hi = f64::INFINITY;
+    /// Adds `value x chord` to every pixel of row `r`.
+    fn add_row(&self, r: usize, value: f64, row: &mut [f32]) {
+        let rf = r as f64;
+        let m: [f64; 3] = std::array::from_fn(|a| self.base[a] + rf * self.dr[a]);
+        let (d, h) = (self.dc, self.half);
+        // The chord is positive where every slab's upper end exceeds every
+        // other slab's lower end: six linear conditions in c. Their
+        // intersection (widened by a pixel; the loop clamps at zero anyway)
+        // is the only run of the row that needs work.
+        let (mut lo_c, mut hi_c) = (-1.0f64, row.len() as f64);
         for a in 0..3 {
-            if self.parallel[a] {
-                if (self.o0[a] + cf * self.oc[a] + rf * self.or[a]).abs() > self.h[a] {
-                    return 0.0;
+            for b in 0..3 {
+                if a == b || !(h[a].is_finite() && h[b].is_finite()) {
+                    continue;
                 }
-            } else {
-                let mid = self.base[a] + cf * self.dc[a] + rf * self.dr[a];
-                lo = lo.max(mid - self.half[a]);
-                hi = hi.min(mid + self.half[a]);
+                let alpha = m[a] + h[a] - m[b] + h[b];
+                let beta = d[a] - d[b];
+                if beta.abs() < 1e-300 {
+                    if alpha <= 0.0 {
+                        return;
+                    }
+                } else if beta > 0.0 {
+                    lo_c = lo_c.max(-alpha / beta);
+                } else {
+                    hi_c = hi_c.min(-alpha / beta);
+                }
             }
         }
-        (hi - lo).max(0.0)
+        if lo_c.is_nan() || hi_c.is_nan() || lo_c > hi_c {
+            return;
+        }
+        let c0 = (lo_c.floor() - 1.0).max(0.0) as usize;
+        let c1 = ((hi_c.ceil() + 2.0).max(0.0) as usize).min(row.len());
+        let parallel = self.h.iter().any(|h| h.is_finite());
+        if !parallel {
+            // chord(c) = min_a U_a(c) - max_b L_b(c) with lines U_a, L_a of
+            // slope d_a: linear between the crossings of the U lines and of
+            // the L lines. Each run between breakpoints is one line.
+            let mut cuts = [0.0f64; 8];
+            let mut n = 0;
+            for (a, b) in [(0, 1), (0, 2), (1, 2)] {
+                let slope = d[b] - d[a];
+                if slope.abs() > 1e-300 {
+                    cuts[n] = (m[a] - m[b] + h[a] - h[b]) / slope;
+                    cuts[n + 1] = (m[a] - m[b] - h[a] + h[b]) / slope;
+                    n += 2;
+                }
+            }
+            let cuts = &mut cuts[..n];
+            cuts.sort_unstable_by(f64::total_cmp);
+            let mut start = c0;
+            for cut in cuts.iter().map(Some).chain([None]) {
+                let end = match cut {
+                    // Pixels strictly before the cut use this run's line.
+                    Some(x) => (x.ceil().max(0.0) as usize).clamp(start, c1),
+                    None => c1,
+                };
+                if end > start {
+                    let mid = (start + end - 1) as f64 * 0.5;
+                    let ua = (0..3)
+                        .min_by(|&x, &y| (m[x] + h[x] + d[x] * mid).total_cmp(&(m[y] + h[y] + d[y] * mid)))
+                        .unwrap_or(0);
+                    let lb = (0..3)
+                        .max_by(|&x, &y| (m[x] - h[x] + d[x] * mid).total_cmp(&(m[y] - h[y] + d[y] * mid)))
+                        .unwrap_or(0);
+                    let (a0, a1) = (m[ua] + h[ua] - m[lb] + h[lb], d[ua] - d[lb]);
+                    for (c, o) in row[start..end].iter_mut().enumerate() {
+                        let chord = a0 + a1 * (start + c) as f64;
+                        let chord = if chord > 0.0 { chord } else { 0.0 };
+                        *o = (*o as f64 + value * chord) as f32;
+                    }
+                    start = end;
+                }
+            }
+            return;
+        }
+        let max = |x: f64, y: f64| if x > y { x } else { y };
+        let min = |x: f64, y: f64| if x < y { x } else { y };
+        for (c, o) in row.iter_mut().enumerate().take(c1).skip(c0) {
+            let cf = c as f64;
+            let (m0, m1, m2) = (m[0] + cf * d[0], m[1] + cf * d[1], m[2] + cf * d[2]);
+            let lo = max(max(m0 - h[0], m1 - h[1]), m2 - h[2]);
+            let hi = min(min(m0 + h[0], m1 + h[1]), m2 + h[2]);
+            let mut chord = max(hi - lo, 0.0);
+            if parallel {
+                // Rays parallel to a face: inside that slab or not at all.
+                for a in 0..3 {
+                    if (self.o0[a] + cf * self.oc[a] + rf * self.or[a]).abs() > self.h[a] {
+                        chord = 0.0;
+                    }
+                }
+            }
+            *o = (*o as f64 + value * chord) as f32;
+        }
     }
 }
 
@@ -582,5 +667,43 @@ fn slice_block<T: Real, const W: usize>(
                 *out = v * pu;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::box_chord;
+
+    /// The run-wise chord of every pixel against the direct slab
+    /// intersection, for oblique, diagonal and axis-parallel views.
+    #[test]
+    fn chord_rows_match_direct_intersection() {
+        let h = [20.0, 13.5, 31.25];
+        let img = ImageGeometry::new(67, 54, 1.1).expect("geometry");
+        let views = [
+            DVec3::new(1.0, -0.4, -0.3),
+            DVec3::new(1.0, 1.0, 1.0),
+            DVec3::new(-0.2, 0.9, 0.05),
+            DVec3::new(0.0, 0.0, 1.0),
+            DVec3::new(0.0, 1.0, 1.0),
+            DVec3::new(1.0, 0.0, 0.0),
+        ];
+        let mut worst = 0.0f64;
+        for d in views {
+            let view = View::looking(d).expect("view");
+            let chord = ChordLine::new(&view, &img, h);
+            let mut row = vec![0.0f32; img.width];
+            for r in 0..img.height {
+                row.iter_mut().for_each(|v| *v = 0.0);
+                chord.add_row(r, 1.0, &mut row);
+                for (c, &got) in row.iter().enumerate() {
+                    let want = box_chord(img.pixel_center(&view, c, r), view.direction(), h);
+                    worst = worst.max((got as f64 - want).abs() / 70.0);
+                }
+            }
+        }
+        println!("chord rows: worst error {worst:.2e} of the longest chord");
+        assert!(worst < 1e-6, "chord error {worst:e}");
     }
 }

@@ -61,7 +61,6 @@ pub(crate) fn gather<T: Real, const W: usize>(
     let (qz, wz) = table.weights::<W>(u[2]);
     let sh = spec.shape();
     let nt = sh.terms;
-    let [nxs, nys, _] = sh.stored;
     let [ox, oy, oz] = sh.offset;
     let x0 = (qx + ox as i64) as usize;
     let y0 = (qy + oy as i64) as usize;
@@ -69,20 +68,23 @@ pub(crate) fn gather<T: Real, const W: usize>(
     let wx: [T; W] = wx.map(T::cast);
     let wy: [T; W] = wy.map(T::cast);
     let wz: [T; W] = wz.map(T::cast);
+    let index = spec.index();
+    let xi: &[usize; W] = index.x[x0..x0 + W].try_into().expect("W taps");
+    let yi: &[usize; W] = index.y[y0..y0 + W].try_into().expect("W taps");
+    let zi: &[usize; W] = index.z[z0..z0 + W].try_into().expect("W taps");
     let data = spec.data();
     let zero = Complex::new(T::zero(), T::zero());
     let acc = &mut acc[..nt];
     if nt == 1 {
         let mut sre = T::zero();
         let mut sim = T::zero();
-        for (tz, &wzt) in wz.iter().enumerate() {
-            let plane = (z0 + tz) * nys + y0;
-            for (ty, &wyt) in wy.iter().enumerate() {
-                let start = (plane + ty) * nxs + x0;
-                let row: &[Complex<T>; W] = data[start..start + W].try_into().expect("W taps");
+        for (&zo, &wzt) in zi.iter().zip(wz.iter()) {
+            for (&yo, &wyt) in yi.iter().zip(wy.iter()) {
+                let base = zo + yo;
                 let mut re = T::zero();
                 let mut im = T::zero();
-                for (v, &w) in row.iter().zip(wx.iter()) {
+                for (&xo, &w) in xi.iter().zip(wx.iter()) {
+                    let v = data[base + xo];
                     re = re + v.re * w;
                     im = im + v.im * w;
                 }
@@ -100,12 +102,12 @@ pub(crate) fn gather<T: Real, const W: usize>(
         acc.iter_mut().for_each(|a| *a = zero);
         let mut line = [zero; MAX_TERMS];
         let line = &mut line[..nt];
-        for (tz, &wzt) in wz.iter().enumerate() {
-            for (ty, &wyt) in wy.iter().enumerate() {
-                let start = (((z0 + tz) * nys + y0 + ty) * nxs + x0) * nt;
-                let row = &data[start..start + W * nt];
+        for (&zo, &wzt) in zi.iter().zip(wz.iter()) {
+            for (&yo, &wyt) in yi.iter().zip(wy.iter()) {
+                let base = zo + yo;
                 line.iter_mut().for_each(|a| *a = zero);
-                for (vals, &w) in row.chunks_exact(nt).zip(wx.iter()) {
+                for (&xo, &w) in xi.iter().zip(wx.iter()) {
+                    let vals = &data[base + xo..base + xo + nt];
                     for (l, v) in line.iter_mut().zip(vals) {
                         l.re = l.re + v.re * w;
                         l.im = l.im + v.im * w;

@@ -10,7 +10,13 @@
 //! `qz in [-(mz/2 + h), mz/2 + h]` with halo `h = ceil(w/2) + 1`, filled by
 //! periodicity and Hermitian symmetry, so a kernel stencil around any point
 //! inside the Nyquist box reads a plain 3D block. Terms are interleaved per
-//! voxel (`[z][y][x][term]`), so one stencil serves every term.
+//! cell, so one stencil serves every term. Cells are stored in bricks of
+//! `8^3` (Morton order inside a brick, bricks in `[z][y][x]` order): a
+//! slice plane at any orientation then touches compact blocks of memory
+//! (a 64-byte line holds a `2x2x2` cube of one term) instead of long x
+//! rows, which is what bounds an oblique slice of a large volume. The
+//! storage index is separable, `X[x] + Y[y] + Z[z] + term`
+//! ([`BrickIndex`]), so a stencil costs three table lookups per axis.
 //!
 //! ## What a value means
 //! Sample `n` of the volume goes to padded position `p = n - floor(n_a/2)`
@@ -143,6 +149,8 @@ pub struct SpectrumShape {
     pub halo: usize,
     /// Stored extents `(nxs, nys, nzs)`.
     pub stored: [usize; 3],
+    /// Stored extents rounded up to whole bricks.
+    pub padded: [usize; 3],
     /// Storage index of signed grid index 0 per axis.
     pub offset: [usize; 3],
     /// Number of interleaved terms.
@@ -160,18 +168,20 @@ impl SpectrumShape {
             grid[2] + 2 * halo + 1,
         ];
         let offset = [halo, grid[1] / 2 + halo, grid[2] / 2 + halo];
+        let padded = stored.map(|n| n.div_ceil(BRICK) * BRICK);
         Self {
             grid,
             halo,
             stored,
+            padded,
             offset,
             terms,
         }
     }
 
-    /// Complex values stored.
+    /// Complex values stored (whole bricks).
     pub fn len(&self) -> u64 {
-        self.stored.iter().map(|&s| s as u64).product::<u64>() * self.terms as u64
+        self.padded.iter().map(|&s| s as u64).product::<u64>() * self.terms as u64
     }
 
     /// Always false.
@@ -185,10 +195,54 @@ impl SpectrumShape {
     }
 }
 
+/// Side of a storage brick, in cells.
+pub const BRICK: usize = 8;
+
+/// The separable storage index of the brick layout: the value of term `t`
+/// at stored cell `(xs, ys, zs)` is at `x[xs] + y[ys] + z[zs] + t`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BrickIndex {
+    /// Offset of each stored x.
+    pub x: Vec<usize>,
+    /// Offset of each stored y.
+    pub y: Vec<usize>,
+    /// Offset of each stored z.
+    pub z: Vec<usize>,
+}
+
+impl BrickIndex {
+    /// The tables for `shape`.
+    pub fn new(shape: &SpectrumShape) -> Self {
+        let nt = shape.terms;
+        let b3 = BRICK * BRICK * BRICK;
+        let [px, py, pz] = shape.padded;
+        let (nbx, nby) = (px / BRICK, py / BRICK);
+        // Morton order inside a brick: bit i of the coordinate goes to bit 3i + axis.
+        let spread = |v: usize| (v & 1) | ((v & 2) << 2) | ((v & 4) << 4);
+        let axis = |n: usize, stride: usize, shift: u32| -> Vec<usize> {
+            (0..n)
+                .map(|i| ((i / BRICK) * stride * b3 + (spread(i % BRICK) << shift)) * nt)
+                .collect()
+        };
+        Self {
+            x: axis(px, 1, 0),
+            y: axis(py, nbx, 1),
+            z: axis(pz, nbx * nby, 2),
+        }
+    }
+
+    /// Storage offset of stored cell `(xs, ys, zs)` (term 0).
+    #[inline(always)]
+    pub fn at(&self, xs: usize, ys: usize, zs: usize) -> usize {
+        self.x[xs] + self.y[ys] + self.z[zs]
+    }
+}
+
 /// Deapodized, padded, Fourier-transformed term volumes (see the module docs).
 #[derive(Debug, Clone)]
 pub struct SpectralVolume<T: Real> {
     shape: SpectrumShape,
+    index: BrickIndex,
     dims: [usize; 3],
     spacing: [f64; 3],
     center_shift: [f64; 3],
@@ -240,6 +294,7 @@ impl<T: Real> SpectralVolume<T> {
         let table = KernelTable::new(kernel);
         let mut sv = Self {
             shape,
+            index: BrickIndex::new(&shape),
             dims,
             spacing,
             center_shift,
@@ -384,32 +439,35 @@ impl<T: Real> SpectralVolume<T> {
         // and Hermitian x halos.
         report(Stage::Layout, 0.85);
         let sh = self.shape;
-        let [nxs, nys, _] = sh.stored;
+        let [nxs, nys, nzs] = sh.stored;
         let [ox, oy, oz] = sh.offset;
-        let nt = sh.terms;
+        let [px, py, _] = sh.padded;
+        let index = &self.index;
+        let slab = BRICK * py * px * sh.terms;
         let wrap = |s: i64, m: usize| s.rem_euclid(m as i64) as usize;
-        self.data
-            .par_chunks_mut(nys * nxs * nt)
-            .enumerate()
-            .for_each(|(zs, plane)| {
+        self.data.par_chunks_mut(slab).enumerate().for_each(|(zb, out)| {
+            let base = index.z[zb * BRICK];
+            for zs in zb * BRICK..((zb + 1) * BRICK).min(nzs) {
                 let zsig = zs as i64 - oz as i64;
                 let z = wrap(zsig, mz);
                 let zneg = wrap(-zsig, mz);
+                let zo = index.z[zs] - base + t;
                 for ys in 0..nys {
                     let ysig = ys as i64 - oy as i64;
                     let y = wrap(ysig, my);
                     let yneg = wrap(-ysig, my);
                     let row = &c[(y * mz + z) * mxh..(y * mz + z + 1) * mxh];
                     let mirror = &c[(yneg * mz + zneg) * mxh..(yneg * mz + zneg + 1) * mxh];
-                    let out = &mut plane[ys * nxs * nt..(ys + 1) * nxs * nt];
+                    let yo = zo + index.y[ys];
                     for xs in 0..nxs {
                         let xsig = xs as i64 - ox as i64;
                         let xw = xsig.rem_euclid(mx as i64) as usize;
                         let value = if xw < mxh { row[xw] } else { mirror[mx - xw].conj() };
-                        out[xs * nt + t] = value;
+                        out[yo + index.x[xs]] = value;
                     }
                 }
-            });
+            }
+        });
         report(Stage::Layout, 1.0);
     }
 
@@ -445,9 +503,30 @@ impl<T: Real> SpectralVolume<T> {
     pub fn terms(&self) -> &[TermSpectrum] {
         &self.terms
     }
-    /// The interleaved stored values, `[zs][ys][xs][term]`.
+    /// The stored values, in the brick layout of [`SpectralVolume::index`].
     pub fn data(&self) -> &[Complex<T>] {
         &self.data
+    }
+    /// The storage index of [`SpectralVolume::data`].
+    pub fn index(&self) -> &BrickIndex {
+        &self.index
+    }
+    /// Term `t` at signed grid index `q` (inside the stored range), as stored
+    /// (normalised, background-subtracted, deapodized).
+    ///
+    /// # Panics
+    /// If `q` is outside the stored range or `t` is not a term.
+    pub fn stored_value(&self, q: [i64; 3], t: usize) -> Complex<T> {
+        assert!(t < self.shape.terms, "term {t} out of range");
+        let s: [usize; 3] = std::array::from_fn(|a| {
+            let v = q[a] + self.shape.offset[a] as i64;
+            assert!(
+                v >= 0 && (v as usize) < self.shape.stored[a],
+                "grid index {q:?} outside the stored range"
+            );
+            v as usize
+        });
+        self.data[self.index.at(s[0], s[1], s[2]) + t]
     }
     /// Bytes held by the spectrum.
     pub fn bytes(&self) -> u64 {
