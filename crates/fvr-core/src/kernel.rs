@@ -319,6 +319,39 @@ impl FromStr for KernelChoice {
 mod tests {
     use super::*;
 
+    /// The table's derivative weights against central differences of its
+    /// own weights (consistency) and against `Kernel::derivative` for the
+    /// piecewise-polynomial kernels (exact fits).
+    #[test]
+    fn table_derivatives_match_the_kernel() {
+        fn check<const W: usize>(kernel: Kernel) -> f64 {
+            let table = KernelTable::new(kernel);
+            let mut worst = 0.0f64;
+            for i in 0..400 {
+                let u = -3.0 + 6.0 * (i as f64 + 0.37) / 400.0;
+                let (q, _, d) = table.weights_and_derivatives::<W>(u);
+                let h = 1e-6;
+                let (qp, wp) = table.weights::<W>(u + h);
+                let (qm, wm) = table.weights::<W>(u - h);
+                for t in 0..W {
+                    if qp == q && qm == q {
+                        worst = worst.max((d[t] - (wp[t] - wm[t]) / (2.0 * h)).abs());
+                    }
+                    if !matches!(kernel, Kernel::ExpSemicircle { .. }) {
+                        let exact = kernel.derivative(u - (q + t as i64) as f64);
+                        worst = worst.max((d[t] - exact).abs());
+                    }
+                }
+            }
+            worst
+        }
+        let e_lin = check::<2>(Kernel::Trilinear);
+        let e_cub = check::<4>(Kernel::KeysCubic);
+        let e_es6 = check::<6>(Kernel::exp_semicircle(6, 2.0));
+        println!("derivative weights: trilinear {e_lin:.1e}, cubic {e_cub:.1e}, es6 (vs differences) {e_es6:.1e}");
+        assert!(e_lin < 1e-8 && e_cub < 1e-8 && e_es6 < 1e-6);
+    }
+
     /// Brute-force transform by a fine midpoint rule, an independent reference.
     fn brute_transform(k: &Kernel, t: f64) -> f64 {
         let h = k.width() as f64 / 2.0;
@@ -527,6 +560,34 @@ impl KernelTable {
             }
         }
         (q0, out)
+    }
+}
+
+impl KernelTable {
+    /// The first tap, the `W` weights around `u` and their derivatives with
+    /// respect to `u` (the derivative of the fitted polynomial).
+    ///
+    /// # Panics
+    /// If `W` is not the kernel's width (debug builds).
+    #[inline(always)]
+    pub fn weights_and_derivatives<const W: usize>(&self, u: f64) -> (i64, [f64; W], [f64; W]) {
+        debug_assert_eq!(W, self.kernel.width());
+        let q0 = ceil_to_i64(u - W as f64 / 2.0);
+        let x = u - q0 as f64 - (W as f64 / 2.0 - 1.0);
+        let z = 2.0 * x - 1.0;
+        let mut p = [0.0; W];
+        let mut dp = [0.0; W];
+        let c = &self.coeffs[..(self.degree + 1) * W];
+        p.copy_from_slice(&c[self.degree * W..(self.degree + 1) * W]);
+        for d in (0..self.degree).rev() {
+            let row = &c[d * W..(d + 1) * W];
+            for ((o, dv), &cd) in p.iter_mut().zip(dp.iter_mut()).zip(row) {
+                *dv = *dv * z + *o;
+                *o = *o * z + cd;
+            }
+        }
+        // dz/du = 2.
+        (q0, p, dp.map(|v| 2.0 * v))
     }
 }
 

@@ -31,7 +31,7 @@ use thiserror::Error;
 use crate::geometry::{ImageGeometry, View};
 use crate::image::Image;
 use crate::real::Real;
-use crate::slice::{gather, with_width, GridMap, MAX_TERMS};
+use crate::slice::{gather, gather_with_derivative, with_width, GridMap, MAX_TERMS};
 use crate::spectrum::{next_fast_even, SpectralVolume};
 
 /// Errors from rendering a frame.
@@ -60,6 +60,16 @@ pub enum RenderError {
     /// Too many terms for one spectral volume.
     #[error("{0} terms exceed the limit of {MAX_TERMS}")]
     TooManyTerms(usize),
+    /// A frame parameter is out of range or not finite.
+    #[error("{name} = {value} is out of range: {expected}")]
+    BadParameter {
+        /// Which parameter.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is allowed.
+        expected: &'static str,
+    },
 }
 
 /// How a term enters the frame: its slice is multiplied by
@@ -80,6 +90,38 @@ impl TermWeight {
         Self {
             constant: c,
             gradient: DVec3::ZERO,
+        }
+    }
+}
+
+/// What a frame integrates along each ray: the weighted sum of the terms,
+/// optionally depth-cued.
+///
+/// The emission is `g(x) sum_t (c_t f_t(x) + g_t . grad (G_s * f_t)(x))`
+/// with `G_s` an isotropic Gaussian of std `gradient_smoothing` (world
+/// units; 0 for none), applied to the gradient parts only, and the depth
+/// cue `g(x) = 1 - C (view . x + R) / (2R)` with `R` the volume's bounding
+/// radius: the front of the bounding sphere is weighted 1, the back
+/// `1 - C`. Because `g` is linear in `x`, it is a derivative of the
+/// spectrum along the view direction, taken with the kernel's derivative
+/// on the same stencil: no extra volume.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Emission<'a> {
+    /// One weight per term of the spectrum.
+    pub weights: &'a [TermWeight],
+    /// Std of the Gaussian applied to the gradient parts, world units.
+    pub gradient_smoothing: f64,
+    /// Depth-cue strength `C` in `[0, 1]`; 0 turns it off.
+    pub depth_cue: f64,
+}
+
+impl<'a> Emission<'a> {
+    /// The plain weighted sum of the terms (no depth cue, no smoothing).
+    pub fn new(weights: &'a [TermWeight]) -> Self {
+        Self {
+            weights,
+            gradient_smoothing: 0.0,
+            depth_cue: 0.0,
         }
     }
 }
@@ -156,6 +198,9 @@ struct FrameBuffers<T: Real> {
     scratch_c2r: Vec<Vec<Complex<T>>>,
     phase_u: Vec<Complex<T>>,
     phase_v: Vec<Complex<T>>,
+    /// Gradient smoothing per slice column and per signed row.
+    gauss_u: Vec<f64>,
+    gauss_v: Vec<f64>,
 }
 
 /// Column blocks per parallel slice task, and rows per tile.
@@ -185,6 +230,8 @@ impl<T: Real> FrameBuffers<T> {
             scratch_c2r,
             phase_u: vec![zero; ku],
             phase_v: vec![zero; mv + 1],
+            gauss_u: vec![1.0; ku],
+            gauss_v: vec![1.0; mv + 1],
         }
     }
 }
@@ -242,6 +289,43 @@ impl<T: Real> Renderer<T> {
         weights: &[TermWeight],
         out: &mut Image,
     ) -> Result<FrameTimings, RenderError> {
+        self.render_emission(view, &Emission::new(weights), out)
+    }
+
+    /// Renders `view` of `emission` into `out`. Allocates nothing.
+    pub fn render_emission(
+        &mut self,
+        view: &View,
+        emission: &Emission<'_>,
+        out: &mut Image,
+    ) -> Result<FrameTimings, RenderError> {
+        let weights = emission.weights;
+        let cue = emission.depth_cue;
+        if !(0.0..=1.0).contains(&cue) {
+            return Err(RenderError::BadParameter {
+                name: "depth cue",
+                value: cue,
+                expected: "between 0 and 1",
+            });
+        }
+        let smooth = emission.gradient_smoothing;
+        if !(smooth.is_finite() && smooth >= 0.0) {
+            return Err(RenderError::BadParameter {
+                name: "gradient smoothing",
+                value: smooth,
+                expected: "finite and >= 0",
+            });
+        }
+        if let Some(w) = weights
+            .iter()
+            .find(|w| !(w.constant.is_finite() && w.gradient.is_finite()))
+        {
+            return Err(RenderError::BadParameter {
+                name: "term weight",
+                value: if w.constant.is_finite() { f64::NAN } else { w.constant },
+                expected: "finite constant and gradient",
+            });
+        }
         let spec = &*self.spectrum;
         let nt = spec.shape().terms;
         if nt > MAX_TERMS {
@@ -296,6 +380,17 @@ impl<T: Real> Renderer<T> {
         // Term coefficients, relative to the largest term scale: term t's
         // slice is multiplied by c_t + i g_t.w, and g_t.w is linear along a
         // slice column, so it is carried as (g_t.right du, g_t.up dv).
+        //
+        // Depth cue (see `Emission`): with I_t the interpolated term and J_t
+        // its derivative along the view, each term enters as
+        // (c_t + i G g_t.w') (a0 I_t + i a1 J_t) + G beta_t I_t, where
+        // G = exp(-2 pi^2 s^2 |w|^2) is the gradient smoothing (separable
+        // on the slice: a k table times an l table), a0 = 1 - C/2 - C (d.shift)/D,
+        // a1 = -C / (2 pi D) and beta_t = C (g_t . d) / D, D = 2R.
+        let dir = view.direction();
+        let depth = 2.0 * spec.bounding_radius();
+        let a0 = 1.0 - cue / 2.0 - cue * dir.dot(shift) / depth;
+        let a1 = -cue / (tau * depth);
         let scale_ref = spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale));
         let mut coef = [TermCoef::default(); MAX_TERMS];
         for (t, w) in weights.iter().enumerate() {
@@ -305,10 +400,28 @@ impl<T: Real> Renderer<T> {
                 constant: w.constant * r,
                 per_k: g.dot(right) * du,
                 per_l: g.dot(up) * dv,
+                beta: cue * (w.gradient * r).dot(dir) / depth,
             };
         }
+        let gauss = |f: f64| (-2.0 * std::f64::consts::PI.powi(2) * smooth * smooth * f * f).exp();
+        for (k, gk) in f.gauss_u.iter_mut().enumerate() {
+            *gk = gauss(k as f64 * du);
+        }
+        for (i, gl) in f.gauss_v.iter_mut().enumerate() {
+            *gl = gauss((i as f64 - half_v as f64) * dv);
+        }
+        let g = spec.shape().grid;
+        let s3 = spec.spacing();
+        let to_grid = [s3[0] * g[0] as f64, s3[1] * g[1] as f64, s3[2] * g[2] as f64];
         let ctx = SliceContext {
             coef: &coef[..nt],
+            depth: (cue > 0.0).then_some(DepthTerms {
+                a0,
+                a1,
+                dgrid: [dir.x * to_grid[0], dir.y * to_grid[1], dir.z * to_grid[2]],
+            }),
+            gauss_u: &f.gauss_u,
+            gauss_v: &f.gauss_v,
             map: GridMap::new(spec),
             mv,
             du,
@@ -367,6 +480,8 @@ impl<T: Real> Renderer<T> {
             .zip(spec.terms())
             .map(|(w, t)| w.constant * t.background)
             .sum();
+        // The background's depth-cued chord integral: g is linear in t.
+        let cue_line = (1.0 - cue / 2.0, cue / depth);
         let (wd, ht) = (img.width, img.height);
         let half_w = (wd / 2) as i64;
         let top = (ht.div_ceil(2) as i64) - 1;
@@ -385,7 +500,7 @@ impl<T: Real> Renderer<T> {
                 *o = (v.widen() * g) as f32;
             }
             if background != 0.0 {
-                chord.add_row(r, background, orow);
+                chord.add_row(r, background, cue_line, orow);
             }
         });
         let t3 = Instant::now();
@@ -449,8 +564,10 @@ impl ChordLine {
         s
     }
 
-    /// Adds `value x chord` to every pixel of row `r`.
-    fn add_row(&self, r: usize, value: f64, row: &mut [f32]) {
+    /// Adds `value x integral of (g0 - g1 t) dt` over each pixel's chord
+    /// to every pixel of row `r` (`t` the ray parameter, 0 on the image
+    /// plane through the origin): the chord length when `g = (1, 0)`.
+    fn add_row(&self, r: usize, value: f64, (g0, g1): (f64, f64), row: &mut [f32]) {
         let rf = r as f64;
         let m: [f64; 3] = std::array::from_fn(|a| self.base[a] + rf * self.dr[a]);
         let (d, h) = (self.dc, self.half);
@@ -515,10 +632,14 @@ impl ChordLine {
                         .max_by(|&x, &y| (m[x] - h[x] + d[x] * mid).total_cmp(&(m[y] - h[y] + d[y] * mid)))
                         .unwrap_or(0);
                     let (a0, a1) = (m[ua] + h[ua] - m[lb] + h[lb], d[ua] - d[lb]);
+                    // Chord midpoint t, linear on the run too.
+                    let (b0, b1) = (0.5 * (m[ua] + h[ua] + m[lb] - h[lb]), 0.5 * (d[ua] + d[lb]));
                     for (c, o) in row[start..end].iter_mut().enumerate() {
-                        let chord = a0 + a1 * (start + c) as f64;
+                        let cf = (start + c) as f64;
+                        let chord = a0 + a1 * cf;
                         let chord = if chord > 0.0 { chord } else { 0.0 };
-                        *o = (*o as f64 + value * chord) as f32;
+                        let weight = g0 - g1 * (b0 + b1 * cf);
+                        *o = (*o as f64 + value * chord * weight) as f32;
                     }
                     start = end;
                 }
@@ -532,7 +653,7 @@ impl ChordLine {
             let (m0, m1, m2) = (m[0] + cf * d[0], m[1] + cf * d[1], m[2] + cf * d[2]);
             let lo = max(max(m0 - h[0], m1 - h[1]), m2 - h[2]);
             let hi = min(min(m0 + h[0], m1 + h[1]), m2 + h[2]);
-            let mut chord = max(hi - lo, 0.0);
+            let mut chord = max(hi - lo, 0.0) * (g0 - g1 * 0.5 * (hi + lo));
             if parallel {
                 // Rays parallel to a face: inside that slab or not at all.
                 for a in 0..3 {
@@ -546,17 +667,31 @@ impl ChordLine {
     }
 }
 
-/// A term's coefficient on the slice: `constant + i (per_k k + per_l l)`.
+/// A term's coefficient on the slice: `constant + i G (per_k k + per_l l)`,
+/// and `beta` for the depth cue's gradient part.
 #[derive(Debug, Clone, Copy, Default)]
 struct TermCoef {
     constant: f64,
     per_k: f64,
     per_l: f64,
+    beta: f64,
+}
+
+/// The depth cue's per-frame constants (see `render_emission`).
+#[derive(Debug, Clone, Copy)]
+struct DepthTerms {
+    a0: f64,
+    a1: f64,
+    /// View direction in grid units.
+    dgrid: [f64; 3],
 }
 
 /// What every slice task reads.
 struct SliceContext<'a, T: Real> {
     coef: &'a [TermCoef],
+    depth: Option<DepthTerms>,
+    gauss_u: &'a [f64],
+    gauss_v: &'a [f64],
     map: GridMap,
     mv: usize,
     du: f64,
@@ -619,21 +754,38 @@ fn slice_block<T: Real, const W: usize>(
         u0s[kk] = [wk.x * g[0], wk.y * g[1], wk.z * g[2]];
         ranges[kk] = inside_range(u0s[kk], step, half_grid, half_v);
     }
-    let sample = |u0: [f64; 3], k: usize, ls: i64, acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
+    let mut dacc = [zero; MAX_TERMS];
+    let mut sample = |u0: [f64; 3], k: usize, ls: i64, acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
         let lf = ls as f64;
+        let li = (ls + half_v) as usize;
         let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
-        gather::<T, W>(spec, table, u, acc);
-        let v = if single {
-            acc[0] * c0
-        } else {
+        let v = if let Some(dt) = ctx.depth {
+            gather_with_derivative::<T, W>(spec, table, u, dt.dgrid, acc, &mut dacc);
+            let gs = ctx.gauss_u[k] * ctx.gauss_v[li];
+            let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
             let mut sum = zero;
-            for (a, c) in acc[..nt].iter().zip(ctx.coef) {
-                let im = c.per_k * k as f64 + c.per_l * lf;
-                sum = sum + *a * Complex::new(T::cast(c.constant), T::cast(im));
+            for ((a, da), c) in acc[..nt].iter().zip(&dacc[..nt]).zip(ctx.coef) {
+                let im = gs * (c.per_k * k as f64 + c.per_l * lf);
+                // a0 I + i a1 J
+                let b = Complex::new(a0 * a.re - a1 * da.im, a0 * a.im + a1 * da.re);
+                sum = sum + b * Complex::new(T::cast(c.constant), T::cast(im)) + *a * T::cast(gs * c.beta);
             }
             sum
+        } else {
+            gather::<T, W>(spec, table, u, acc);
+            if single {
+                acc[0] * c0
+            } else {
+                let gs = ctx.gauss_u[k] * ctx.gauss_v[li];
+                let mut sum = zero;
+                for (a, c) in acc[..nt].iter().zip(ctx.coef) {
+                    let im = gs * (c.per_k * k as f64 + c.per_l * lf);
+                    sum = sum + *a * Complex::new(T::cast(c.constant), T::cast(im));
+                }
+                sum
+            }
         };
-        v * ctx.phase_v[(ls + half_v) as usize]
+        v * ctx.phase_v[li]
     };
     for l0 in (0..mv).step_by(L_BLOCK) {
         let l1 = (l0 + L_BLOCK).min(mv);
@@ -696,7 +848,7 @@ mod tests {
             let mut row = vec![0.0f32; img.width];
             for r in 0..img.height {
                 row.iter_mut().for_each(|v| *v = 0.0);
-                chord.add_row(r, 1.0, &mut row);
+                chord.add_row(r, 1.0, (1.0, 0.0), &mut row);
                 for (c, &got) in row.iter().enumerate() {
                     let want = box_chord(img.pixel_center(&view, c, r), view.direction(), h);
                     worst = worst.max((got as f64 - want).abs() / 70.0);

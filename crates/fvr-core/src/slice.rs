@@ -7,6 +7,7 @@
 //! around `u`, weights separable, and every term is accumulated from the
 //! same block, so extra terms cost bandwidth, not weights.
 
+use glam::DVec3;
 use num_complex::Complex;
 
 use crate::kernel::KernelTable;
@@ -126,6 +127,81 @@ pub(crate) fn gather<T: Real, const W: usize>(
     }
 }
 
+/// Like [`gather`], and also the directional derivative `dgrid . grad_u`
+/// of every term's interpolant into `dacc[..terms]` (`dgrid` in grid
+/// units: the direction's components times `to_grid`). The kernel weights'
+/// derivatives come from the same table; the taps are read once.
+#[inline(always)]
+pub(crate) fn gather_with_derivative<T: Real, const W: usize>(
+    spec: &SpectralVolume<T>,
+    table: &KernelTable,
+    u: [f64; 3],
+    dgrid: [f64; 3],
+    acc: &mut [Complex<T>],
+    dacc: &mut [Complex<T>],
+) {
+    // F(u) = conj F(-u), so grad F(u) = -conj (grad F)(-u).
+    let conj = u[0] < 0.0;
+    let u = if conj { [-u[0], -u[1], -u[2]] } else { u };
+    let (qx, wx, dx) = table.weights_and_derivatives::<W>(u[0]);
+    let (qy, wy, dy) = table.weights_and_derivatives::<W>(u[1]);
+    let (qz, wz, dz) = table.weights_and_derivatives::<W>(u[2]);
+    let sh = spec.shape();
+    let nt = sh.terms;
+    let [ox, oy, oz] = sh.offset;
+    let x0 = (qx + ox as i64) as usize;
+    let y0 = (qy + oy as i64) as usize;
+    let z0 = (qz + oz as i64) as usize;
+    // Per x row the value sum r0 and the x-derivative sum r1; the row's
+    // weights in the value and in the directional derivative:
+    // value += wz wy r0, deriv += wz wy gx r1 + (gy wz dy + gz dz wy) r0.
+    let wx: [T; W] = wx.map(T::cast);
+    let dxs: [T; W] = dx.map(|v| T::cast(v * dgrid[0]));
+    let index = spec.index();
+    let xi: &[usize; W] = index.x[x0..x0 + W].try_into().expect("W taps");
+    let yi: &[usize; W] = index.y[y0..y0 + W].try_into().expect("W taps");
+    let zi: &[usize; W] = index.z[z0..z0 + W].try_into().expect("W taps");
+    let data = spec.data();
+    let zero = Complex::new(T::zero(), T::zero());
+    let acc = &mut acc[..nt];
+    let dacc = &mut dacc[..nt];
+    acc.iter_mut().for_each(|a| *a = zero);
+    dacc.iter_mut().for_each(|a| *a = zero);
+    let mut r0 = [zero; MAX_TERMS];
+    let mut r1 = [zero; MAX_TERMS];
+    let (r0, r1) = (&mut r0[..nt], &mut r1[..nt]);
+    for tz in 0..W {
+        for ty in 0..W {
+            let base = zi[tz] + yi[ty];
+            r0.iter_mut().for_each(|a| *a = zero);
+            r1.iter_mut().for_each(|a| *a = zero);
+            for tx in 0..W {
+                let o = base + xi[tx];
+                let vals = &data[o..o + nt];
+                let (w, d) = (wx[tx], dxs[tx]);
+                for ((a, b), v) in r0.iter_mut().zip(r1.iter_mut()).zip(vals) {
+                    a.re = a.re + v.re * w;
+                    a.im = a.im + v.im * w;
+                    b.re = b.re + v.re * d;
+                    b.im = b.im + v.im * d;
+                }
+            }
+            let wv = T::cast(wz[tz] * wy[ty]);
+            let w1 = T::cast(dgrid[1] * wz[tz] * dy[ty] + dgrid[2] * dz[tz] * wy[ty]);
+            for (((a, da), x0), x1) in acc.iter_mut().zip(dacc.iter_mut()).zip(r0.iter()).zip(r1.iter()) {
+                a.re = a.re + x0.re * wv;
+                a.im = a.im + x0.im * wv;
+                da.re = da.re + x1.re * wv + x0.re * w1;
+                da.im = da.im + x1.im * wv + x0.im * w1;
+            }
+        }
+    }
+    if conj {
+        acc.iter_mut().for_each(|a| *a = a.conj());
+        dacc.iter_mut().for_each(|a| *a = -a.conj());
+    }
+}
+
 /// Calls `$body` with the const kernel width `$w` bound to the runtime width.
 macro_rules! with_width {
     ($width:expr, $w:ident, $body:expr) => {
@@ -210,28 +286,51 @@ impl<T: Real> SpectralVolume<T> {
     /// # Panics
     /// If `out` is shorter than the number of terms.
     pub fn evaluate(&self, w: [f64; 3], out: &mut [Complex<f64>]) {
+        self.evaluate_with_derivative(w, DVec3::ZERO, out, &mut [Complex::new(0.0, 0.0); MAX_TERMS]);
+    }
+
+    /// [`SpectralVolume::evaluate`] and the directional derivative
+    /// `d . grad_w F_t(w)` of each term (zero outside the Nyquist box).
+    ///
+    /// # Panics
+    /// If `out` or `dout` is shorter than the number of terms.
+    pub fn evaluate_with_derivative(&self, w: [f64; 3], d: DVec3, out: &mut [Complex<f64>], dout: &mut [Complex<f64>]) {
         let map = GridMap::new(self);
         let nt = self.shape().terms;
-        assert!(out.len() >= nt, "evaluate needs one output per term");
+        assert!(
+            out.len() >= nt && dout.len() >= nt,
+            "evaluate needs one output per term"
+        );
+        let zero = Complex::new(0.0, 0.0);
         if !map.inside(w) {
-            out[..nt].iter_mut().for_each(|o| *o = Complex::new(0.0, 0.0));
+            out[..nt].iter_mut().for_each(|o| *o = zero);
+            dout[..nt].iter_mut().for_each(|o| *o = zero);
             return;
         }
-        let u = [w[0] * map.to_grid[0], w[1] * map.to_grid[1], w[2] * map.to_grid[2]];
+        let g = map.to_grid;
+        let u = [w[0] * g[0], w[1] * g[1], w[2] * g[2]];
+        let dgrid = [d.x * g[0], d.y * g[1], d.z * g[2]];
         let mut acc = [Complex::new(T::zero(), T::zero()); MAX_TERMS];
+        let mut dacc = acc;
         with_width!(
             self.kernel().width(),
             W,
-            gather::<T, W>(self, self.kernel_table(), u, &mut acc)
+            gather_with_derivative::<T, W>(self, self.kernel_table(), u, dgrid, &mut acc, &mut dacc)
         );
         let eps = self.center_shift();
         let s = self.spacing();
-        let shift = w[0] * eps[0] * s[0] + w[1] * eps[1] * s[1] + w[2] * eps[2] * s[2];
-        let phase = Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * shift);
+        let shift = DVec3::new(eps[0] * s[0], eps[1] * s[1], eps[2] * s[2]);
+        let tau = 2.0 * std::f64::consts::PI;
+        let phase = Complex::from_polar(1.0, -tau * shift.dot(DVec3::from_array(w)));
+        // d/dw of the phase: -2 pi i (d . shift).
+        let dphase = Complex::new(0.0, -tau * d.dot(shift));
         let v = self.voxel_volume();
-        for (t, o) in out[..nt].iter_mut().enumerate() {
+        for t in 0..nt {
+            let k = v * self.terms()[t].scale;
             let a = Complex::new(acc[t].re.widen(), acc[t].im.widen());
-            *o = a * phase * (v * self.terms()[t].scale);
+            let da = Complex::new(dacc[t].re.widen(), dacc[t].im.widen());
+            out[t] = a * phase * k;
+            dout[t] = (da + a * dphase) * phase * k;
         }
     }
 }
