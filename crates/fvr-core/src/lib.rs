@@ -55,6 +55,7 @@
 //! holds the direct-summation references the tests use.
 
 pub mod geometry;
+pub mod gradient;
 pub mod image;
 pub mod io;
 pub mod kernel;
@@ -64,6 +65,8 @@ pub mod raycast;
 pub mod real;
 pub mod reference;
 pub mod renderer;
+pub mod sh;
+pub mod shading;
 pub mod slice;
 pub mod spectrum;
 pub mod volume;

@@ -197,6 +197,34 @@ impl Blob {
         self.amplitude * std::f64::consts::TAU.powf(1.5) * self.sigmas.x * self.sigmas.y * self.sigmas.z
     }
 
+    /// Gradient of [`Blob::value`] at `p`: `-value(p) Sigma^-1 (p - c)`.
+    pub fn gradient(&self, p: DVec3) -> DVec3 {
+        let u = self.whiten(p);
+        // Sigma^-1 (p - c) = R diag(1/sigmas) u.
+        -self.amplitude * (-0.5 * u.length_squared()).exp() * (self.rotation * (u / self.sigmas))
+    }
+
+    /// The blob convolved with the isotropic Gaussian of standard deviation
+    /// `s` (world units) normalised to unit mass: covariance `Sigma + s^2 I`
+    /// (same axes, `sigmas^2 + s^2`), amplitude scaled so that
+    /// [`Blob::mass`] is unchanged. `s = 0` returns the blob itself.
+    ///
+    /// # Panics
+    /// If `s` is negative or not finite.
+    pub fn smoothed(&self, s: f64) -> Blob {
+        assert!(
+            s.is_finite() && s >= 0.0,
+            "smoothing standard deviation {s} must be finite and non-negative"
+        );
+        let sigmas = (self.sigmas * self.sigmas + DVec3::splat(s * s)).sqrt();
+        let ratio = (self.sigmas / sigmas).to_array();
+        Blob {
+            sigmas,
+            amplitude: self.amplitude * ratio[0] * ratio[1] * ratio[2],
+            ..*self
+        }
+    }
+
     /// Half-widths of the axis-aligned box outside which the blob is below
     /// `exp(-BLOB_CUTOFF_SIGMAS^2 / 2)` of its peak (about 3e-18).
     fn aabb_half(&self) -> DVec3 {
@@ -351,6 +379,38 @@ impl Phantom {
     /// Value at world point `p`.
     pub fn value(&self, p: DVec3) -> f64 {
         self.ellipsoids.iter().map(|e| e.value(p)).sum::<f64>() + self.blobs.iter().map(|b| b.value(p)).sum::<f64>()
+    }
+
+    /// Gradient of [`Phantom::value`] at `p`, the sum of the blobs'
+    /// [`Blob::gradient`]; `None` when the phantom has ellipsoids, whose
+    /// constant-density interiors have no classical gradient (it is a
+    /// surface delta on their boundaries).
+    pub fn gradient(&self, p: DVec3) -> Option<DVec3> {
+        if !self.ellipsoids.is_empty() {
+            return None;
+        }
+        Some(self.blobs.iter().map(|b| b.gradient(p)).sum())
+    }
+
+    /// The phantom convolved with the unit-mass isotropic Gaussian of
+    /// standard deviation `s` (world units): every blob [`Blob::smoothed`].
+    /// `None` when the phantom has ellipsoids (a smoothed ellipsoid has no
+    /// closed form here).
+    ///
+    /// # Panics
+    /// If `s` is negative or not finite.
+    pub fn smoothed_blobs(&self, s: f64) -> Option<Phantom> {
+        assert!(
+            s.is_finite() && s >= 0.0,
+            "smoothing standard deviation {s} must be finite and non-negative"
+        );
+        if !self.ellipsoids.is_empty() {
+            return None;
+        }
+        Some(Phantom {
+            ellipsoids: Vec::new(),
+            blobs: self.blobs.iter().map(|b| b.smoothed(s)).collect(),
+        })
     }
 
     /// Integral over all space (ellipsoids and blobs in full, not cut to a box).

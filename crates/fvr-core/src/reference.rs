@@ -3,10 +3,14 @@
 //! band-limited projection image built from it by a direct inverse DFT.
 //!
 //! These are slow (O(N^3) per frequency) and meant for small volumes.
+//! [`project_emission`] is the spatial-domain reference for arbitrary
+//! (e.g. analytically shaded) emission functions.
 
+use glam::DVec3;
 use num_complex::Complex;
+use rayon::prelude::*;
 
-use crate::geometry::{box_chord, ImageGeometry, View};
+use crate::geometry::{box_chord, box_interval, ImageGeometry, View};
 use crate::image::Image;
 use crate::renderer::FrameGrid;
 use crate::volume::Volume;
@@ -107,4 +111,89 @@ pub fn band_limited_projection(volume: &Volume, view: &View, image: &ImageGeomet
         }
     }
     out
+}
+
+/// Gauss-Legendre nodes on `[-1, 1]` (4 points, degree 7 exact).
+const GL4_NODES: [f64; 4] = [
+    -0.861_136_311_594_052_6,
+    -0.339_981_043_584_856_3,
+    0.339_981_043_584_856_3,
+    0.861_136_311_594_052_6,
+];
+/// The matching weights (sum 2).
+const GL4_WEIGHTS: [f64; 4] = [
+    0.347_854_845_137_453_8,
+    0.652_145_154_862_546_1,
+    0.652_145_154_862_546_1,
+    0.347_854_845_137_453_8,
+];
+
+/// The line integral of `emission` along every pixel ray, in f64: pixel
+/// `(c, r)` at index `r * width + c` (row 0 on top, as in [`Image`]).
+///
+/// Each ray starts at [`ImageGeometry::pixel_center`] and runs along
+/// `view.direction()`; it is clipped to the box `[-h, h]` (`half_extent`)
+/// and its chord of length `L` is split into `ceil(L * samples_per_unit)`
+/// equal panels, each integrated by 4-point Gauss-Legendre (exact for
+/// polynomials of degree 7 per panel), accumulated in f64; rows run in
+/// parallel. A ray that misses the box gets 0.
+///
+/// # Panics
+/// If `samples_per_unit` is not positive and finite.
+pub fn project_emission_f64(
+    view: &View,
+    image: &ImageGeometry,
+    half_extent: [f64; 3],
+    emission: impl Fn(DVec3) -> f64 + Sync,
+    samples_per_unit: f64,
+) -> Vec<f64> {
+    assert!(
+        samples_per_unit.is_finite() && samples_per_unit > 0.0,
+        "samples_per_unit {samples_per_unit} must be positive and finite"
+    );
+    let d = view.direction();
+    let mut out = vec![0.0f64; image.len()];
+    out.par_chunks_mut(image.width).enumerate().for_each(|(r, row)| {
+        for (c, px) in row.iter_mut().enumerate() {
+            let o = image.pixel_center(view, c, r);
+            let (t0, t1) = box_interval(o, d, half_extent);
+            if t1 <= t0 {
+                continue;
+            }
+            let panels = ((t1 - t0) * samples_per_unit).ceil().max(1.0) as usize;
+            let h = (t1 - t0) / panels as f64;
+            let mut sum = 0.0;
+            for k in 0..panels {
+                let mid = t0 + (k as f64 + 0.5) * h;
+                let mut panel = 0.0;
+                for (x, w) in GL4_NODES.iter().zip(&GL4_WEIGHTS) {
+                    panel += w * emission(o + (mid + 0.5 * h * x) * d);
+                }
+                sum += panel;
+            }
+            *px = sum * 0.5 * h;
+        }
+    });
+    out
+}
+
+/// [`project_emission_f64`] rounded to an [`Image`] (`f32`): the
+/// spatial-domain reference for renders of an arbitrary emission, e.g. an
+/// analytically shaded phantom.
+///
+/// # Panics
+/// If `samples_per_unit` is not positive and finite.
+pub fn project_emission(
+    view: &View,
+    image: &ImageGeometry,
+    half_extent: [f64; 3],
+    emission: impl Fn(DVec3) -> f64 + Sync,
+    samples_per_unit: f64,
+) -> Image {
+    let values = project_emission_f64(view, image, half_extent, emission, samples_per_unit);
+    Image::from_vec(
+        image.width,
+        image.height,
+        values.into_iter().map(|v| v as f32).collect(),
+    )
 }

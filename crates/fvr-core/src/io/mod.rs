@@ -9,11 +9,13 @@
 //! which is synced and renamed over it, so a failed write never leaves a
 //! partial file under the requested name.
 
+mod envmap;
 mod nii;
 mod npy;
 mod raw;
 mod save;
 
+pub use envmap::{load_env_map, EnvMap, EnvMapError, MAX_ENV_PIXELS};
 pub use save::{percentile_window, save_image, BitDepth, ImageFormat, SaveError, SaveOptions, SavedImage};
 
 use crate::volume::{Volume, VolumeError};

@@ -1,0 +1,718 @@
+//! Shading in the frequency domain (Entezari et al. 2002, sections 3 to 5):
+//! the emission model, the light-independent term volumes each model
+//! needs, and the light-dependent weights that combine their slices.
+//!
+//! ## The model
+//! A pixel is the line integral of the emission
+//! `e(x) = g(x) (ka f(x) + kd |grad_s f(x)| S(N(x) . L))`, where
+//! `grad_s f = grad (G_s * f)` is the gradient smoothed by an isotropic
+//! Gaussian of std `s` world units ([`crate::gradient`]), the normal is
+//! `N = -grad_s f / |grad_s f|` (the outward normal of bright structures:
+//! a light at `L` lights the faces of bright matter that look towards `L`;
+//! the paper's eq. 24 writes `+grad f`, which lights the far side), `L` the
+//! unit direction towards the light, and `g` the depth cue
+//! ([`crate::renderer::Emission`]). [`ShadingModel::None`] is plain FVR:
+//! `e = g f`, the ambient and diffuse weights do not apply.
+//!
+//! ## Term volumes
+//! Every model is written as `sum_t (c_t T_t(x) + g_t . grad_s f(x))` with
+//! light-independent volumes `T_t` and light-dependent weights: the linear
+//! part `grad_s f . L` comes free from the density's own spectrum (the
+//! slicer multiplies it by `2 pi i w G_s(w)`), so no model stores it.
+//!
+//! | model | volumes |
+//! |---|---|
+//! | none | `f` |
+//! | hemispherical, `S = (1 + N.L)/2` | `f`, `|grad f|` |
+//! | GCHS baked, `S = ((1 + N.L)/2)^3` | `f`, the shaded volume for fixed lights |
+//! | GCHS relightable | `f`, `|grad f|`, 6 `f_i f_j / |grad f|`, 10 `f_i f_j f_k / |grad f|^2` |
+//! | SH order 2 | `f`, `|grad f| Y_00`, 5 `|grad f| Y_2m(N)` (band 1 is linear) |
+//! | SH order 4 | the above and 9 `|grad f| Y_4m(N)` (band 3 of the clamped cosine is zero) |
+//! | exact diffuse, `S = max(0, N.L)` | `f`, the shaded volume (baked: not linear in `L`) |
+//!
+//! Where `|grad f| = 0` every term is 0: each is bounded by `|grad f|`
+//! (times a constant), so the terms are continuous there.
+
+use std::fmt;
+use std::str::FromStr;
+
+use glam::DVec3;
+use rayon::prelude::*;
+use thiserror::Error;
+
+use crate::gradient::{smoothed_gradient, Gradient, GradientError};
+use crate::renderer::{Emission, TermWeight};
+use crate::sh::{self, ShError, ShLighting};
+use crate::volume::Volume;
+
+/// Errors from building terms or weights.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ShadingError {
+    /// A light vector is zero or not finite.
+    #[error("light direction {0:?} must be finite and non-zero")]
+    BadLight([f64; 3]),
+    /// A light intensity is negative or not finite.
+    #[error("light intensity {0} must be finite and >= 0")]
+    BadIntensity(f64),
+    /// A weight (ambient, diffuse, depth cue, smoothing) is out of range.
+    #[error("{name} = {value} is out of range: {expected}")]
+    BadParameter {
+        /// Which one.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// What is allowed.
+        expected: &'static str,
+    },
+    /// An environment map was given to a model other than SH.
+    #[error("environment lighting needs --shading sh (it is projected onto the SH bands); {0} cannot use it")]
+    EnvironmentNeedsSh(ShadingModel),
+    /// The SH order is not 2 or 4.
+    #[error("spherical-harmonic order {0} is not supported: use 2 or 4")]
+    BadShOrder(usize),
+    /// The scene needs terms this term set does not hold.
+    #[error("the term volumes were built for {built}; the scene needs {wanted}: rebuild them")]
+    Stale {
+        /// What the terms were built for.
+        built: String,
+        /// What the scene asks.
+        wanted: String,
+    },
+    /// The output slice has the wrong length.
+    #[error("{got} weights requested, the term set has {want} terms")]
+    WeightCount {
+        /// Slots given.
+        got: usize,
+        /// Terms held.
+        want: usize,
+    },
+    /// SH lighting failed.
+    #[error(transparent)]
+    Sh(#[from] ShError),
+    /// The gradient could not be computed.
+    #[error(transparent)]
+    Gradient(#[from] GradientError),
+}
+
+/// The shading function `S(N . L)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ShadingModel {
+    /// No diffuse term: plain FVR of `f`.
+    None,
+    /// `S = (1 + N.L)/2` (Totsuka and Levoy).
+    Hemispherical,
+    /// Gamma-corrected hemispherical, `S = ((1 + N.L)/2)^3` (paper eq. 3-11).
+    Gchs,
+    /// The truncated spherical-harmonic series of `max(0, N.L)`, bands `0..=order`.
+    Sh {
+        /// 2 or 4.
+        order: usize,
+    },
+    /// Exact Lambertian `S = max(0, N.L)` (baked; the reference).
+    Diffuse,
+}
+
+impl ShadingModel {
+    /// Whether the model needs the gradient.
+    pub fn is_shaded(self) -> bool {
+        self != ShadingModel::None
+    }
+
+    /// `S(x)` for `x = N . L`, the models that are functions of `N . L`
+    /// alone (all but SH with an environment, whose response comes from
+    /// [`ShLighting::irradiance`]). SH here is the truncated clamped-cosine
+    /// series for one directional light.
+    pub fn response(self, x: f64) -> f64 {
+        match self {
+            ShadingModel::None => 0.0,
+            ShadingModel::Hemispherical => 0.5 * (1.0 + x),
+            ShadingModel::Gchs => (0.5 * (1.0 + x)).powi(3),
+            ShadingModel::Diffuse => x.max(0.0),
+            ShadingModel::Sh { order } => {
+                // Zonal: sum_l A_l (2l+1)/(4 pi) P_l(x).
+                let mut p = [1.0, x, 0.0, 0.0, 0.0];
+                for l in 2..=4 {
+                    p[l] = ((2 * l - 1) as f64 * x * p[l - 1] - (l - 1) as f64 * p[l - 2]) / l as f64;
+                }
+                (0..=order.min(sh::MAX_ORDER))
+                    .map(|l| sh::clamped_cosine_band(l) * (2 * l + 1) as f64 / (4.0 * std::f64::consts::PI) * p[l])
+                    .sum()
+            }
+        }
+    }
+}
+
+impl fmt::Display for ShadingModel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ShadingModel::None => write!(f, "none"),
+            ShadingModel::Hemispherical => write!(f, "hemispherical"),
+            ShadingModel::Gchs => write!(f, "gchs"),
+            ShadingModel::Sh { order } => write!(f, "sh order {order}"),
+            ShadingModel::Diffuse => write!(f, "diffuse"),
+        }
+    }
+}
+
+impl FromStr for ShadingModel {
+    type Err = String;
+    /// `none`, `hemispherical`, `gchs`, `sh` (order 2; `sh2`, `sh4`) or `diffuse`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s.to_ascii_lowercase().as_str() {
+            "none" => ShadingModel::None,
+            "hemispherical" | "hemi" => ShadingModel::Hemispherical,
+            "gchs" => ShadingModel::Gchs,
+            "sh" | "sh2" => ShadingModel::Sh { order: 2 },
+            "sh4" => ShadingModel::Sh { order: 4 },
+            "diffuse" => ShadingModel::Diffuse,
+            other => {
+                return Err(format!(
+                    "unknown shading '{other}': use none, hemispherical, gchs, sh, sh4 or diffuse"
+                ))
+            }
+        })
+    }
+}
+
+/// A directional light: unit `direction` towards the light, `intensity`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Light {
+    /// Unit vector from the scene towards the light.
+    pub direction: DVec3,
+    /// Radiant intensity (the diffuse weight multiplies it).
+    pub intensity: f64,
+}
+
+impl Light {
+    /// A light towards `direction` (normalised here) of `intensity`.
+    pub fn new(direction: DVec3, intensity: f64) -> Result<Self, ShadingError> {
+        let len = direction.length();
+        if !(len.is_finite() && len > 1e-300) {
+            return Err(ShadingError::BadLight(direction.to_array()));
+        }
+        if !(intensity.is_finite() && intensity >= 0.0) {
+            return Err(ShadingError::BadIntensity(intensity));
+        }
+        Ok(Self {
+            direction: direction / len,
+            intensity,
+        })
+    }
+}
+
+/// Everything that decides the emission of a frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// The shading function.
+    pub model: ShadingModel,
+    /// `ka`, the weight of `f` (paper default 0.3).
+    pub ambient: f64,
+    /// `kd`, the weight of the diffuse term.
+    pub diffuse: f64,
+    /// `s`, the gradient smoothing std in world units.
+    pub smoothing: f64,
+    /// Directional lights.
+    pub lights: Vec<Light>,
+    /// Environment lighting (SH only), already projected onto the bands.
+    pub environment: Option<ShLighting>,
+    /// Depth-cue strength `C`, 0..=1.
+    pub depth_cue: f64,
+}
+
+impl Scene {
+    /// Plain FVR (`e = f`) with smoothing `s`.
+    pub fn unshaded(smoothing: f64) -> Self {
+        Self {
+            model: ShadingModel::None,
+            ambient: 0.3,
+            diffuse: 1.0,
+            smoothing,
+            lights: Vec::new(),
+            environment: None,
+            depth_cue: 0.0,
+        }
+    }
+
+    /// Checks every number and combination.
+    pub fn validate(&self) -> Result<(), ShadingError> {
+        let check = |name: &'static str, v: f64, ok: bool, expected: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(ShadingError::BadParameter {
+                    name,
+                    value: v,
+                    expected,
+                })
+            }
+        };
+        check("ambient", self.ambient, self.ambient.is_finite(), "finite")?;
+        check("diffuse", self.diffuse, self.diffuse.is_finite(), "finite")?;
+        check(
+            "smoothing",
+            self.smoothing,
+            self.smoothing.is_finite() && self.smoothing >= 0.0,
+            "finite and >= 0 (world units)",
+        )?;
+        check(
+            "depth cue",
+            self.depth_cue,
+            (0.0..=1.0).contains(&self.depth_cue),
+            "between 0 and 1",
+        )?;
+        for l in &self.lights {
+            Light::new(l.direction, l.intensity)?;
+        }
+        if let ShadingModel::Sh { order } = self.model {
+            if order != 2 && order != 4 {
+                return Err(ShadingError::BadShOrder(order));
+            }
+        } else if self.environment.is_some() {
+            return Err(ShadingError::EnvironmentNeedsSh(self.model));
+        }
+        Ok(())
+    }
+
+    /// The direct (spatial-domain) shading of one point: `ka f + kd |grad| S`
+    /// for gradient `grad = grad_s f` (no depth cue), or `f` for
+    /// [`ShadingModel::None`]. The reference every term set is measured against.
+    pub fn shade(&self, f: f64, grad: DVec3) -> f64 {
+        if self.model == ShadingModel::None {
+            return f;
+        }
+        let m = grad.length();
+        if !(m > 0.0) {
+            return self.ambient * f;
+        }
+        let n = -grad / m;
+        let diffuse = match self.model {
+            ShadingModel::Sh { order } => self.sh_lighting(order).map(|l| l.irradiance(n)).unwrap_or(0.0),
+            model => self
+                .lights
+                .iter()
+                .map(|l| l.intensity * model.response(n.dot(l.direction)))
+                .sum(),
+        };
+        self.ambient * f + self.diffuse * m * diffuse
+    }
+
+    /// The SH radiance of every light and the environment.
+    pub fn sh_lighting(&self, order: usize) -> Result<ShLighting, ShadingError> {
+        let mut total = ShLighting::zero(order)?;
+        for l in &self.lights {
+            total.add(&ShLighting::directional(order, l.direction, l.intensity)?);
+        }
+        if let Some(env) = &self.environment {
+            let mut e = env.clone();
+            // Keep bands 0..=order only.
+            if e.order() > order {
+                e = ShLighting::from_coefficients(order, e.coefficients()[..sh::coefficient_count(order)].to_vec())?;
+            }
+            total.add(&e);
+        }
+        Ok(total)
+    }
+}
+
+/// One light-independent term volume.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Term {
+    /// The density `f` itself.
+    Density,
+    /// `|grad_s f|`.
+    GradientMagnitude,
+    /// `f_i f_j / |grad_s f|`, `i <= j` (axes 0, 1, 2 = x, y, z).
+    Quadratic(usize, usize),
+    /// `f_i f_j f_k / |grad_s f|^2`, `i <= j <= k`.
+    Cubic(usize, usize, usize),
+    /// `|grad_s f| Y_lm(N)`.
+    Harmonic {
+        /// Band.
+        l: usize,
+        /// Order within the band.
+        m: isize,
+    },
+    /// `|grad_s f| sum_j I_j S(N . L_j)` for the term set's fixed lights.
+    Baked,
+}
+
+impl Term {
+    /// The term's value at a voxel with density `f` and smoothed gradient
+    /// `g`; `baked` evaluates [`Term::Baked`].
+    pub fn value(&self, f: f64, g: DVec3, baked: &dyn Fn(DVec3) -> f64) -> f64 {
+        if *self == Term::Density {
+            return f;
+        }
+        let m = g.length();
+        if !(m > 0.0) {
+            return 0.0;
+        }
+        let a = g.to_array();
+        match *self {
+            Term::Density => f,
+            Term::GradientMagnitude => m,
+            Term::Quadratic(i, j) => a[i] * a[j] / m,
+            Term::Cubic(i, j, k) => a[i] * a[j] / m * a[k] / m,
+            Term::Harmonic { l, m: mm } => {
+                let mut y = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
+                sh::eval_basis(l, -g / m, &mut y);
+                m * y[sh::index(l, mm)]
+            }
+            Term::Baked => m * baked(-g / m),
+        }
+    }
+}
+
+impl fmt::Display for Term {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        const AX: [char; 3] = ['x', 'y', 'z'];
+        match *self {
+            Term::Density => write!(f, "f"),
+            Term::GradientMagnitude => write!(f, "|grad f|"),
+            Term::Quadratic(i, j) => write!(f, "f{} f{} / |grad f|", AX[i], AX[j]),
+            Term::Cubic(i, j, k) => write!(f, "f{} f{} f{} / |grad f|^2", AX[i], AX[j], AX[k]),
+            Term::Harmonic { l, m } => write!(f, "|grad f| Y({l},{m})"),
+            Term::Baked => write!(f, "baked shading"),
+        }
+    }
+}
+
+/// The term volumes a scene needs and how to weight them per frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TermSet {
+    model: ShadingModel,
+    terms: Vec<Term>,
+    smoothing: f64,
+    /// The lights a baked term holds.
+    baked_lights: Vec<Light>,
+}
+
+impl TermSet {
+    /// The fewest term volumes that render `scene`. GCHS is baked for the
+    /// scene's lights unless `relightable` (then 18 volumes that serve any
+    /// light); exact diffuse is always baked.
+    pub fn plan(scene: &Scene, relightable: bool) -> Result<Self, ShadingError> {
+        scene.validate()?;
+        use Term::*;
+        let terms = match scene.model {
+            ShadingModel::None => vec![Density],
+            ShadingModel::Hemispherical => vec![Density, GradientMagnitude],
+            ShadingModel::Gchs if relightable => {
+                let mut t = vec![Density, GradientMagnitude];
+                for i in 0..3 {
+                    for j in i..3 {
+                        t.push(Quadratic(i, j));
+                    }
+                }
+                for i in 0..3 {
+                    for j in i..3 {
+                        for k in j..3 {
+                            t.push(Cubic(i, j, k));
+                        }
+                    }
+                }
+                t
+            }
+            ShadingModel::Gchs | ShadingModel::Diffuse => vec![Density, Baked],
+            ShadingModel::Sh { order } => {
+                let mut t = vec![Density, GradientMagnitude];
+                for l in (2..=order).step_by(2) {
+                    for m in -(l as isize)..=(l as isize) {
+                        t.push(Harmonic { l, m });
+                    }
+                }
+                t
+            }
+        };
+        let baked_lights = if terms.contains(&Baked) {
+            scene.lights.clone()
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            model: scene.model,
+            terms,
+            smoothing: scene.smoothing,
+            baked_lights,
+        })
+    }
+
+    /// The terms, in spectrum order.
+    pub fn terms(&self) -> &[Term] {
+        &self.terms
+    }
+
+    /// The shading model the set was planned for.
+    pub fn model(&self) -> ShadingModel {
+        self.model
+    }
+
+    /// The gradient smoothing the volumes use.
+    pub fn smoothing(&self) -> f64 {
+        self.smoothing
+    }
+
+    /// Whether the set can render `scene` without rebuilding its volumes
+    /// (same model and smoothing, and for baked terms the same lights).
+    pub fn serves(&self, scene: &Scene) -> bool {
+        let baked_ok = !self.terms.contains(&Term::Baked) || self.baked_lights == scene.lights;
+        let model_ok = self.model == scene.model || (!self.model.is_shaded() && !scene.model.is_shaded());
+        model_ok && (self.terms.len() == 1 || self.smoothing == scene.smoothing) && baked_ok
+    }
+
+    /// The term volumes for `volume` (the smoothed gradient is computed
+    /// once when any term needs it). `progress` gets the fraction done.
+    pub fn build_volumes(&self, volume: &Volume, mut progress: impl FnMut(f64)) -> Result<Vec<Volume>, ShadingError> {
+        let needs_gradient = self.terms.iter().any(|t| *t != Term::Density);
+        let gradient: Option<Gradient> = if needs_gradient {
+            Some(smoothed_gradient(volume, self.smoothing, |f| progress(0.6 * f))?)
+        } else {
+            None
+        };
+        let model = self.model;
+        let lights = &self.baked_lights;
+        let baked = |n: DVec3| -> f64 {
+            lights
+                .iter()
+                .map(|l| l.intensity * model.response(n.dot(l.direction)))
+                .sum()
+        };
+        let n = self.terms.len();
+        let mut out = Vec::with_capacity(n);
+        for (i, term) in self.terms.iter().enumerate() {
+            let v = match (term, &gradient) {
+                (Term::Density, _) | (_, None) => volume.clone(),
+                (term, Some(g)) => {
+                    let src = volume.as_slice();
+                    let mut values = vec![0.0f32; src.len()];
+                    values.par_iter_mut().enumerate().for_each(|(idx, o)| {
+                        let gv = DVec3::from_array(g.at_index(idx));
+                        *o = term.value(src[idx] as f64, gv, &baked) as f32;
+                    });
+                    Volume::from_vec(volume.dims(), volume.spacing(), values).expect("same dimensions as the input")
+                }
+            };
+            out.push(v);
+            progress(if needs_gradient {
+                0.6 + 0.4 * (i + 1) as f64 / n as f64
+            } else {
+                1.0
+            });
+        }
+        Ok(out)
+    }
+
+    /// The per-frame weights of the terms for `scene` into `out` (one per
+    /// term). Allocates nothing except for SH lighting.
+    pub fn weights(&self, scene: &Scene, out: &mut [TermWeight]) -> Result<(), ShadingError> {
+        scene.validate()?;
+        if out.len() != self.terms.len() {
+            return Err(ShadingError::WeightCount {
+                got: out.len(),
+                want: self.terms.len(),
+            });
+        }
+        if !self.serves(scene) {
+            return Err(ShadingError::Stale {
+                built: self.describe(),
+                wanted: format!(
+                    "{} (smoothing {}, {} lights)",
+                    scene.model,
+                    scene.smoothing,
+                    scene.lights.len()
+                ),
+            });
+        }
+        out.iter_mut().for_each(|w| *w = TermWeight::constant(0.0));
+        let (ka, kd) = (scene.ambient, scene.diffuse);
+        let index = |t: Term| self.terms.iter().position(|&x| x == t);
+        let density = index(Term::Density).expect("every set holds the density");
+        if !scene.model.is_shaded() {
+            out[density] = TermWeight::constant(1.0);
+            return Ok(());
+        }
+        out[density].constant = ka;
+        match scene.model {
+            ShadingModel::None => {}
+            ShadingModel::Hemispherical => {
+                // kd |g| (1 + N.L)/2 = kd/2 |g| - kd/2 g.L
+                let gm = index(Term::GradientMagnitude).expect("planned");
+                for l in &scene.lights {
+                    out[gm].constant += 0.5 * kd * l.intensity;
+                    out[density].gradient -= 0.5 * kd * l.intensity * l.direction;
+                }
+            }
+            ShadingModel::Gchs | ShadingModel::Diffuse if self.terms.contains(&Term::Baked) => {
+                out[index(Term::Baked).expect("planned")].constant = kd;
+            }
+            ShadingModel::Diffuse => unreachable!("diffuse is always planned baked"),
+            ShadingModel::Gchs => {
+                // kd |g| ((1 + N.L)/2)^3 = kd/8 (|g| - 3 g.L + 3 (g.L)^2/|g| - (g.L)^3/|g|^2)
+                let gm = index(Term::GradientMagnitude).expect("planned");
+                for l in &scene.lights {
+                    let (c, d) = (kd * l.intensity / 8.0, l.direction.to_array());
+                    out[gm].constant += c;
+                    out[density].gradient -= 3.0 * c * l.direction;
+                    for (t, w) in self.terms.iter().zip(out.iter_mut()) {
+                        match *t {
+                            Term::Quadratic(i, j) => {
+                                let mult = if i == j { 1.0 } else { 2.0 };
+                                w.constant += 3.0 * c * mult * d[i] * d[j];
+                            }
+                            Term::Cubic(i, j, k) => {
+                                let mult = match (i == j, j == k) {
+                                    (true, true) => 1.0,
+                                    (false, false) if i != k => 6.0,
+                                    _ => 3.0,
+                                };
+                                w.constant -= c * mult * d[i] * d[j] * d[k];
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+            }
+            ShadingModel::Sh { order } => {
+                // kd |g| sum_lm E_lm Y_lm(N); band 1: |g| Y_1m(N) = -c3 g_axis.
+                let e = scene.sh_lighting(order)?.irradiance_coefficients();
+                let gm = index(Term::GradientMagnitude).expect("planned");
+                out[gm].constant = kd * e[0] * 0.5 / std::f64::consts::PI.sqrt();
+                let c3 = (3.0 / (4.0 * std::f64::consts::PI)).sqrt();
+                let e1 = DVec3::new(e[sh::index(1, 1)], e[sh::index(1, -1)], e[sh::index(1, 0)]);
+                out[density].gradient = -kd * c3 * e1;
+                for (t, w) in self.terms.iter().zip(out.iter_mut()) {
+                    if let Term::Harmonic { l, m } = *t {
+                        w.constant = kd * e[sh::index(l, m)];
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The frame's emission for `scene` with `weights` from [`TermSet::weights`].
+    pub fn emission<'a>(&self, scene: &Scene, weights: &'a [TermWeight]) -> Emission<'a> {
+        Emission {
+            weights,
+            gradient_smoothing: self.smoothing,
+            depth_cue: scene.depth_cue,
+        }
+    }
+
+    /// One line: the model, how many volumes, and how.
+    pub fn describe(&self) -> String {
+        let how = if self.terms.contains(&Term::Baked) {
+            ", baked for fixed lights"
+        } else if self.model == ShadingModel::Gchs {
+            ", relightable"
+        } else {
+            ""
+        };
+        format!("{} ({} term volumes{how})", self.model, self.terms.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene(model: ShadingModel) -> Scene {
+        Scene {
+            model,
+            ambient: 0.3,
+            diffuse: 0.9,
+            smoothing: 1.0,
+            lights: vec![
+                Light::new(DVec3::new(1.0, 0.4, -0.6), 1.0).unwrap(),
+                Light::new(DVec3::new(-0.3, 0.8, 0.5), 0.6).unwrap(),
+            ],
+            environment: None,
+            depth_cue: 0.0,
+        }
+    }
+
+    /// The weighted terms, evaluated point-wise (gradient parts as
+    /// `g_t . grad`), must reproduce the direct shading of every model:
+    /// this checks the coefficient algebra of each expansion, and the
+    /// counting in the table of the module docs.
+    #[test]
+    fn weighted_terms_reproduce_the_direct_shading() {
+        let models = [
+            (ShadingModel::None, false, 1),
+            (ShadingModel::Hemispherical, false, 2),
+            (ShadingModel::Gchs, false, 2),
+            (ShadingModel::Gchs, true, 18),
+            (ShadingModel::Sh { order: 2 }, false, 7),
+            (ShadingModel::Sh { order: 4 }, false, 16),
+            (ShadingModel::Diffuse, false, 2),
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for (model, relight, count) in models {
+            let sc = scene(model);
+            let set = TermSet::plan(&sc, relight).unwrap();
+            assert_eq!(set.terms().len(), count, "{model}");
+            let mut w = vec![TermWeight::constant(0.0); count];
+            set.weights(&sc, &mut w).unwrap();
+            let baked = |n: DVec3| -> f64 {
+                sc.lights
+                    .iter()
+                    .map(|l| l.intensity * model.response(n.dot(l.direction)))
+                    .sum()
+            };
+            let mut worst = 0.0f64;
+            for _ in 0..200 {
+                let f = rnd();
+                let g = DVec3::new(rnd(), rnd(), rnd()) * 3.0;
+                let got: f64 = set
+                    .terms()
+                    .iter()
+                    .zip(&w)
+                    .map(|(t, w)| w.constant * t.value(f, g, &baked) + w.gradient.dot(g))
+                    .sum();
+                worst = worst.max((got - sc.shade(f, g)).abs());
+            }
+            assert!(worst < 1e-12, "{model} relight {relight}: {worst:e}");
+        }
+    }
+
+    #[test]
+    fn sh_response_is_the_series_of_one_light() {
+        // The zonal form in `response` against the SH irradiance of a light.
+        let l = DVec3::new(0.2, -0.5, 0.8).normalize();
+        for order in [2, 4] {
+            let light = ShLighting::directional(order, l, 1.0).unwrap();
+            for i in 0..50 {
+                let n = DVec3::new((i as f64).sin(), (i as f64 * 1.7).cos(), 0.3 * i as f64 - 7.0).normalize();
+                let want = light.irradiance(n);
+                let got = ShadingModel::Sh { order }.response(n.dot(l));
+                assert!((got - want).abs() < 1e-12, "order {order}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn zero_gradient_gives_bounded_terms_and_bad_lights_are_errors() {
+        let none = |_: DVec3| 1.0;
+        for t in TermSet::plan(&scene(ShadingModel::Gchs), true).unwrap().terms() {
+            let v = t.value(0.5, DVec3::ZERO, &none);
+            assert!(v.is_finite());
+            let tiny = t.value(0.5, DVec3::new(1e-30, -1e-30, 2e-30), &none);
+            assert!(
+                tiny.is_finite() && (*t == Term::Density || tiny.abs() < 1e-29),
+                "{t}: {tiny}"
+            );
+        }
+        assert!(Light::new(DVec3::ZERO, 1.0).is_err());
+        assert!(Light::new(DVec3::new(f64::NAN, 0.0, 1.0), 1.0).is_err());
+        assert!(Light::new(DVec3::X, -1.0).is_err());
+        let mut s = scene(ShadingModel::Hemispherical);
+        s.depth_cue = 2.0;
+        assert!(TermSet::plan(&s, false).is_err());
+    }
+}
