@@ -281,7 +281,7 @@ impl Scene {
             return f;
         }
         let m = grad.length();
-        if !(m > 0.0) {
+        if m.is_nan() || m <= 0.0 {
             return self.ambient * f;
         }
         let n = -grad / m;
@@ -344,7 +344,7 @@ impl Term {
             return f;
         }
         let m = g.length();
-        if !(m > 0.0) {
+        if m.is_nan() || m <= 0.0 {
             return 0.0;
         }
         let a = g.to_array();
