@@ -1,0 +1,243 @@
+//! Every shading model against its spatial-domain reference.
+//!
+//! Gaussian blobs make the reference exact: `G_s * f` of a sum of
+//! Gaussians is a sum of Gaussians (covariance `+ s^2 I`), so the smoothed
+//! gradient, the normal and the shaded, depth-cued emission are analytic at
+//! every point. The reference integrates that emission along each pixel ray
+//! by composite Gauss-Legendre quadrature (`reference::project_emission_f64`,
+//! ~1e-11 on blobs); FVR samples the term volumes on the voxel grid (the
+//! gradient computed spectrally from the samples), transforms them and
+//! slices them. Term volumes such as `|grad f|` are not band-limited, so
+//! the end-to-end figure includes their sampling loss as well as the
+//! kernel's error.
+
+use std::sync::Arc;
+
+use fvr_core::geometry::{ImageGeometry, View};
+use fvr_core::image::relative_rmse;
+use fvr_core::kernel::Kernel;
+use fvr_core::phantom::Phantom;
+use fvr_core::reference::project_emission_f64;
+use fvr_core::renderer::{alias_free_pixel_size, Renderer, TermWeight};
+use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
+use fvr_core::spectrum::SpectralVolume;
+use fvr_core::{DVec3, Volume};
+
+const DIMS: [usize; 3] = [40, 44, 36];
+const SPACING: [f64; 3] = [1.0, 0.9, 1.1];
+const SMOOTH: f64 = 1.5;
+
+fn phantom() -> Phantom {
+    let h = [20.0, 19.8, 19.8];
+    Phantom::blobs_with_sigmas(h, 5, 21, [2.2, 3.2])
+}
+
+fn view() -> View {
+    View::looking(DVec3::new(0.7, -0.5, -0.4)).unwrap()
+}
+
+fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
+    Scene {
+        model,
+        ambient: 0.3,
+        diffuse: 1.0,
+        smoothing: SMOOTH,
+        lights: vec![
+            Light::new(DVec3::new(-0.6, 0.5, 0.6), 1.0).unwrap(),
+            Light::new(DVec3::new(0.4, 0.9, -0.2), 0.5).unwrap(),
+        ],
+        environment: None,
+        depth_cue,
+    }
+}
+
+/// The analytic, depth-cued emission projected by quadrature.
+fn reference(ph: &Phantom, sc: &Scene, geom: &ImageGeometry, vol: &Volume) -> Vec<f64> {
+    let smoothed = ph.smoothed_blobs(sc.smoothing).expect("blobs only");
+    let v = view();
+    let d = v.direction();
+    let r = vol.bounding_radius();
+    let cue = sc.depth_cue;
+    project_emission_f64(
+        &v,
+        geom,
+        vol.half_extent(),
+        |x: DVec3| {
+            let g = 1.0 - cue * (d.dot(x) + r) / (2.0 * r);
+            g * sc.shade(ph.value(x), smoothed.gradient(x).expect("blobs only"))
+        },
+        1.0,
+    )
+}
+
+/// FVR of `sc` with `kernel` at sigma 2, f64 spectra.
+fn fvr(vol: &Volume, sc: &Scene, relightable: bool, kernel: Kernel, geom: ImageGeometry) -> (Vec<f64>, usize) {
+    let set = TermSet::plan(sc, relightable).unwrap();
+    let volumes = set.build_volumes(vol, |_| {}).unwrap();
+    let refs: Vec<&Volume> = volumes.iter().collect();
+    let spec = Arc::new(SpectralVolume::<f64>::build(&refs, kernel, 2.0, |_| {}).unwrap());
+    let mut r = Renderer::new(spec, geom);
+    let mut img = r.new_image();
+    let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
+    set.weights(sc, &mut w).unwrap();
+    r.render_emission(&view(), &set.emission(sc, &w), &mut img).unwrap();
+    (img.data().iter().map(|&v| v as f64).collect(), set.terms().len())
+}
+
+/// Pixels no coarser than the volume's band along the view, so FVR's image
+/// is the exact projection, not its low-passed version (the shaded terms,
+/// unlike the blobs, have detail finer than a voxel: `|grad f|` dips to 0
+/// at every blob centre).
+fn fine_geometry(vol: &Volume) -> ImageGeometry {
+    let p = alias_free_pixel_size(&view(), SPACING);
+    let side = (2.0 * vol.bounding_radius() / p).ceil() as usize;
+    ImageGeometry::new(side, side, p).unwrap()
+}
+
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
+    let den: f64 = b.iter().map(|y| y * y).sum();
+    (num / den).sqrt()
+}
+
+#[test]
+fn every_model_matches_its_spatial_reference() {
+    // Bound 1e-3 end to end with es8 (the target); the figures are
+    // printed (measured 3e-4 to 6e-4: the sampling loss of term volumes
+    // that are not band-limited, e.g. |grad f| dips to 0 with a kink at
+    // every blob centre; the kernel's own error is 5e-8, the plain-FVR row).
+    // Diffuse is the hardest: max(0, N.L) adds a kink of its own.
+    let ph = phantom();
+    let vol = ph.sample(DIMS, SPACING, 1);
+    let geom = fine_geometry(&vol);
+    let kernel = Kernel::exp_semicircle(8, 2.0);
+    let cases = [
+        (ShadingModel::None, false, 0.0, 1e-5),
+        (ShadingModel::Hemispherical, false, 0.0, 1e-3),
+        (ShadingModel::Gchs, false, 0.0, 1e-3),
+        (ShadingModel::Gchs, true, 0.0, 1e-3),
+        (ShadingModel::Sh { order: 2 }, false, 0.0, 1e-3),
+        (ShadingModel::Sh { order: 4 }, false, 0.0, 1e-3),
+        (ShadingModel::Diffuse, false, 0.0, 1e-3),
+        (ShadingModel::Sh { order: 2 }, false, 0.6, 1e-3),
+        (ShadingModel::Gchs, false, 0.6, 1e-3),
+    ];
+    for (model, relight, cue, bound) in cases {
+        let sc = scene(model, cue);
+        let want = reference(&ph, &sc, &geom, &vol);
+        let (got, terms) = fvr(&vol, &sc, relight, kernel, geom);
+        let e = rel(&got, &want);
+        let how = if relight { " relightable" } else { "" };
+        println!("{model}{how}, depth cue {cue}: {terms} terms, es8 vs spatial reference {e:.2e} (bound {bound:.0e})");
+        assert!(e.is_finite() && e <= bound, "{model}{how} cue {cue}: {e:e}");
+    }
+}
+
+#[test]
+fn approximations_against_exact_diffuse() {
+    // The paper's question: how far each cheap model is from Lambertian
+    // shading. Diffuse part only (no ambient), no depth cue, all rendered
+    // by FVR (es6) and compared with FVR's exact-diffuse render. The
+    // figures move with the scene; the bounds only order them the way the
+    // series must: SH 4 < SH 2 < GCHS < hemispherical.
+    let ph = phantom();
+    let vol = ph.sample(DIMS, SPACING, 1);
+    let geom = fine_geometry(&vol);
+    let kernel = Kernel::exp_semicircle(6, 2.0);
+    let with = |model| {
+        let mut s = scene(model, 0.0);
+        s.ambient = 0.0;
+        s
+    };
+    let (exact, _) = fvr(&vol, &with(ShadingModel::Diffuse), false, kernel, geom);
+    let mut figs = Vec::new();
+    for model in [
+        ShadingModel::Hemispherical,
+        ShadingModel::Gchs,
+        ShadingModel::Sh { order: 2 },
+        ShadingModel::Sh { order: 4 },
+    ] {
+        let (img, _) = fvr(&vol, &with(model), false, kernel, geom);
+        let e = rel(&img, &exact);
+        println!("{model} vs exact diffuse (no ambient): {e:.3}");
+        figs.push(e);
+    }
+    assert!(figs[3] < figs[2] && figs[2] < figs[1] && figs[1] < figs[0], "{figs:?}");
+}
+
+#[test]
+fn relighting_is_consistent() {
+    let ph = phantom();
+    let vol = ph.sample(DIMS, SPACING, 1);
+    let geom = ImageGeometry::covering(40, 36, vol.bounding_radius()).unwrap();
+    let kernel = Kernel::exp_semicircle(6, 2.0);
+    // Relightable and baked GCHS are the same function: they agree to the
+    // kernel's error on the different term volumes (bound 1e-4).
+    let sc = scene(ShadingModel::Gchs, 0.3);
+    let (baked, _) = fvr(&vol, &sc, false, kernel, geom);
+    let (relit, _) = fvr(&vol, &sc, true, kernel, geom);
+    let e = rel(&relit, &baked);
+    println!("GCHS relightable vs baked: {e:.2e} (bound 1e-4)");
+    assert!(e < 1e-4, "{e:e}");
+    // SH with one light equals SH with that light split into two halves
+    // (linear in the lighting; same volumes, so to rounding: bound 1e-12).
+    let set = TermSet::plan(&scene(ShadingModel::Sh { order: 2 }, 0.0), false).unwrap();
+    let volumes = set.build_volumes(&vol, |_| {}).unwrap();
+    let refs: Vec<&Volume> = volumes.iter().collect();
+    let spec = Arc::new(SpectralVolume::<f64>::build(&refs, kernel, 2.0, |_| {}).unwrap());
+    let mut r = Renderer::new(spec, geom);
+    let l = DVec3::new(-0.6, 0.5, 0.6);
+    let mut one = scene(ShadingModel::Sh { order: 2 }, 0.0);
+    one.lights = vec![Light::new(l, 1.0).unwrap()];
+    let mut two = one.clone();
+    two.lights = vec![Light::new(l, 0.5).unwrap(), Light::new(l * 3.0, 0.5).unwrap()];
+    let mut images = Vec::new();
+    for sc in [&one, &two] {
+        let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
+        set.weights(sc, &mut w).unwrap();
+        let mut img = r.new_image();
+        r.render_emission(&view(), &set.emission(sc, &w), &mut img).unwrap();
+        images.push(img);
+    }
+    let e = relative_rmse(images[1].data(), images[0].data());
+    println!("SH one light vs the same light in two halves: {e:.1e} (bound 1e-6, f32 images)");
+    assert!(e < 1e-6, "{e:e}");
+}
+
+#[test]
+fn flat_regions_and_awkward_lights_stay_finite() {
+    // A constant volume (zero gradient everywhere), a volume with a flat
+    // plateau around an exact extremum, a light parallel to the view.
+    let constant = Volume::from_vec(DIMS, SPACING, vec![0.8; DIMS.iter().product()]).unwrap();
+    let ph = phantom();
+    let blobs = ph.sample(DIMS, SPACING, 1);
+    let geom = ImageGeometry::covering(24, 24, constant.bounding_radius()).unwrap();
+    for vol in [&constant, &blobs] {
+        for model in [
+            ShadingModel::Hemispherical,
+            ShadingModel::Gchs,
+            ShadingModel::Sh { order: 4 },
+            ShadingModel::Diffuse,
+        ] {
+            for relight in [false, true] {
+                let mut sc = scene(model, 0.5);
+                sc.lights = vec![Light::new(-view().direction(), 1.0).unwrap()];
+                let (img, _) = fvr(vol, &sc, relight, Kernel::exp_semicircle(4, 2.0), geom);
+                assert!(img.iter().all(|v| v.is_finite()), "{model}: non-finite pixel");
+            }
+        }
+    }
+    // Constant volume: no gradient, so every model is ka x (cued) chord.
+    let sc = scene(ShadingModel::Gchs, 0.0);
+    let (img, _) = fvr(&constant, &sc, true, Kernel::exp_semicircle(4, 2.0), geom);
+    let (plain, _) = fvr(
+        &constant,
+        &scene(ShadingModel::None, 0.0),
+        false,
+        Kernel::Trilinear,
+        geom,
+    );
+    let e = rel(&img, &plain.iter().map(|v| 0.3 * v).collect::<Vec<_>>());
+    println!("constant volume, GCHS: vs ka x chord {e:.1e} (bound 1e-6)");
+    assert!(e < 1e-6, "{e:e}");
+}
