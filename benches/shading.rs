@@ -66,9 +66,16 @@ fn frames(c: &mut Criterion) {
                 let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
                 set.weights(&sc, &mut w).expect("weights");
                 let em = set.emission(&sc, &w);
-                let id = if cue > 0.0 { format!("{name}_depth_cue") } else { name.to_string() };
+                let id = if cue > 0.0 {
+                    format!("{name}_depth_cue")
+                } else {
+                    name.to_string()
+                };
                 group.bench_with_input(BenchmarkId::new(id, format!("{n}^3")), &n, |b, _| {
-                    b.iter(|| r.render_emission(black_box(&v), black_box(&em), &mut img).expect("frame"))
+                    b.iter(|| {
+                        r.render_emission(black_box(&v), black_box(&em), &mut img)
+                            .expect("frame")
+                    })
                 });
             }
         }
@@ -82,13 +89,17 @@ fn preprocess(c: &mut Criterion) {
     let n = 128;
     let vol = volume(n);
     let set = TermSet::plan(&scene(ShadingModel::Sh { order: 2 }, 0.0), false).expect("plan");
-    group.bench_with_input(BenchmarkId::new("sh2_terms_and_spectra", format!("{n}^3")), &n, |b, _| {
-        b.iter(|| {
-            let volumes = set.build_volumes(black_box(&vol), |_| {}).expect("terms");
-            let refs: Vec<&Volume> = volumes.iter().collect();
-            SpectralVolume::<f32>::build(&refs, Kernel::Trilinear, 2.0, |_| {}).expect("spectrum")
-        })
-    });
+    group.bench_with_input(
+        BenchmarkId::new("sh2_terms_and_spectra", format!("{n}^3")),
+        &n,
+        |b, _| {
+            b.iter(|| {
+                let volumes = set.build_volumes(black_box(&vol), |_| {}).expect("terms");
+                let refs: Vec<&Volume> = volumes.iter().collect();
+                SpectralVolume::<f32>::build(&refs, Kernel::Trilinear, 2.0, |_| {}).expect("spectrum")
+            })
+        },
+    );
     group.finish();
 }
 

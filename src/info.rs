@@ -4,6 +4,7 @@ use anyhow::Result;
 use fvr_core::io::{self, VolumeFormat};
 use fvr_core::kernel::KernelChoice;
 use fvr_core::plan::{PlanRequest, RenderPlan};
+use fvr_core::shading::{Scene, ShadingModel, TermSet};
 
 use crate::source::{display_path, fmt_spacing, load_options};
 use crate::{say, InfoArgs};
@@ -64,10 +65,19 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         volume.border_mean()
     );
     say!("bounding radius  {:.4}", volume.bounding_radius());
-    match RenderPlan::choose(info.dims, 1, &PlanRequest::default()) {
+    // The default render: SH order 2 shading, one spectrum per term volume.
+    let scene = Scene {
+        model: ShadingModel::Sh { order: 2 },
+        ..Scene::unshaded(info.spacing.iter().copied().fold(f64::INFINITY, f64::min))
+    };
+    let terms = TermSet::plan(&scene, false).map_or(1, |t| t.terms().len());
+    match RenderPlan::choose(info.dims, terms, &PlanRequest::default()) {
         Ok(p) => say!(
-            "spectral memory  {} for the default plan ({}, oversampling {}, {}, predicted error {:.1e}, grid {}x{}x{})",
+            "spectral memory  {} for the default render ({} term volumes of sh order 2 shading at {} each; \
+             {}, oversampling {}, {}, predicted error {:.1e}, grid {}x{}x{})",
             mib(p.spectrum_bytes()),
+            terms,
+            mib(p.spectrum_bytes() / terms as u64),
             p.kernel.describe(),
             p.sigma,
             p.precision,
@@ -76,7 +86,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
             p.shape.grid[1],
             p.shape.grid[2]
         ),
-        Err(e) => say!("spectral memory  default plan not possible: {e}"),
+        Err(e) => say!("spectral memory  default render not possible: {e}"),
     }
     let req = PlanRequest {
         kernel: Some(KernelChoice::Trilinear),
@@ -85,7 +95,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     };
     match RenderPlan::choose(info.dims, 1, &req) {
         Ok(p) => say!(
-            "                 {} for trilinear at oversampling 2 (predicted error {:.1e})",
+            "                 {} unshaded (--shading none) with trilinear at oversampling 2 (predicted error {:.1e})",
             mib(p.spectrum_bytes()),
             p.predicted_error
         ),

@@ -4,6 +4,8 @@
 //!   by default, a file, or an analytic phantom) with Fourier volume
 //!   rendering or the reference ray caster, and reports the plan and the
 //!   time of every stage.
+//! * `fvr plan` prints what `render` would build and compute (term volumes,
+//!   kernel, memory, per-frame work) without loading the volume.
 //! * `fvr info FILE` describes a volume file and what rendering it costs.
 
 use std::io::Write as _;
@@ -16,10 +18,13 @@ use fvr_core::kernel::KernelChoice;
 use fvr_core::phantom::PhantomKind;
 use fvr_core::plan::Precision;
 use fvr_core::raycast::Interpolation;
+use fvr_core::shading::{Light, ShadingModel};
 
 mod info;
 mod parse;
+mod plan;
 mod render;
+mod setup;
 mod source;
 
 /// Writes a line to stdout, ignoring a closed pipe (`fvr info x | head` must not panic).
@@ -42,8 +47,11 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Render a projection (by default of the bundled Colin27 head to fvr.png).
+    /// Render a projection (by default of the bundled Colin27 head, SH-shaded, to fvr.png).
     Render(Box<RenderArgs>),
+    /// Print the plan of a render (term volumes, kernel, memory, per-frame
+    /// work) without preprocessing or rendering.
+    Plan(Box<PlanCmdArgs>),
     /// Describe a volume file: format, dimensions, spacing, values, memory needed.
     Info(InfoArgs),
 }
@@ -74,10 +82,9 @@ pub(crate) struct RawArgs {
     pub(crate) spacing: Option<[f64; 3]>,
 }
 
-/// Options of `fvr render`.
+/// Where the volume comes from (`render` and `plan`).
 #[derive(Debug, Clone, Args)]
-pub(crate) struct RenderArgs {
-    // ---- what to render ----
+pub(crate) struct InputArgs {
     /// Volume file: NIfTI (.nii, .nii.gz), numpy (.npy), or raw with --dims/--dtype
     /// [default: the bundled assets/colin27_t1.nii.gz].
     #[arg(long, short, value_name = "PATH", help_heading = "Input")]
@@ -102,8 +109,11 @@ pub(crate) struct RenderArgs {
         help_heading = "Input"
     )]
     pub(crate) phantom_size: [usize; 3],
+}
 
-    // ---- geometry ----
+/// The view and the image geometry (`render` and `plan`).
+#[derive(Debug, Clone, Args)]
+pub(crate) struct ViewArgs {
     /// Direction the rays travel [default: 0.5,-1,-0.45: the head from front-left-above].
     #[arg(long, value_name = "X,Y,Z", value_parser = parse::vec3, allow_hyphen_values = true, help_heading = "View")]
     pub(crate) view: Option<[f64; 3]>,
@@ -116,11 +126,65 @@ pub(crate) struct RenderArgs {
     /// Pixel size in world units [default: the volume's bounding sphere fits the image].
     #[arg(long, value_name = "P", value_parser = parse::number, allow_hyphen_values = true, help_heading = "View")]
     pub(crate) pixel_size: Option<f64>,
+}
 
-    // ---- method and plan ----
-    /// Renderer.
-    #[arg(long, value_enum, default_value_t = Method::Fvr, help_heading = "Method")]
-    pub(crate) method: Method,
+/// What is integrated along the rays: the shading model, lights, depth cue
+/// (`render` and `plan`).
+#[derive(Debug, Clone, Args)]
+pub(crate) struct SceneArgs {
+    /// Shading model: none (plain FVR of the density), hemispherical, gchs
+    /// (gamma-corrected hemispherical), sh (spherical harmonics, see --sh-order)
+    /// or diffuse (exact Lambertian, baked for the lights).
+    #[arg(long, value_name = "MODEL", default_value = "sh", help_heading = "Shading")]
+    pub(crate) shading: ShadingModel,
+    /// Spherical-harmonic order of --shading sh: 2 (7 term volumes) or 4 (16) [default: 2].
+    #[arg(long, value_name = "2|4", help_heading = "Shading")]
+    pub(crate) sh_order: Option<usize>,
+    /// A directional light: the direction towards the light in world
+    /// coordinates and its intensity [default intensity 1]; repeat for more
+    /// lights [default: one light of intensity 1 from the upper left of the
+    /// view, normalize(-right + up - view), or none with --env-map].
+    #[arg(
+        long = "light",
+        value_name = "X,Y,Z[:I]",
+        value_parser = parse::light,
+        allow_hyphen_values = true,
+        help_heading = "Shading"
+    )]
+    pub(crate) lights: Vec<Light>,
+    /// Ambient weight ka of the density [default: 0.3].
+    #[arg(long, value_name = "KA", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Shading")]
+    pub(crate) ambient: Option<f64>,
+    /// Diffuse weight kd [default: 1].
+    #[arg(long, value_name = "KD", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Shading")]
+    pub(crate) diffuse: Option<f64>,
+    /// Gradient smoothing: std of the Gaussian applied before the gradient, in
+    /// world units [default: the smallest voxel spacing].
+    #[arg(long, value_name = "S", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Shading")]
+    pub(crate) smooth: Option<f64>,
+    /// Depth-cue strength C in 0..1: the emission is weighted by
+    /// g = 1 - C (t + R)/(2R) along the view (t = view . x, R the bounding
+    /// radius), so the back of the volume counts 1 - C; 0 turns it off. The
+    /// default applies to every model, --shading none included.
+    #[arg(long, value_name = "C", value_parser = parse::number, allow_hyphen_values = true, default_value_t = DEFAULT_DEPTH_CUE, help_heading = "Shading")]
+    pub(crate) depth_cue: f64,
+    /// Environment lighting from an equirectangular OpenEXR map (row 0 = +z),
+    /// projected onto the SH bands; --shading sh only. Replaces the default
+    /// light (add --light for directional lights too).
+    #[arg(long, value_name = "FILE.exr", help_heading = "Shading")]
+    pub(crate) env_map: Option<PathBuf>,
+    /// GCHS: plan the 18 relightable term volumes (any light, per frame)
+    /// instead of baking the shading for the fixed lights into one volume.
+    #[arg(long, help_heading = "Shading")]
+    pub(crate) relightable: bool,
+}
+
+/// The default depth cue of `--depth-cue`.
+pub(crate) const DEFAULT_DEPTH_CUE: f64 = 0.25;
+
+/// How FVR's spectrum is planned (`render` and `plan`).
+#[derive(Debug, Clone, Args)]
+pub(crate) struct PlanArgs {
     /// FVR interpolation kernel: nearest, trilinear, cubic, or esN (exponential of
     /// semicircle with N = 2..16 taps) [default: the narrowest meeting --tolerance].
     #[arg(long, value_name = "KERNEL", help_heading = "Method")]
@@ -128,15 +192,44 @@ pub(crate) struct RenderArgs {
     /// FVR oversampling factor of the spectrum, 1..4 [default: chosen, usually 2].
     #[arg(long, value_name = "S", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Method")]
     pub(crate) oversampling: Option<f64>,
-    /// FVR target relative error (predicted, worst case) [default: 1e-3].
+    /// FVR target relative error (predicted, worst case) [default: 2e-3].
     #[arg(long, value_name = "EPS", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Method")]
     pub(crate) tolerance: Option<f64>,
     /// FVR precision: f32 or f64 [default: f32, f64 below tolerance 5e-7].
     #[arg(long, value_name = "f32|f64", help_heading = "Method")]
     pub(crate) precision: Option<Precision>,
-    /// Largest spectral volume FVR may allocate, in MiB.
+    /// Largest spectral volume FVR may allocate (all term volumes together), in MiB.
     #[arg(long, value_name = "MIB", default_value_t = fvr_core::plan::DEFAULT_MEMORY_LIMIT >> 20, help_heading = "Method")]
     pub(crate) memory_limit: u64,
+    /// The same limit in bytes, with an optional binary suffix (K, M, G, T;
+    /// e.g. 512M, 2G); overrides --memory-limit.
+    #[arg(long, value_name = "BYTES", value_parser = parse::bytes, conflicts_with = "memory_limit", help_heading = "Method")]
+    pub(crate) memory: Option<u64>,
+}
+
+/// Everything `render` and `plan` share: the volume, the view, the scene and the plan.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct SetupArgs {
+    #[command(flatten)]
+    pub(crate) input: InputArgs,
+    #[command(flatten)]
+    pub(crate) view: ViewArgs,
+    #[command(flatten)]
+    pub(crate) scene: SceneArgs,
+    #[command(flatten)]
+    pub(crate) plan: PlanArgs,
+}
+
+/// Options of `fvr render`.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct RenderArgs {
+    #[command(flatten)]
+    pub(crate) setup: SetupArgs,
+
+    // ---- method ----
+    /// Renderer.
+    #[arg(long, value_enum, default_value_t = Method::Fvr, help_heading = "Method")]
+    pub(crate) method: Method,
     /// Ray-caster step in voxels (of the smallest spacing).
     #[arg(long, value_name = "S", value_parser = parse::step, default_value = "0.5", help_heading = "Method")]
     pub(crate) step: f64,
@@ -167,6 +260,16 @@ pub(crate) struct RenderArgs {
     pub(crate) repeat: u32,
 }
 
+/// Options of `fvr plan`.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct PlanCmdArgs {
+    #[command(flatten)]
+    pub(crate) setup: SetupArgs,
+    /// Print one JSON object instead of the text report.
+    #[arg(long, help_heading = "Report")]
+    pub(crate) json: bool,
+}
+
 /// Options of `fvr info`.
 #[derive(Debug, Clone, Args)]
 pub(crate) struct InfoArgs {
@@ -181,6 +284,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render::run(&args),
+        Command::Plan(args) => plan::run(&args),
         Command::Info(args) => info::run(&args),
     };
     match result {

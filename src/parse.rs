@@ -7,6 +7,8 @@
 use fvr_core::geometry::MAX_IMAGE_SIDE;
 use fvr_core::io::BitDepth;
 use fvr_core::raycast::RayCaster;
+use fvr_core::shading::Light;
+use fvr_core::DVec3;
 
 /// Splits on commas and parses every part as a finite number.
 fn numbers(s: &str, what: &str) -> Result<Vec<f64>, String> {
@@ -139,6 +141,43 @@ pub fn number(s: &str) -> Result<f64, String> {
     s.trim().parse::<f64>().map_err(|_| "not a number".to_string())
 }
 
+/// `X,Y,Z[:I]`: a light towards `(X, Y, Z)` (non-zero, finite) of intensity
+/// `I` (finite, >= 0; default 1).
+pub fn light(s: &str) -> Result<Light, String> {
+    let (dir, intensity) = match s.split_once(':') {
+        Some((d, i)) => {
+            let i = i.trim();
+            let v: f64 = i
+                .parse()
+                .map_err(|_| format!("intensity '{i}' is not a number (expected X,Y,Z[:INTENSITY])"))?;
+            (d, v)
+        }
+        None => (s, 1.0),
+    };
+    let d = vec3(dir)?;
+    Light::new(DVec3::from_array(d), intensity).map_err(|e| e.to_string())
+}
+
+/// A byte count: an integer with an optional binary suffix `K`, `M`, `G`,
+/// `T` (also `KiB`, `MB`, ...: all powers of 1024).
+pub fn bytes(s: &str) -> Result<u64, String> {
+    const WHAT: &str = "expected a byte count such as 1000000, 512M or 2G";
+    let t = s.trim();
+    let digits = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (num, suffix) = t.split_at(digits);
+    let n: u64 = num.parse().map_err(|_| WHAT.to_string())?;
+    let unit = match suffix.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1u64,
+        "k" | "kb" | "kib" => 1 << 10,
+        "m" | "mb" | "mib" => 1 << 20,
+        "g" | "gb" | "gib" => 1 << 30,
+        "t" | "tb" | "tib" => 1 << 40,
+        _ => return Err(WHAT.to_string()),
+    };
+    n.checked_mul(unit)
+        .ok_or_else(|| "the byte count overflows 64 bits".to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -163,5 +202,25 @@ mod tests {
         assert!(window("1,0").is_err());
         assert!(step("0").is_err());
         assert!(bit_depth("12").is_err());
+    }
+
+    #[test]
+    fn lights_and_byte_counts() {
+        let l = light("0,0,2").unwrap();
+        assert_eq!((l.direction, l.intensity), (DVec3::Z, 1.0));
+        let l = light("-1, 0, 0:0.5").unwrap();
+        assert_eq!((l.direction, l.intensity), (-DVec3::X, 0.5));
+        assert!(light("0,0,0").unwrap_err().contains("non-zero"));
+        assert!(light("1,0,0:-1").unwrap_err().contains("intensity"));
+        assert!(light("1,0,0:nan").unwrap_err().contains("intensity"));
+        assert!(light("1,0,0:x").unwrap_err().contains("not a number"));
+        assert!(light("1,inf,0").is_err());
+        assert!(light("1,0").is_err());
+        assert_eq!(bytes("1000"), Ok(1000));
+        assert_eq!(bytes("512M"), Ok(512 << 20));
+        assert_eq!(bytes("2GiB"), Ok(2 << 30));
+        assert!(bytes("-1").is_err());
+        assert!(bytes("1.5G").is_err());
+        assert!(bytes("99999999999T").is_err());
     }
 }

@@ -1,35 +1,39 @@
 //! `fvr render`: load, plan, preprocess, render, save, and report.
 
+use std::borrow::Cow;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
-use fvr_core::geometry::GeometryError;
+use fvr_core::gradient::smoothed_gradient;
 use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
-use fvr_core::plan::{PlanError, PlanRequest, RenderPlan};
-use fvr_core::raycast::RayCaster;
+use fvr_core::plan::RenderPlan;
+use fvr_core::raycast::{RayCaster, RaycastError};
 use fvr_core::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
+use fvr_core::shading::{Scene, Term};
 use fvr_core::spectrum::{SpectralVolume, Stage};
-use fvr_core::{DVec3, Image, ImageGeometry, Real, View, Volume};
+use fvr_core::{DVec3, Image, Real, Volume};
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 
-use crate::source::{fmt_spacing, Source};
+use crate::setup::{note, FrameWork, Setup};
+use crate::source::fmt_spacing;
 use crate::{say, Method, RenderArgs};
-
-/// Rays travel this way by default: from the front-left-above of the head, downwards.
-pub const DEFAULT_VIEW: [f64; 3] = [0.5, -1.0, -0.45];
 
 /// What a frame loop produced.
 struct Rendered {
     image: Image,
-    /// Per-method stages before the first frame (preprocess, setup, ...).
+    /// Per-method stages before the first frame (shading terms, preprocess, setup, ...).
     prep: Vec<(&'static str, Duration)>,
     /// One entry per frame: its stages (the ray caster's frame is one stage).
     frames: Vec<FrameTimings>,
     /// The FVR frame grid.
     grid: Option<FrameGrid>,
 }
+
+/// Stage name of building the term volumes (FVR) or the emission volume (ray caster).
+const SHADING_STAGE: &str = "shading terms";
 
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
@@ -45,35 +49,38 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     if png_only && format != ImageFormat::Png {
         note("--window, --bit-depth and --gamma apply to PNG output only; the values are written exactly");
     }
-    let view = make_view(args)?;
-    let source = Source::resolve(args)?;
-    let geom = make_geometry(args, source.bounding_radius())?;
+    let setup = Setup::resolve(&args.setup)?;
 
     let mut stages: Vec<(&'static str, Duration)> = Vec::new();
+    let plan_args = &args.setup.plan;
     let plan = match args.method {
         Method::Fvr => {
             if args.step != 0.5 || args.interp != Default::default() {
                 note("--step and --interp apply to --method raycast only");
             }
             let t = Instant::now();
-            let plan = make_plan(args, source.dims())?;
+            let plan = setup.plan(plan_args)?;
             stages.push(("plan", t.elapsed()));
             Some(plan)
         }
         Method::Raycast => {
-            if args.kernel.is_some()
-                || args.oversampling.is_some()
-                || args.tolerance.is_some()
-                || args.precision.is_some()
+            if plan_args.kernel.is_some()
+                || plan_args.oversampling.is_some()
+                || plan_args.tolerance.is_some()
+                || plan_args.precision.is_some()
+                || plan_args.memory.is_some()
             {
-                note("--kernel, --oversampling, --tolerance and --precision apply to --method fvr only");
+                note("--kernel, --oversampling, --tolerance, --precision and --memory apply to --method fvr only");
+            }
+            if args.setup.scene.relightable {
+                note("--relightable applies to --method fvr only: the ray caster shades every voxel directly");
             }
             None
         }
     };
 
     let t = Instant::now();
-    let (volume, warnings) = source.load()?;
+    let (volume, warnings) = setup.source.load()?;
     stages.insert(0, ("load", t.elapsed()));
     for w in &warnings {
         note(w);
@@ -82,10 +89,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let repeat = args.repeat as usize;
     let rendered = match &plan {
         Some(plan) => match plan.precision {
-            fvr_core::plan::Precision::F32 => render_fvr::<f32>(&volume, plan, &view, geom, repeat)?,
-            fvr_core::plan::Precision::F64 => render_fvr::<f64>(&volume, plan, &view, geom, repeat)?,
+            fvr_core::plan::Precision::F32 => render_fvr::<f32>(&volume, &setup, plan, repeat)?,
+            fvr_core::plan::Precision::F64 => render_fvr::<f64>(&volume, &setup, plan, repeat)?,
         },
-        None => render_raycast(&volume, args, &view, geom, repeat)?,
+        None => render_raycast(&volume, &setup, args, repeat)?,
     };
     stages.extend(rendered.prep.iter().copied());
 
@@ -101,10 +108,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
     report(
         args,
-        &source,
+        &setup,
         &volume,
-        &view,
-        geom,
         plan.as_ref(),
         &rendered,
         &stages,
@@ -113,12 +118,6 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         t_start.elapsed(),
     );
     Ok(())
-}
-
-/// A note on stderr.
-fn note(msg: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr().lock(), "fvr: note: {msg}");
 }
 
 /// Refuses an output whose directory does not exist, before any work is done.
@@ -135,66 +134,6 @@ fn check_output_dir(out: &Path) -> Result<()> {
         bail!("--out {}: is a directory", out.display());
     }
     Ok(())
-}
-
-fn fmt_vec(v: [f64; 3]) -> String {
-    format!("{},{},{}", v[0], v[1], v[2])
-}
-
-fn make_view(args: &RenderArgs) -> Result<View> {
-    let dir = DVec3::from_array(args.view.unwrap_or(DEFAULT_VIEW));
-    let view_flag = || match args.view {
-        Some(v) => format!("--view {}", fmt_vec(v)),
-        None => "the default view".to_string(),
-    };
-    let result = match (args.view, args.up) {
-        (None, None) => View::new(dir, DVec3::Z),
-        (_, Some(up)) => View::new(dir, DVec3::from_array(up)),
-        (Some(_), None) => View::looking(dir),
-    };
-    result.map_err(|e| match e {
-        GeometryError::BadDirection(_) => anyhow!("{}: {e}", view_flag()),
-        GeometryError::BadUp { .. } => match args.up {
-            Some(up) => anyhow!("--up {}: {e}", fmt_vec(up)),
-            None => anyhow!("{}: {e}", view_flag()),
-        },
-        other => anyhow!("{}: {other}", view_flag()),
-    })
-}
-
-fn make_geometry(args: &RenderArgs, radius: f64) -> Result<ImageGeometry> {
-    let (w, h) = args.size;
-    let r = match args.pixel_size {
-        Some(p) => ImageGeometry::new(w, h, p),
-        None => ImageGeometry::covering(w, h, radius),
-    };
-    r.map_err(|e| match e {
-        GeometryError::BadPixelSize(_) if args.pixel_size.is_some() => {
-            anyhow!("--pixel-size {}: {e}", args.pixel_size.unwrap_or_default())
-        }
-        GeometryError::BadPixelSize(_) => anyhow!("the volume's extent gives no usable pixel size: {e}"),
-        _ => anyhow!("--size {w}x{h}: {e}"),
-    })
-}
-
-fn make_plan(args: &RenderArgs, dims: [usize; 3]) -> Result<RenderPlan> {
-    let req = PlanRequest {
-        kernel: args.kernel,
-        oversampling: args.oversampling,
-        tolerance: args.tolerance,
-        precision: args.precision,
-        memory_limit: args.memory_limit.saturating_mul(1 << 20),
-    };
-    RenderPlan::choose(dims, 1, &req).map_err(|e| {
-        let flag = match &e {
-            PlanError::BadTolerance(t) => format!("--tolerance {t}"),
-            PlanError::Unreachable { tolerance, .. } => format!("--tolerance {tolerance:e}"),
-            PlanError::BadOversampling(s) => format!("--oversampling {s}"),
-            PlanError::TooLarge { .. } => format!("--memory-limit {}", args.memory_limit),
-            PlanError::BadPrecision(p) => format!("--precision {p}"),
-        };
-        anyhow!("{flag}: {e}")
-    })
 }
 
 /// A progress bar on stderr for preprocessing (hidden when stderr is not a terminal).
@@ -215,72 +154,139 @@ fn stage_name(s: Stage) -> &'static str {
     }
 }
 
-/// Preprocess, set up and render `repeat` frames in precision `T`.
-fn render_fvr<T: Real>(
-    volume: &Volume,
-    plan: &RenderPlan,
-    view: &View,
-    geom: ImageGeometry,
-    repeat: usize,
-) -> Result<Rendered> {
-    let t = Instant::now();
+fn set_fraction(bar: &ProgressBar, fraction: f64) {
+    bar.set_position((fraction.clamp(0.0, 1.0) * 1000.0) as u64);
+}
+
+/// Build the term volumes, preprocess, set up and render `repeat` frames in precision `T`.
+fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat: usize) -> Result<Rendered> {
     let bar = progress_bar();
-    let spectrum = SpectralVolume::<T>::build(&[volume], plan.kernel, plan.sigma, |p| {
-        bar.set_position((p.fraction.clamp(0.0, 1.0) * 1000.0) as u64);
-        bar.set_message(stage_name(p.stage));
+    let t = Instant::now();
+    let terms = &setup.terms;
+    // Plain FVR transforms the volume itself; shaded models their term volumes.
+    let built: Vec<Volume>;
+    let plain = terms.terms() == [Term::Density];
+    let refs: Vec<&Volume> = if plain {
+        vec![volume]
+    } else {
+        bar.set_message(SHADING_STAGE);
+        built = terms
+            .build_volumes(volume, |f| set_fraction(&bar, f))
+            .context("cannot build the shading term volumes")?;
+        built.iter().collect()
+    };
+    let t_terms = t.elapsed();
+
+    let t = Instant::now();
+    let fft_message = |stage: Stage, term: usize, terms: usize| {
+        if terms > 1 {
+            format!("{} (term {}/{terms})", stage_name(stage), term + 1)
+        } else {
+            stage_name(stage).to_string()
+        }
+    };
+    set_fraction(&bar, 0.0);
+    bar.set_message(fft_message(Stage::RowsX, 0, refs.len()));
+    let spectrum = SpectralVolume::<T>::build(&refs, plan.kernel, plan.sigma, |p| {
+        set_fraction(&bar, p.fraction);
+        bar.set_message(fft_message(p.stage, p.term, p.terms));
     });
     bar.finish_and_clear();
+    drop(refs);
     let spectrum = spectrum.context("preprocessing failed")?;
     let t_pre = t.elapsed();
 
     let t = Instant::now();
-    let mut renderer = Renderer::new(Arc::new(spectrum), geom);
+    let mut renderer = Renderer::new(Arc::new(spectrum), setup.geom);
     let mut image = renderer.new_image();
+    let mut weights = vec![TermWeight::constant(0.0); terms.terms().len()];
+    terms
+        .weights(&setup.scene, &mut weights)
+        .context("cannot weight the shading terms")?;
+    let emission = terms.emission(&setup.scene, &weights);
     let t_setup = t.elapsed();
-    let weights = [TermWeight::constant(1.0)];
     let mut frames = Vec::with_capacity(repeat);
     for _ in 0..repeat {
         frames.push(
             renderer
-                .render(view, &weights, &mut image)
+                .render_emission(&setup.view, &emission, &mut image)
                 .context("rendering failed")?,
         );
     }
+    let mut prep = vec![("preprocess", t_pre), ("renderer setup", t_setup)];
+    if !plain {
+        prep.insert(0, (SHADING_STAGE, t_terms));
+    }
     Ok(Rendered {
         image,
-        prep: vec![("preprocess", t_pre), ("renderer setup", t_setup)],
+        prep,
         frames,
         grid: Some(renderer.frame_grid()),
     })
 }
 
-fn render_raycast(
-    volume: &Volume,
-    args: &RenderArgs,
-    view: &View,
-    geom: ImageGeometry,
-    repeat: usize,
-) -> Result<Rendered> {
-    let caster = RayCaster::new(args.step, args.interp);
+/// The scene's emission without the depth cue, voxel by voxel: `f` for
+/// `--shading none`, else `Scene::shade(f, grad_s f)` with the smoothed
+/// gradient at each voxel centre. The spatial-domain reference of FVR's
+/// term volumes (the ray caster interpolates it and applies the depth cue).
+fn emission_volume<'a>(volume: &'a Volume, scene: &Scene, mut progress: impl FnMut(f64)) -> Result<Cow<'a, Volume>> {
+    if !scene.model.is_shaded() {
+        return Ok(Cow::Borrowed(volume));
+    }
+    let grad = smoothed_gradient(volume, scene.smoothing, |f| progress(0.8 * f))
+        .context("cannot compute the smoothed gradient")?;
+    let shader = scene.shader().context("cannot build the lighting")?;
+    let src = volume.as_slice();
+    let mut values = vec![0.0f32; src.len()];
+    values.par_iter_mut().enumerate().for_each(|(i, e)| {
+        *e = shader.shade(src[i] as f64, DVec3::from_array(grad.at_index(i))) as f32;
+    });
+    progress(1.0);
+    let v = Volume::from_vec(volume.dims(), volume.spacing(), values).context("cannot build the emission volume")?;
+    v.check_finite()
+        .context("the shaded emission is not finite (check --ambient, --diffuse and the lights)")?;
+    Ok(Cow::Owned(v))
+}
+
+fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usize) -> Result<Rendered> {
+    let caster = RayCaster::new(args.step, args.interp).with_depth_cue(setup.scene.depth_cue);
+    let raycast_error = |e: RaycastError| match e {
+        RaycastError::BadStep(_) => anyhow!("--step {}: {e}", args.step),
+        RaycastError::BadDepthCue(c) => anyhow!("--depth-cue {c}: {e}"),
+        other => anyhow!("ray casting failed: {other}"),
+    };
+    let bar = progress_bar();
+    bar.set_message(SHADING_STAGE);
     let t = Instant::now();
-    let prepared = caster.prepare(volume);
+    let emission = emission_volume(volume, &setup.scene, |f| set_fraction(&bar, f));
+    bar.finish_and_clear();
+    let emission = emission?;
+    let t_emission = t.elapsed();
+    let t = Instant::now();
+    let prepared = caster.prepare(&emission);
+    drop(emission);
     let t_prep = t.elapsed();
+    let geom = setup.geom;
     let mut image = Image::new(geom.width, geom.height);
     let mut frames = Vec::with_capacity(repeat);
     for _ in 0..repeat {
         let t = Instant::now();
         caster
-            .render_prepared(&prepared, view, &geom, &mut image)
-            .map_err(|e| anyhow!("--step {}: {e}", args.step))?;
+            .render_prepared(&prepared, &setup.view, &geom, &mut image)
+            .map_err(raycast_error)?;
         // The ray caster's frame is one stage; only the total is reported.
         frames.push(FrameTimings {
             slice: t.elapsed(),
             ..Default::default()
         });
     }
+    let mut prep = vec![("raycast setup", t_prep)];
+    if setup.scene.model.is_shaded() {
+        prep.insert(0, (SHADING_STAGE, t_emission));
+    }
     Ok(Rendered {
         image,
-        prep: vec![("raycast setup", t_prep)],
+        prep,
         frames,
         grid: None,
     })
@@ -293,7 +299,7 @@ fn median_frame(frames: &[FrameTimings]) -> FrameTimings {
     v.get((v.len().saturating_sub(1)) / 2).copied().unwrap_or_default()
 }
 
-fn ms(d: Duration) -> String {
+pub(crate) fn ms(d: Duration) -> String {
     let s = d.as_secs_f64();
     if s >= 10.0 {
         format!("{s:.1} s")
@@ -306,17 +312,15 @@ fn ms(d: Duration) -> String {
     }
 }
 
-fn mib(bytes: u64) -> String {
+pub(crate) fn mib(bytes: u64) -> String {
     format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
 #[allow(clippy::too_many_arguments)]
 fn report(
     args: &RenderArgs,
-    source: &Source,
+    setup: &Setup,
     volume: &Volume,
-    view: &View,
-    geom: ImageGeometry,
     plan: Option<&RenderPlan>,
     rendered: &Rendered,
     stages: &[(&'static str, Duration)],
@@ -324,11 +328,12 @@ fn report(
     saved: &SavedImage,
     total: Duration,
 ) {
+    let (view, geom) = (&setup.view, setup.geom);
     let [nx, ny, nz] = volume.dims();
     let (vlo, vhi) = volume.value_range();
     let d = view.direction();
     let u = view.up();
-    say!("input       {}", source.describe());
+    say!("input       {}", setup.source.describe());
     say!(
         "volume      {nx}x{ny}x{nz}, spacing {}, values {vlo} .. {vhi}, bounding radius {:.4}",
         fmt_spacing(volume.spacing()),
@@ -348,15 +353,27 @@ fn report(
         geom.width,
         geom.height,
         geom.pixel_size,
-        if args.pixel_size.is_none() {
+        if args.setup.view.pixel_size.is_none() {
             " (the bounding sphere fits the image)"
         } else {
             ""
         }
     );
+    say!("shading     {}", setup.describe_scene());
+    for l in setup.describe_lights() {
+        say!("light       {l}");
+    }
     match plan {
         Some(p) => {
             let g = p.shape.grid;
+            let n = setup.terms.terms().len();
+            let names: Vec<String> = setup.terms.terms().iter().map(|t| t.to_string()).collect();
+            say!(
+                "terms       {}: {} ({} of spectrum each)",
+                setup.terms.describe(),
+                names.join(", "),
+                mib(p.spectrum_bytes() / n as u64)
+            );
             say!(
                 "plan        kernel {}, oversampling {}, {}, predicted error {:.2e}, spectral memory {}",
                 p.kernel.describe(),
@@ -367,7 +384,16 @@ fn report(
             );
             say!("spectrum    padded grid {}x{}x{}", g[0], g[1], g[2]);
             if let Some(fg) = rendered.grid {
-                say!("frame grid  {}x{} inverse FFT", fg.mu, fg.mv);
+                let work = FrameWork::predict(view, geom, volume.dims(), volume.spacing(), p, n, setup.scene.depth_cue);
+                say!(
+                    "frame grid  {}x{} inverse FFT; slice {} samples x {} taps x {} term{}",
+                    fg.mu,
+                    fg.mv,
+                    work.samples,
+                    work.taps,
+                    work.terms,
+                    if work.terms == 1 { "" } else { "s" }
+                );
             }
             let band = fvr_core::renderer::alias_free_pixel_size(view, volume.spacing());
             if geom.pixel_size > band * (1.0 + 1e-9) {
@@ -382,9 +408,14 @@ fn report(
             }
         }
         None => say!(
-            "method      ray casting, {} interpolation, step {} voxels",
+            "method      ray casting, {} interpolation, step {} voxels{}",
             args.interp,
-            args.step
+            args.step,
+            if setup.scene.model.is_shaded() {
+                ", of the emission shaded per voxel"
+            } else {
+                ""
+            }
         ),
     }
     let n = rendered.frames.len();
@@ -397,6 +428,9 @@ fn report(
     if let Some(t) = stage_time("plan") {
         line += &format!(", plan {}", ms(t));
     }
+    if let Some(t) = stage_time(SHADING_STAGE) {
+        line += &format!(", {SHADING_STAGE} {}", ms(t));
+    }
     let frame_label = if n > 1 {
         format!("frame (median of {n})")
     } else {
@@ -404,7 +438,7 @@ fn report(
     };
     if plan.is_some() {
         if let Some(t) = stage_time("preprocess") {
-            line += &format!(", preprocess {}", ms(t));
+            line += &format!(", preprocess (FFT) {}", ms(t));
         }
         line += &format!(
             ", {frame_label} {} (slice {}, inverse FFT {}, finish {})",

@@ -7,7 +7,7 @@ use fvr_core::io::{self, LoadOptions, RawLayout, VolumeInfo, DEFAULT_MAX_VOXELS}
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::Volume;
 
-use crate::{RawArgs, RenderArgs};
+use crate::{InputArgs, RawArgs};
 
 /// The bundled dataset, found through the source tree at run time.
 pub const BUNDLED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/colin27_t1.nii.gz");
@@ -50,7 +50,7 @@ pub enum Source {
 impl Source {
     /// Resolves `render`'s input flags and checks the header (or the phantom
     /// grid) without reading the samples.
-    pub fn resolve(args: &RenderArgs) -> Result<Self> {
+    pub fn resolve(args: &InputArgs) -> Result<Self> {
         if let Some(kind) = args.phantom {
             let dims = args.phantom_size;
             let voxels = dims.iter().try_fold(1usize, |a, &n| a.checked_mul(n));

@@ -67,7 +67,20 @@ fn fvr_and_raycast_render_blobs_and_agree() {
     let dir = temp_dir("blobs");
     let f = dir.join("fvr.npy");
     let r = dir.join("raycast.npy");
-    let common = ["render", "--phantom", "blobs", "--phantom-size", "32", "--size", "48"];
+    // Unshaded and without depth cue: the projection the closed forms measure.
+    let common = [
+        "render",
+        "--phantom",
+        "blobs",
+        "--phantom-size",
+        "32",
+        "--size",
+        "48",
+        "--shading",
+        "none",
+        "--depth-cue",
+        "0",
+    ];
     let out = ok(&[&common[..], &["--out", f.to_str().unwrap()]].concat());
     assert!(
         out.contains("plan") && out.contains("predicted error"),
@@ -109,7 +122,19 @@ fn fvr_matches_the_tricubic_ray_caster_on_resolved_blobs() {
     // ray caster 1.8e-3 and the trilinear one 2.2e-2 (measured with
     // Phantom::project), so the renderers must agree to the ray caster's error.
     let dir = temp_dir("resolved");
-    let common = ["render", "--phantom", "blobs", "--phantom-size", "64", "--size", "96"];
+    let common = [
+        "render",
+        "--phantom",
+        "blobs",
+        "--phantom-size",
+        "64",
+        "--size",
+        "96",
+        "--shading",
+        "none",
+        "--depth-cue",
+        "0",
+    ];
     let render = |name: &str, extra: &[&str]| {
         let p = dir.join(name);
         ok(&[&common[..], extra, &["--out", p.to_str().unwrap()]].concat());
@@ -133,32 +158,366 @@ fn fvr_matches_the_tricubic_ray_caster_on_resolved_blobs() {
 }
 
 #[test]
-fn default_render_of_the_bundled_head() {
-    let dir = temp_dir("brain");
-    let png = dir.join("head.png");
-    let out = ok(&["render", "--size", "128", "--out", png.to_str().unwrap(), "--timings"]);
+fn render_without_arguments_shades_the_bundled_head() {
+    // The true default: `fvr render` alone, in an empty directory, renders
+    // the bundled head with SH order 2 shading, the default light and depth
+    // cue 0.25 to ./fvr.png at 512x512 (about 12 s on two cores, nearly all
+    // of it the seven term volumes' FFTs).
+    let dir = temp_dir("default");
+    let out = Command::new(BIN)
+        .arg("render")
+        .current_dir(&dir)
+        .output()
+        .expect("run the fvr binary");
+    assert!(
+        out.status.success(),
+        "fvr render failed:\n{}\n{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let out = text(&out.stdout);
     for word in [
         "colin27",
         "181x217x181",
+        "sh order 2 (7 term volumes)",
+        "|grad f| Y(2,-2)",
+        "depth cue 0.25",
+        "default: from the upper left of the view",
         "plan",
-        "preprocess",
+        "shading terms",
+        "preprocess (FFT)",
         "inverse FFT",
         "window",
         "save",
     ] {
         assert!(out.contains(word), "'{word}' missing from the report:\n{out}");
     }
+    let png = dir.join("fvr.png");
     let bytes = std::fs::read(&png).expect("the PNG was written");
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
     // IHDR: width and height, big-endian, at offsets 16 and 20.
-    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 128);
-    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 128);
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 512);
+    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 512);
     assert_eq!(
         entries(&dir),
-        vec!["head.png".to_string()],
+        vec!["fvr.png".to_string()],
         "stray files beside the output"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `fvr render` of the 32^3 blobs at 48x48 into `out`, plus `extra`.
+fn small_blobs<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    [
+        &[
+            "render",
+            "--phantom",
+            "blobs",
+            "--phantom-size",
+            "32",
+            "--size",
+            "48",
+            "--out",
+            out,
+        ][..],
+        extra,
+    ]
+    .concat()
+}
+
+/// Every shading model with its term count (the table of `fvr_core::shading`).
+const MODELS: [(&[&str], usize, &str); 7] = [
+    (&["--shading", "none"], 1, "none (1 term volume)"),
+    (&["--shading", "hemispherical"], 2, "hemispherical (2 term volumes)"),
+    (
+        &["--shading", "gchs"],
+        2,
+        "gchs (2 term volumes, baked for fixed lights)",
+    ),
+    (
+        &["--shading", "gchs", "--relightable"],
+        18,
+        "gchs (18 term volumes, relightable)",
+    ),
+    (&["--shading", "sh"], 7, "sh order 2 (7 term volumes)"),
+    (
+        &["--shading", "sh", "--sh-order", "4"],
+        16,
+        "sh order 4 (16 term volumes)",
+    ),
+    (
+        &["--shading", "diffuse"],
+        2,
+        "diffuse (2 term volumes, baked for fixed lights)",
+    ),
+];
+
+fn finite_and_lit(name: &str, img: &Array2<f32>) -> f32 {
+    assert_eq!(img.dim(), (48, 48), "{name}");
+    assert!(img.iter().all(|v| v.is_finite()), "{name}: non-finite pixels");
+    let hi = img.iter().fold(0.0f32, |m, &v| m.max(v));
+    assert!(hi > 0.1, "{name}: maximum {hi}");
+    hi
+}
+
+#[test]
+fn every_shading_model_renders_a_finite_image() {
+    let dir = temp_dir("models");
+    let mut images: Vec<(String, Array2<f32>)> = Vec::new();
+    for (i, (flags, count, describe)) in MODELS.iter().enumerate() {
+        for method in ["fvr", "raycast"] {
+            let p = dir.join(format!("{i}-{method}.npy"));
+            let out = ok(&small_blobs(
+                p.to_str().unwrap(),
+                &[flags, &["--method", method][..]].concat(),
+            ));
+            let name = format!("{flags:?} --method {method}");
+            if method == "fvr" {
+                assert!(out.contains(describe), "{name}: '{describe}' missing:\n{out}");
+                assert!(out.contains("plan"), "{name}: no plan:\n{out}");
+                if *count > 1 {
+                    assert!(out.contains("shading terms"), "{name}: no term-volume time:\n{out}");
+                }
+            }
+            finite_and_lit(&name, &read_npy(&p));
+        }
+        images.push((format!("{flags:?}"), read_npy(&dir.join(format!("{i}-fvr.npy")))));
+    }
+    // The models differ from plain FVR (and from each other, but for GCHS
+    // baked and relightable, which are the same function).
+    for (name, img) in &images[1..] {
+        let e = relative_rmse(img.as_slice().unwrap(), images[0].1.as_slice().unwrap());
+        assert!(e > 0.05, "{name} is plain FVR ({e:.2e})");
+    }
+    let e = relative_rmse(images[2].1.as_slice().unwrap(), images[3].1.as_slice().unwrap());
+    println!("GCHS baked vs relightable: relative RMSE {e:.2e}");
+    // The same function by two routes (2 and 18 term volumes, each with the
+    // default kernel's slice error): measured 5.2e-5.
+    assert!(e < 3e-4, "GCHS baked and relightable differ by {e:.2e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn shaded_fvr_matches_the_shading_ray_caster() {
+    // SH order 2, the default light, depth cue 0.5, on blobs 80^3 (1.6 to 3.8
+    // voxels wide) with pixels of 0.9 voxel (finer than the volume's band, so
+    // FVR's image is exact line integrals rather than low-passed): FVR with
+    // an accurate kernel (--tolerance 1e-5, predicted 1.5e-6) against the
+    // tricubic ray caster at step 0.25 of the voxel-wise shaded emission.
+    // Their difference is the ray caster's interpolation error: halving the
+    // step changes it by 3e-6, and it falls with the blob width in voxels at
+    // third order like Catmull-Rom's error, the same with and without
+    // shading (measured at 48^3, 64^3, 80^3: shaded 4.2e-3, 1.9e-3, 9.7e-4;
+    // unshaded 5.2e-3, 1.8e-3, 7.7e-4). Bound 2e-3, twice the measured.
+    let dir = temp_dir("shaded");
+    let common = [
+        "render",
+        "--phantom",
+        "blobs",
+        "--phantom-size",
+        "80",
+        "--size",
+        "128",
+        "--pixel-size",
+        "0.9",
+        "--shading",
+        "sh",
+    ];
+    let render = |name: &str, extra: &[&str]| {
+        let p = dir.join(name);
+        ok(&[&common[..], extra, &["--out", p.to_str().unwrap()]].concat());
+        read_npy(&p)
+    };
+    let fvr_args = ["--tolerance", "1e-5"];
+    let rc_args = ["--method", "raycast", "--interp", "tricubic", "--step", "0.25"];
+    let f = render("fvr.npy", &[&fvr_args[..], &["--depth-cue", "0.5"]].concat());
+    let r = render("raycast.npy", &[&rc_args[..], &["--depth-cue", "0.5"]].concat());
+    let e = relative_rmse(f.as_slice().unwrap(), r.as_slice().unwrap());
+    // The cue and the shading must matter far more than that difference.
+    let f0 = render("fvr-nocue.npy", &[&fvr_args[..], &["--depth-cue", "0"]].concat());
+    let cue_effect = relative_rmse(f0.as_slice().unwrap(), r.as_slice().unwrap());
+    let r0 = render("raycast-nocue.npy", &[&rc_args[..], &["--depth-cue", "0"]].concat());
+    let e0 = relative_rmse(f0.as_slice().unwrap(), r0.as_slice().unwrap());
+    println!(
+        "shaded blobs 80^3, SH 2: FVR vs tricubic ray caster {e:.3e} (depth cue 0.5), {e0:.3e} (no cue); \
+         the cue changes the image by {cue_effect:.3e}"
+    );
+    assert!(
+        e < 2e-3,
+        "FVR vs ray caster, SH 2 with depth cue 0.5: {e:.3e} (measured 9.7e-4)"
+    );
+    assert!(e0 < 2e-3, "FVR vs ray caster, SH 2 without depth cue: {e0:.3e}");
+    assert!(cue_effect > 50.0 * e, "the depth cue changed little: {cue_effect:.3e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn env_map_lights_sh_shading() {
+    // An environment map made by fvr itself: a ray-cast (non-negative) EXR
+    // of the spheres phantom, 32x16, read as luminance.
+    let dir = temp_dir("envmap");
+    let env = dir.join("env.exr");
+    let env = env.to_str().unwrap();
+    ok(&[
+        "render",
+        "--phantom",
+        "spheres",
+        "--phantom-size",
+        "16",
+        "--size",
+        "32x16",
+        "--method",
+        "raycast",
+        "--shading",
+        "none",
+        "--out",
+        env,
+    ]);
+    let lit = dir.join("lit.npy");
+    let out = ok(&small_blobs(lit.to_str().unwrap(), &["--env-map", env]));
+    assert!(out.contains("environment"), "no environment in the report:\n{out}");
+    assert!(
+        !out.contains("default: from the upper left"),
+        "the default light was added:\n{out}"
+    );
+    let plain = dir.join("plain.npy");
+    ok(&small_blobs(plain.to_str().unwrap(), &[]));
+    let both = dir.join("both.npy");
+    ok(&small_blobs(
+        both.to_str().unwrap(),
+        &["--env-map", env, "--light", "0,0,1"],
+    ));
+    let rc = dir.join("rc.npy");
+    ok(&small_blobs(
+        rc.to_str().unwrap(),
+        &["--env-map", env, "--method", "raycast"],
+    ));
+    let (a, b, c) = (read_npy(&lit), read_npy(&plain), read_npy(&both));
+    finite_and_lit("env map", &a);
+    finite_and_lit("env map, raycast", &read_npy(&rc));
+    assert!(relative_rmse(a.as_slice().unwrap(), b.as_slice().unwrap()) > 0.05);
+    assert!(relative_rmse(c.as_slice().unwrap(), a.as_slice().unwrap()) > 0.01);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn timings_table_separates_the_term_volumes_from_the_fft() {
+    let dir = temp_dir("timings");
+    let p = dir.join("x.npy");
+    let out = ok(&small_blobs(p.to_str().unwrap(), &["--timings", "--repeat", "3"]));
+    for word in [
+        "shading terms",
+        "preprocess",
+        "renderer setup",
+        "frame (median of 3)",
+        "slice",
+        "inverse FFT",
+        "frames per second",
+        "total",
+    ] {
+        assert!(out.contains(word), "'{word}' missing from the timings:\n{out}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn plan_json(extra: &[&str]) -> serde_json::Value {
+    let args = [
+        &[
+            "plan",
+            "--phantom",
+            "blobs",
+            "--phantom-size",
+            "32",
+            "--size",
+            "48",
+            "--json",
+        ][..],
+        extra,
+    ]
+    .concat();
+    let out = ok(&args);
+    assert_eq!(out.trim().lines().count(), 1, "fvr {args:?}: not one line:\n{out}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("fvr {args:?}: not JSON ({e}):\n{out}"))
+}
+
+#[test]
+fn plan_json_lists_the_term_volumes_of_each_model() {
+    for (flags, count, describe) in MODELS {
+        let v = plan_json(flags);
+        let name = format!("{flags:?}");
+        let terms = v["terms"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{name}: no terms list: {v}"));
+        assert_eq!(terms.len(), count, "{name}: {v}");
+        assert_eq!(v["term_count"], count, "{name}");
+        assert_eq!(v["shading"]["term_set"], describe, "{name}");
+        let total = v["spectral_bytes"].as_u64().expect("spectral_bytes");
+        let mut sum = 0;
+        for t in terms {
+            assert!(t["name"].as_str().is_some_and(|s| !s.is_empty()), "{name}: {t}");
+            assert_eq!(t["precision"], "f32", "{name}: {t}");
+            sum += t["bytes"].as_u64().expect("bytes");
+        }
+        assert_eq!(sum, total, "{name}: the terms' bytes do not add up");
+        assert_eq!(terms[0]["name"], "f", "{name}: the density comes first");
+        for key in ["kernel", "sigma", "precision", "predicted_error", "memory_limit_bytes"] {
+            assert!(!v[key].is_null(), "{name}: no {key}: {v}");
+        }
+        let frame = &v["per_frame"];
+        let (samples, taps) = (
+            frame["slice_samples"].as_u64().unwrap(),
+            frame["kernel_taps"].as_u64().unwrap(),
+        );
+        let w = v["kernel_width"].as_u64().unwrap();
+        assert_eq!(taps, w * w * w, "{name}");
+        assert!(samples > 0, "{name}");
+        // The default depth cue (0.25) doubles the slice work (kernel derivative).
+        assert_eq!(frame["depth_cue_derivative"], true, "{name}");
+        assert_eq!(
+            frame["complex_multiply_adds"].as_u64().unwrap(),
+            2 * samples * taps * count as u64,
+            "{name}"
+        );
+        assert_eq!(frame["inverse_fft"], v["frame_grid"], "{name}");
+        assert_eq!(v["shading"]["depth_cue"], 0.25, "{name}");
+    }
+    // Plain FVR without depth cue: one term, no derivative.
+    let v = plan_json(&["--shading", "none", "--depth-cue", "0"]);
+    let frame = &v["per_frame"];
+    assert_eq!(frame["depth_cue_derivative"], false);
+    assert_eq!(
+        frame["complex_multiply_adds"].as_u64().unwrap(),
+        frame["slice_samples"].as_u64().unwrap() * frame["kernel_taps"].as_u64().unwrap()
+    );
+    // Lights, tolerance and f64 reach the plan.
+    let v = plan_json(&["--light", "1,0,0:2", "--light", "0,1,0", "--tolerance", "1e-8"]);
+    assert_eq!(v["shading"]["lights"].as_array().unwrap().len(), 2);
+    assert_eq!(v["shading"]["lights"][0]["intensity"], 2.0);
+    assert_eq!(v["precision"], "f64");
+    assert_eq!(v["terms"][1]["precision"], "f64");
+}
+
+#[test]
+fn plan_of_the_bundled_head_does_not_load_it() {
+    // Only the header is read: the plan of the 181x217x181 head is instant.
+    let t = std::time::Instant::now();
+    let out = ok(&["plan"]);
+    for word in [
+        "181x217x181",
+        "not loaded",
+        "term set",
+        "sh order 2 (7 term volumes)",
+        "|grad f| Y(2,2)",
+        "predicted error",
+        "frame grid",
+        "per frame",
+        "complex multiply-adds",
+        "inverse FFT",
+    ] {
+        assert!(out.contains(word), "'{word}' missing from fvr plan:\n{out}");
+    }
+    assert!(!out.contains("wrote"), "fvr plan rendered:\n{out}");
+    assert!(t.elapsed().as_secs_f64() < 5.0, "fvr plan took {:?}", t.elapsed());
 }
 
 #[test]
@@ -272,4 +631,82 @@ fn user_errors_are_reported_without_output() {
         "--phantom",
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_shading_options_are_reported_without_output() {
+    let dir = temp_dir("shading-errors");
+    let inputs = temp_dir("shading-inputs");
+    let out = dir.join("x.npy");
+    let out = out.to_str().unwrap();
+    let not_exr = inputs.join("not-an-image.exr");
+    std::fs::write(&not_exr, "hello").unwrap();
+    let not_exr = not_exr.to_str().unwrap();
+    let missing = inputs.join("no-such-map.exr");
+    let missing = missing.to_str().unwrap();
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["--light", "0,0,0"], &["--light", "non-zero"]),
+        (&["--light", "nan,0,1"], &["--light"]),
+        (&["--light", "1,0"], &["--light", "X,Y,Z"]),
+        (&["--light", "1,0,0:-2"], &["--light", "intensity"]),
+        (&["--light", "1,0,0:inf"], &["--light", "intensity"]),
+        (&["--light", "1,0,0:bright"], &["--light", "intensity"]),
+        (&["--depth-cue", "1.5"], &["--depth-cue", "between 0 and 1"]),
+        (&["--depth-cue", "-0.1"], &["--depth-cue"]),
+        (&["--depth-cue", "nan"], &["--depth-cue"]),
+        (&["--ambient", "nan"], &["--ambient"]),
+        (&["--diffuse", "inf"], &["--diffuse"]),
+        (&["--smooth", "-1"], &["--smooth"]),
+        (&["--sh-order", "3"], &["--sh-order", "2 or 4"]),
+        (&["--shading", "phong"], &["--shading", "unknown shading"]),
+        (
+            &["--shading", "gchs", "--env-map", not_exr],
+            &["--env-map", "--shading sh"],
+        ),
+        (
+            &["--shading", "none", "--env-map", not_exr],
+            &["--env-map", "--shading sh"],
+        ),
+        (&["--env-map", missing], &["--env-map", "no-such-map.exr"]),
+        (&["--env-map", not_exr], &["--env-map", "not-an-image.exr", "OpenEXR"]),
+        (&["--memory", "1M"], &["--memory", "MiB", "--shading none 1"]),
+        (&["--memory", "lots"], &["--memory", "byte count"]),
+    ];
+    for (extra, needles) in cases {
+        for needle in *needles {
+            fails(&dir, &phantom16(&[extra, &["--out", out][..]].concat()), needle);
+        }
+        // `plan` shares the options and their checks.
+        let plan = [&["plan", "--phantom", "blobs", "--phantom-size", "16"][..], extra].concat();
+        fails(&dir, &plan, needles[0]);
+    }
+    // The ray caster checks the same scene.
+    fails(
+        &dir,
+        &phantom16(&["--method", "raycast", "--depth-cue", "2", "--out", out]),
+        "--depth-cue",
+    );
+    fails(
+        &dir,
+        &phantom16(&["--method", "raycast", "--light", "0,0,0", "--out", out]),
+        "--light",
+    );
+    // Over the memory limit in MiB, for render.
+    fails(
+        &dir,
+        &[
+            "render",
+            "--phantom",
+            "blobs",
+            "--phantom-size",
+            "64",
+            "--memory-limit",
+            "1",
+            "--out",
+            out,
+        ],
+        "--memory-limit 1",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&inputs);
 }

@@ -50,8 +50,8 @@
 //! `Volume` -> (terms) -> [`spectrum::SpectralVolume`] (background,
 //! deapodization, padding, real 3D FFT, haloed half spectrum) ->
 //! [`renderer::Renderer`] per frame: slice with the kernel
-//! ([`slice`]), combine terms, inverse 2D FFT, crop, scale -> [`Image`].
-//! [`raycast`] is the spatial-domain reference renderer; [`reference`]
+//! ([`mod@slice`]), combine terms, inverse 2D FFT, crop, scale -> [`Image`].
+//! [`raycast`] is the spatial-domain reference renderer; [`mod@reference`]
 //! holds the direct-summation references the tests use.
 
 pub mod geometry;

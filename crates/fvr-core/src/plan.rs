@@ -85,12 +85,15 @@ pub enum PlanError {
         best: f64,
     },
     /// The spectrum would exceed the memory limit.
-    #[error("the spectral volume would need {need_mib} MiB, above the limit of {limit_mib} MiB; try a smaller --oversampling or a narrower kernel")]
+    #[error(
+        "the spectral volume would need {} MiB, above the limit of {} MiB; try a smaller --oversampling or a narrower kernel",
+        mib(*need), mib(*limit)
+    )]
     TooLarge {
-        /// MiB needed by the cheapest acceptable plan.
-        need_mib: u64,
-        /// The limit in MiB.
-        limit_mib: u64,
+        /// Bytes needed by the cheapest acceptable plan.
+        need: u64,
+        /// The limit in bytes.
+        limit: u64,
     },
     /// Unknown precision name.
     #[error("unknown precision '{0}': expected f32 or f64")]
@@ -115,6 +118,11 @@ pub struct PlanRequest {
 /// The tolerance used when no kernel and no tolerance are given: visually
 /// exact (0.2 % of the signal, worst case) with a 4-tap kernel at sigma = 2.
 pub const DEFAULT_TOLERANCE: f64 = 2e-3;
+
+/// Bytes as MiB with one decimal (so small sizes do not read as 0).
+fn mib(bytes: u64) -> String {
+    format!("{:.1}", bytes as f64 / (1u64 << 20) as f64)
+}
 
 /// Default limit on spectral memory: 8 GiB.
 pub const DEFAULT_MEMORY_LIMIT: u64 = 8 << 30;
@@ -174,8 +182,8 @@ impl RenderPlan {
         let check_memory = |p: RenderPlan| {
             if p.spectrum_bytes() > req.memory_limit {
                 Err(PlanError::TooLarge {
-                    need_mib: p.spectrum_bytes() >> 20,
-                    limit_mib: req.memory_limit >> 20,
+                    need: p.spectrum_bytes(),
+                    limit: req.memory_limit,
                 })
             } else {
                 Ok(p)
@@ -223,8 +231,8 @@ impl RenderPlan {
         match (best, smallest_fit) {
             (Some(p), _) => Ok(p),
             (None, Some(s)) => Err(PlanError::TooLarge {
-                need_mib: s.spectrum_bytes() >> 20,
-                limit_mib: req.memory_limit >> 20,
+                need: s.spectrum_bytes(),
+                limit: req.memory_limit,
             }),
             (None, None) => Err(PlanError::Unreachable {
                 tolerance: tol,

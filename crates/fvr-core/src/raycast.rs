@@ -11,6 +11,15 @@
 //! it exactly and summed with the midpoint rule in `f64`, so a constant
 //! volume `c` gives `c * chord` to rounding.
 //!
+//! # Depth cueing
+//! With [`RayCaster::depth_cue`] `C > 0` each sample is weighted by
+//! `g(x) = 1 - C (view . x + R) / (2R)`, `R` the volume's bounding radius
+//! ([`Volume::bounding_radius`]): the front of the bounding sphere counts
+//! 1, the back `1 - C`, as in FVR's [`Emission`](crate::renderer::Emission).
+//! For a pixel ray `x = p + t d` with `p` in the image plane through the
+//! origin, `view . x = t`. `g` is linear along the ray, so the midpoint rule
+//! still integrates a constant exactly: `c chord (g(t0) + g(t1)) / 2`.
+//!
 //! # Cost model
 //! A `W x H` image of a volume `N` voxels across costs about
 //! `W H N / step` samples (each ray crosses ~`N` voxels;
@@ -88,6 +97,9 @@ pub enum RaycastError {
     /// The step is not finite or below [`RayCaster::MIN_STEP`].
     #[error("ray step {0} must be finite and at least {min} voxels", min = RayCaster::MIN_STEP)]
     BadStep(f64),
+    /// The depth cue is not in `[0, 1]`.
+    #[error("depth cue {0} must be between 0 and 1")]
+    BadDepthCue(f64),
     /// The output image does not have the geometry's size.
     #[error("output image is {got_width}x{got_height} but the geometry is {width}x{height}")]
     ImageSizeMismatch {
@@ -175,6 +187,13 @@ impl PreparedVolume {
             self.dims[2] as f64 * self.spacing[2] / 2.0,
         ]
     }
+
+    /// Radius of the sphere around the origin holding the cell box (as
+    /// [`Volume::bounding_radius`]): the depth cue's `R`.
+    pub fn bounding_radius(&self) -> f64 {
+        let h = self.half_extent();
+        (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt()
+    }
 }
 
 /// Zero for subnormal `v` (below `1.2e-38` in magnitude). Arithmetic on
@@ -198,6 +217,9 @@ pub struct RayCaster {
     pub step: f64,
     /// Reconstruction between samples.
     pub interpolation: Interpolation,
+    /// Depth-cue strength `C` in `[0, 1]` (see the module docs); 0, the
+    /// default, turns it off.
+    pub depth_cue: f64,
 }
 
 impl Default for RayCaster {
@@ -205,6 +227,7 @@ impl Default for RayCaster {
         Self {
             step: 0.5,
             interpolation: Interpolation::Trilinear,
+            depth_cue: 0.0,
         }
     }
 }
@@ -221,6 +244,9 @@ struct Frame<'a> {
     /// Padded index of the world origin: `(n - 1)/2 + PAD`.
     offset: DVec3,
     step_world: f64,
+    /// Depth cue `g(t) = g0 - g1 (view . x)`: `g0 = 1 - C/2`, `g1 = C / (2R)`;
+    /// `None` when `C = 0`.
+    cue: Option<(f64, f64)>,
 }
 
 impl RayCaster {
@@ -231,15 +257,26 @@ impl RayCaster {
     /// A ray caster with `step` (voxels of the smallest spacing) and
     /// `interpolation`.
     pub fn new(step: f64, interpolation: Interpolation) -> Self {
-        Self { step, interpolation }
+        Self {
+            step,
+            interpolation,
+            depth_cue: 0.0,
+        }
     }
 
-    fn check_step(&self) -> Result<(), RaycastError> {
-        if self.step.is_finite() && self.step >= Self::MIN_STEP {
-            Ok(())
-        } else {
-            Err(RaycastError::BadStep(self.step))
+    /// The same ray caster with depth-cue strength `c` (checked when rendering).
+    pub fn with_depth_cue(self, c: f64) -> Self {
+        Self { depth_cue: c, ..self }
+    }
+
+    fn check(&self) -> Result<(), RaycastError> {
+        if !(self.step.is_finite() && self.step >= Self::MIN_STEP) {
+            return Err(RaycastError::BadStep(self.step));
         }
+        if !(0.0..=1.0).contains(&self.depth_cue) {
+            return Err(RaycastError::BadDepthCue(self.depth_cue));
+        }
+        Ok(())
     }
 
     /// Renders `volume` into `out` (which must match `geom`'s size).
@@ -253,7 +290,7 @@ impl RayCaster {
         geom: &ImageGeometry,
         out: &mut Image,
     ) -> Result<(), RaycastError> {
-        self.check_step()?;
+        self.check()?;
         check_size(geom, out)?;
         self.render_prepared(&PreparedVolume::new(volume), view, geom, out)
     }
@@ -275,7 +312,7 @@ impl RayCaster {
         view: &View,
         geom: &ImageGeometry,
     ) -> Result<u64, RaycastError> {
-        self.check_step()?;
+        self.check()?;
         let half = [0, 1, 2].map(|a| dims[a] as f64 * spacing[a] / 2.0);
         let step_world = self.step * spacing[0].min(spacing[1]).min(spacing[2]);
         let d = view.direction();
@@ -306,7 +343,7 @@ impl RayCaster {
         geom: &ImageGeometry,
         out: &mut Image,
     ) -> Result<(), RaycastError> {
-        self.check_step()?;
+        self.check()?;
         check_size(geom, out)?;
         let s = DVec3::from_array(volume.spacing);
         let n = DVec3::new(volume.dims[0] as f64, volume.dims[1] as f64, volume.dims[2] as f64);
@@ -319,6 +356,10 @@ impl RayCaster {
             inv_s: s.recip(),
             offset: (n - 1.0) * 0.5 + pad,
             step_world: self.step * s.min_element(),
+            cue: (self.depth_cue > 0.0).then(|| {
+                let r = volume.bounding_radius();
+                (1.0 - self.depth_cue / 2.0, self.depth_cue / (2.0 * r))
+            }),
         };
         let width = geom.width;
         match self.interpolation {
@@ -387,10 +428,23 @@ where
     let inc = dir * dt * frame.inv_s;
     let mut sum = 0.0f64;
     let mut kf = 0.0f64;
-    for _ in 0..steps as usize {
-        // From the start each time: no drift over long rays.
-        sum += sample(frame, start + inc * kf);
-        kf += 1.0;
+    match frame.cue {
+        None => {
+            for _ in 0..steps as usize {
+                // From the start each time: no drift over long rays.
+                sum += sample(frame, start + inc * kf);
+                kf += 1.0;
+            }
+        }
+        Some((g0, g1)) => {
+            // g at sample k: g0 - g1 (view . x_k), linear in k.
+            let ga = g0 - g1 * (dir.dot(origin) + t0 + 0.5 * dt);
+            let gb = g1 * dt;
+            for _ in 0..steps as usize {
+                sum += sample(frame, start + inc * kf) * (ga - gb * kf);
+                kf += 1.0;
+            }
+        }
     }
     sum * dt
 }

@@ -183,6 +183,28 @@ impl FrameGrid {
     }
 }
 
+impl FrameGrid {
+    /// Slice samples a frame of `view` computes for a volume of `spacing`:
+    /// the bins of the half plane `k in [0, mu/2]` inside the volume's
+    /// Nyquist box (the rest are zero), each one stencil gather.
+    pub fn slice_samples(&self, view: &View, spacing: [f64; 3]) -> u64 {
+        let p = self.image.pixel_size;
+        let (du, dv) = (1.0 / (self.mu as f64 * p), 1.0 / (self.mv as f64 * p));
+        let half = (self.mv / 2) as i64;
+        let (right, up) = (view.right(), view.up());
+        // In cycles per sample the box is |u_a| <= 1/2.
+        let step = [up.x * dv * spacing[0], up.y * dv * spacing[1], up.z * dv * spacing[2]];
+        (0..=self.mu / 2)
+            .map(|k| {
+                let w = right * (k as f64 * du);
+                let u0 = [w.x * spacing[0], w.y * spacing[1], w.z * spacing[2]];
+                let (lo, hi) = inside_range(u0, step, [0.5; 3], half);
+                (hi - lo + 1).max(0) as u64
+            })
+            .sum()
+    }
+}
+
 /// Preallocated per-frame state for one image geometry.
 struct FrameBuffers<T: Real> {
     grid: FrameGrid,
@@ -436,7 +458,21 @@ impl<T: Real> Renderer<T> {
             .par_chunks_mut(K_BLOCK * mv)
             .enumerate()
             .for_each(|(blk, chunk)| {
-                with_width!(width, W, slice_block::<T, W>(spec, &ctx, blk * K_BLOCK, chunk));
+                // Term counts of the shading models, with the fast kernels,
+                // get loops over terms fixed at compile time.
+                match (width, nt) {
+                    (2, 1) => slice_block::<T, 2, 1>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (2, 2) => slice_block::<T, 2, 2>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (2, 7) => slice_block::<T, 2, 7>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (2, 16) => slice_block::<T, 2, 16>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (2, 18) => slice_block::<T, 2, 18>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (4, 1) => slice_block::<T, 4, 1>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (4, 2) => slice_block::<T, 4, 2>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (4, 7) => slice_block::<T, 4, 7>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (4, 16) => slice_block::<T, 4, 16>(spec, &ctx, blk * K_BLOCK, chunk),
+                    (4, 18) => slice_block::<T, 4, 18>(spec, &ctx, blk * K_BLOCK, chunk),
+                    _ => with_width!(width, W, slice_block::<T, W, 0>(spec, &ctx, blk * K_BLOCK, chunk)),
+                }
             });
         let t1 = Instant::now();
 
@@ -727,7 +763,7 @@ fn inside_range(u0: [f64; 3], step: [f64; 3], half_grid: [f64; 3], half: i64) ->
 /// in-box range is found once, then every sample is one stencil gather,
 /// the term combination and the phase. Tiles of `L_BLOCK` keep the
 /// stencils of neighbouring samples in cache.
-fn slice_block<T: Real, const W: usize>(
+fn slice_block<T: Real, const W: usize, const NT: usize>(
     spec: &SpectralVolume<T>,
     ctx: &SliceContext<'_, T>,
     k0: usize,
@@ -743,9 +779,17 @@ fn slice_block<T: Real, const W: usize>(
     let step_w = ctx.up * ctx.dv;
     let step = [step_w.x * g[0], step_w.y * g[1], step_w.z * g[2]];
     let zero = Complex::new(T::zero(), T::zero());
-    let nt = ctx.coef.len();
+    let nt = if NT == 0 { ctx.coef.len() } else { NT };
     let single = nt == 1 && ctx.coef[0].per_k == 0.0 && ctx.coef[0].per_l == 0.0;
-    let c0 = T::cast(ctx.coef[0].constant);
+    // Term coefficients in the working precision: constant, per k, per l, beta.
+    let mut cc = [T::zero(); MAX_TERMS];
+    let mut ck = [T::zero(); MAX_TERMS];
+    let mut cl = [T::zero(); MAX_TERMS];
+    let mut cb = [T::zero(); MAX_TERMS];
+    for (t, c) in ctx.coef.iter().enumerate() {
+        (cc[t], ck[t], cl[t], cb[t]) = (T::cast(c.constant), T::cast(c.per_k), T::cast(c.per_l), T::cast(c.beta));
+    }
+    let c0 = cc[0];
     let mut acc = [zero; MAX_TERMS];
     let mut u0s = [[0.0f64; 3]; K_BLOCK];
     let mut ranges = [(1i64, 0i64); K_BLOCK];
@@ -759,30 +803,34 @@ fn slice_block<T: Real, const W: usize>(
         let lf = ls as f64;
         let li = (ls + half_v) as usize;
         let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
+        let (kt, lt) = (T::cast(k as f64), T::cast(lf));
+        // sum_t c_t X_t + i G sum_t (k ck_t + l cl_t) X_t (+ G sum_t beta_t I_t).
         let v = if let Some(dt) = ctx.depth {
-            gather_with_derivative::<T, W>(spec, table, u, dt.dgrid, acc, &mut dacc);
-            let gs = ctx.gauss_u[k] * ctx.gauss_v[li];
+            gather_with_derivative::<T, W, NT>(spec, table, u, dt.dgrid, acc, &mut dacc);
+            let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
             let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
-            let mut sum = zero;
-            for ((a, da), c) in acc[..nt].iter().zip(&dacc[..nt]).zip(ctx.coef) {
-                let im = gs * (c.per_k * k as f64 + c.per_l * lf);
+            let (mut sa, mut sg, mut sb) = (zero, zero, zero);
+            for t in 0..nt {
+                let (a, da) = (acc[t], dacc[t]);
                 // a0 I + i a1 J
                 let b = Complex::new(a0 * a.re - a1 * da.im, a0 * a.im + a1 * da.re);
-                sum = sum + b * Complex::new(T::cast(c.constant), T::cast(im)) + *a * T::cast(gs * c.beta);
+                sa = sa + b * cc[t];
+                sg = sg + b * (ck[t] * kt + cl[t] * lt);
+                sb = sb + a * cb[t];
             }
-            sum
+            sa + (Complex::new(-sg.im, sg.re) + sb) * gs
         } else {
-            gather::<T, W>(spec, table, u, acc);
+            gather::<T, W, NT>(spec, table, u, acc);
             if single {
                 acc[0] * c0
             } else {
-                let gs = ctx.gauss_u[k] * ctx.gauss_v[li];
-                let mut sum = zero;
-                for (a, c) in acc[..nt].iter().zip(ctx.coef) {
-                    let im = gs * (c.per_k * k as f64 + c.per_l * lf);
-                    sum = sum + *a * Complex::new(T::cast(c.constant), T::cast(im));
+                let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
+                let (mut sa, mut sg) = (zero, zero);
+                for t in 0..nt {
+                    sa = sa + acc[t] * cc[t];
+                    sg = sg + acc[t] * (ck[t] * kt + cl[t] * lt);
                 }
-                sum
+                sa + Complex::new(-sg.im, sg.re) * gs
             }
         };
         v * ctx.phase_v[li]

@@ -275,25 +275,23 @@ impl Scene {
 
     /// The direct (spatial-domain) shading of one point: `ka f + kd |grad| S`
     /// for gradient `grad = grad_s f` (no depth cue), or `f` for
-    /// [`ShadingModel::None`]. The reference every term set is measured against.
+    /// [`ShadingModel::None`]. The reference every term set is measured
+    /// against. For many points use [`Scene::shader`], which builds the SH
+    /// lighting once.
     pub fn shade(&self, f: f64, grad: DVec3) -> f64 {
-        if self.model == ShadingModel::None {
-            return f;
+        match self.shader() {
+            Ok(s) => s.shade(f, grad),
+            Err(_) => f64::NAN,
         }
-        let m = grad.length();
-        if m.is_nan() || m <= 0.0 {
-            return self.ambient * f;
-        }
-        let n = -grad / m;
-        let diffuse = match self.model {
-            ShadingModel::Sh { order } => self.sh_lighting(order).map(|l| l.irradiance(n)).unwrap_or(0.0),
-            model => self
-                .lights
-                .iter()
-                .map(|l| l.intensity * model.response(n.dot(l.direction)))
-                .sum(),
+    }
+
+    /// The scene's shading function with its lighting evaluated once.
+    pub fn shader(&self) -> Result<Shader<'_>, ShadingError> {
+        let sh = match self.model {
+            ShadingModel::Sh { order } => Some(self.sh_lighting(order)?),
+            _ => None,
         };
-        self.ambient * f + self.diffuse * m * diffuse
+        Ok(Shader { scene: self, sh })
     }
 
     /// The SH radiance of every light and the environment.
@@ -311,6 +309,37 @@ impl Scene {
             total.add(&e);
         }
         Ok(total)
+    }
+}
+
+/// [`Scene::shade`] with the lighting prepared: cheap per point.
+#[derive(Debug, Clone)]
+pub struct Shader<'a> {
+    scene: &'a Scene,
+    sh: Option<ShLighting>,
+}
+
+impl Shader<'_> {
+    /// `ka f + kd |grad| S(N . L)` (or `f` for [`ShadingModel::None`]).
+    pub fn shade(&self, f: f64, grad: DVec3) -> f64 {
+        let sc = self.scene;
+        if sc.model == ShadingModel::None {
+            return f;
+        }
+        let m = grad.length();
+        if m.is_nan() || m <= 0.0 {
+            return sc.ambient * f;
+        }
+        let n = -grad / m;
+        let diffuse = match &self.sh {
+            Some(light) => light.irradiance(n),
+            None => sc
+                .lights
+                .iter()
+                .map(|l| l.intensity * sc.model.response(n.dot(l.direction)))
+                .sum(),
+        };
+        sc.ambient * f + sc.diffuse * m * diffuse
     }
 }
 
@@ -608,7 +637,9 @@ impl TermSet {
         } else {
             ""
         };
-        format!("{} ({} term volumes{how})", self.model, self.terms.len())
+        let n = self.terms.len();
+        let plural = if n == 1 { "" } else { "s" };
+        format!("{} ({n} term volume{plural}{how})", self.model)
     }
 }
 

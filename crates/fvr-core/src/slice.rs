@@ -48,8 +48,10 @@ impl GridMap {
 
 /// Interpolates every term of `spec` at grid coordinates `u` (already
 /// inside the Nyquist box) into `acc[..terms]`, with weights from `table`.
+/// `NT` is the number of terms when known at compile time (the loops over
+/// terms then unroll), 0 when it is read from the spectrum.
 #[inline(always)]
-pub(crate) fn gather<T: Real, const W: usize>(
+pub(crate) fn gather<T: Real, const W: usize, const NT: usize>(
     spec: &SpectralVolume<T>,
     table: &KernelTable,
     u: [f64; 3],
@@ -61,7 +63,8 @@ pub(crate) fn gather<T: Real, const W: usize>(
     let (qy, wy) = table.weights::<W>(u[1]);
     let (qz, wz) = table.weights::<W>(u[2]);
     let sh = spec.shape();
-    let nt = sh.terms;
+    let nt = if NT == 0 { sh.terms } else { NT };
+    debug_assert_eq!(nt, sh.terms);
     let [ox, oy, oz] = sh.offset;
     let x0 = (qx + ox as i64) as usize;
     let y0 = (qy + oy as i64) as usize;
@@ -132,7 +135,7 @@ pub(crate) fn gather<T: Real, const W: usize>(
 /// units: the direction's components times `to_grid`). The kernel weights'
 /// derivatives come from the same table; the taps are read once.
 #[inline(always)]
-pub(crate) fn gather_with_derivative<T: Real, const W: usize>(
+pub(crate) fn gather_with_derivative<T: Real, const W: usize, const NT: usize>(
     spec: &SpectralVolume<T>,
     table: &KernelTable,
     u: [f64; 3],
@@ -147,7 +150,8 @@ pub(crate) fn gather_with_derivative<T: Real, const W: usize>(
     let (qy, wy, dy) = table.weights_and_derivatives::<W>(u[1]);
     let (qz, wz, dz) = table.weights_and_derivatives::<W>(u[2]);
     let sh = spec.shape();
-    let nt = sh.terms;
+    let nt = if NT == 0 { sh.terms } else { NT };
+    debug_assert_eq!(nt, sh.terms);
     let [ox, oy, oz] = sh.offset;
     let x0 = (qx + ox as i64) as usize;
     let y0 = (qy + oy as i64) as usize;
@@ -315,7 +319,7 @@ impl<T: Real> SpectralVolume<T> {
         with_width!(
             self.kernel().width(),
             W,
-            gather_with_derivative::<T, W>(self, self.kernel_table(), u, dgrid, &mut acc, &mut dacc)
+            gather_with_derivative::<T, W, 0>(self, self.kernel_table(), u, dgrid, &mut acc, &mut dacc)
         );
         let eps = self.center_shift();
         let s = self.spacing();

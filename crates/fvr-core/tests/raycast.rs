@@ -18,7 +18,7 @@ const DIMS: [usize; 3] = [40, 52, 36];
 const SPACING: [f64; 3] = [1.0, 0.8, 1.3];
 
 fn caster(step: f64, interpolation: Interpolation) -> RayCaster {
-    RayCaster { step, interpolation }
+    RayCaster::new(step, interpolation)
 }
 
 /// Three rotated blobs for the [`DIMS`] box with standard deviations of
@@ -368,4 +368,133 @@ fn interpolation_names_round_trip() {
         assert_eq!(i.to_string().parse::<Interpolation>().unwrap(), i);
     }
     assert!("nearest".parse::<Interpolation>().is_err());
+}
+
+/// The depth-cue weight `g = 1 - C (t + R) / (2R)` at ray parameter `t`
+/// (pixel rays start in the image plane through the origin, so `t = view . x`).
+fn cue_weight(cue: f64, radius: f64, t: f64) -> f64 {
+    1.0 - cue * (t + radius) / (2.0 * radius)
+}
+
+#[test]
+fn depth_cued_constant_volume_integrates_the_cue_over_the_chord() {
+    // g is linear in t, so the integral of c g over the chord [t0, t1] is
+    // c (t1 - t0) (g(t0) + g(t1)) / 2, and the midpoint rule is exact for a
+    // linear integrand: bound 1e-6 of c x chord per pixel, as for the uncued
+    // constant (f64 sums, f32 output).
+    let c = 1.5f32;
+    let vol = Volume::from_vec(DIMS, SPACING, vec![c; DIMS.iter().product()]).unwrap();
+    let (h, radius) = (vol.half_extent(), vol.bounding_radius());
+    let geom = ImageGeometry::covering(45, 39, 1.05 * radius).unwrap();
+    let views = [
+        ("oblique", oblique()),
+        ("along -z", View::new(-DVec3::Z, DVec3::Y).unwrap()),
+        ("diagonal", View::looking(DVec3::new(1.0, 1.0, 1.0)).unwrap()),
+    ];
+    for interp in BOTH {
+        for cue in [0.5, 1.0] {
+            for (name, view) in &views {
+                let img = caster(0.5, interp)
+                    .with_depth_cue(cue)
+                    .render_new(&vol, view, &geom)
+                    .unwrap();
+                let mut worst = 0.0f64;
+                for r in 0..geom.height {
+                    for col in 0..geom.width {
+                        let o = geom.pixel_center(view, col, r);
+                        let (t0, t1) = box_interval(o, view.direction(), h);
+                        let got = img.get(col, r) as f64;
+                        if t1 > t0 {
+                            let chord = c as f64 * (t1 - t0);
+                            let want = chord * 0.5 * (cue_weight(cue, radius, t0) + cue_weight(cue, radius, t1));
+                            worst = worst.max((got - want).abs() / chord);
+                        } else {
+                            assert_eq!(got, 0.0, "a ray that misses the box must give 0");
+                        }
+                    }
+                }
+                println!("depth cue {cue}, constant {c}, {interp}, {name}: max error {worst:.3e} of c x chord");
+                assert!(worst < 1e-6, "{interp} cue {cue} {name}: {worst:e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn depth_cued_blobs_match_closed_form() {
+    // Along o + t d a Gaussian is a 1D Gaussian in t with mean
+    // t_bar = -(d . Q (o - c)) / (d . Q d), Q the inverse covariance, so
+    // integral (g0 - g1 t) b dt = (g0 - g1 t_bar) integral b dt exactly.
+    // Bounds as for the uncued blobs (1e-2 trilinear, 1e-3 tricubic): the
+    // cue multiplies the integrand by a smooth weight in [0, 1] and adds no
+    // error of its own (measured at step 0.25: trilinear 6.5e-3, tricubic
+    // 1.3e-4 to 1.6e-4, as without the cue; the uncued image is 0.33 (C =
+    // 0.5) and 1.0 (C = 1) from the cued truth).
+    let phantom = smooth_blobs();
+    let vol = phantom.sample(DIMS, SPACING, 1);
+    let radius = vol.bounding_radius();
+    let geom = ImageGeometry::covering(64, 60, radius).unwrap();
+    for view in [
+        oblique(),
+        View::new(DVec3::new(-0.3, 0.8, -0.5), DVec3::new(0.2, 0.1, 1.0)).unwrap(),
+    ] {
+        let d = view.direction();
+        let truth = |cue: f64| {
+            let mut img = Image::new(geom.width, geom.height);
+            for (i, px) in img.data_mut().iter_mut().enumerate() {
+                let o = geom.pixel_center(&view, i % geom.width, i / geom.width);
+                let v: f64 = phantom
+                    .blobs
+                    .iter()
+                    .map(|b| {
+                        let q = b.covariance().inverse();
+                        let t_bar = -d.dot(q * (o - b.center)) / d.dot(q * d);
+                        cue_weight(cue, radius, t_bar) * b.line_integral(o, d)
+                    })
+                    .sum();
+                *px = v as f32;
+            }
+            img
+        };
+        let plain = caster(0.25, Interpolation::Tricubic)
+            .render_new(&vol, &view, &geom)
+            .unwrap();
+        for cue in [0.5, 1.0] {
+            let exact = truth(cue);
+            let uncued = relative_rmse(plain.data(), exact.data());
+            for (interp, bound) in [(Interpolation::Trilinear, 1e-2), (Interpolation::Tricubic, 1e-3)] {
+                let img = caster(0.25, interp)
+                    .with_depth_cue(cue)
+                    .render_new(&vol, &view, &geom)
+                    .unwrap();
+                let err = relative_rmse(img.data(), exact.data());
+                println!(
+                    "depth cue {cue}, view {:?}, {interp}: relative RMSE {err:.3e} (bound {bound:e}; uncued image {uncued:.3e})",
+                    rounded(d)
+                );
+                assert!(err < bound, "{interp} cue {cue}: {err:e}");
+                // The cue must matter.
+                assert!(uncued > 10.0 * err, "cue {cue} changed little: {uncued:e} vs {err:e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn depth_cue_zero_changes_nothing_and_bad_cues_are_errors() {
+    let phantom = smooth_blobs();
+    let vol = phantom.sample(DIMS, SPACING, 1);
+    let view = oblique();
+    let geom = ImageGeometry::covering(24, 20, vol.bounding_radius()).unwrap();
+    let rc = caster(0.5, Interpolation::Tricubic);
+    assert_eq!(rc.depth_cue, 0.0);
+    assert_eq!(
+        rc.render_new(&vol, &view, &geom).unwrap(),
+        rc.with_depth_cue(0.0).render_new(&vol, &view, &geom).unwrap()
+    );
+    for cue in [-0.1, 1.5, f64::NAN, f64::INFINITY] {
+        let err = rc.with_depth_cue(cue).render_new(&vol, &view, &geom).unwrap_err();
+        assert!(matches!(err, RaycastError::BadDepthCue(_)), "cue {cue}: {err}");
+        println!("cue {cue}: {err}");
+    }
 }

@@ -1,0 +1,146 @@
+//! `fvr plan`: what a render would build and compute, without loading the
+//! volume (only its header), preprocessing or rendering.
+
+use anyhow::Result;
+use serde_json::json;
+
+use crate::render::mib;
+use crate::setup::{FrameWork, Setup};
+use crate::source::fmt_spacing;
+use crate::{say, PlanCmdArgs};
+
+pub fn run(args: &PlanCmdArgs) -> Result<()> {
+    let setup = Setup::resolve(&args.setup)?;
+    let plan = setup.plan(&args.setup.plan)?;
+    let terms = setup.terms.terms();
+    let n = terms.len();
+    let dims = setup.source.dims();
+    let spacing = setup.source.spacing();
+    let per_term = plan.spectrum_bytes() / n as u64;
+    let work = FrameWork::predict(&setup.view, setup.geom, dims, spacing, &plan, n, setup.scene.depth_cue);
+    let limit = args
+        .setup
+        .plan
+        .memory
+        .unwrap_or(args.setup.plan.memory_limit.saturating_mul(1 << 20));
+    let (mu, mv) = (work.grid.mu, work.grid.mv);
+    let g = plan.shape.grid;
+    let scene = &setup.scene;
+    let d = setup.view.direction();
+
+    if args.json {
+        let term_list: Vec<_> = terms
+            .iter()
+            .map(|t| json!({ "name": t.to_string(), "precision": plan.precision.to_string(), "bytes": per_term }))
+            .collect();
+        let lights: Vec<_> = scene
+            .lights
+            .iter()
+            .map(|l| json!({ "direction": l.direction.to_array(), "intensity": l.intensity }))
+            .collect();
+        let out = json!({
+            "input": setup.source.describe(),
+            "dims": dims,
+            "spacing": spacing,
+            "view": d.to_array(),
+            "image": { "width": setup.geom.width, "height": setup.geom.height, "pixel_size": setup.geom.pixel_size },
+            "shading": {
+                "model": scene.model.to_string(),
+                "term_set": setup.terms.describe(),
+                "ambient": scene.ambient,
+                "diffuse": scene.diffuse,
+                "smoothing": scene.smoothing,
+                "depth_cue": scene.depth_cue,
+                "lights": lights,
+                "environment": setup.env_map.as_ref().map(|p| p.display().to_string()),
+            },
+            "terms": term_list,
+            "term_count": n,
+            "kernel": plan.kernel.describe(),
+            "kernel_width": plan.kernel.width(),
+            "sigma": plan.sigma,
+            "precision": plan.precision.to_string(),
+            "predicted_error": plan.predicted_error,
+            "spectrum_grid": g,
+            "spectral_bytes": plan.spectrum_bytes(),
+            "memory_limit_bytes": limit,
+            "frame_grid": [mu, mv],
+            "per_frame": {
+                "slice_samples": work.samples,
+                "kernel_taps": work.taps,
+                "terms": work.terms,
+                "depth_cue_derivative": work.derivative,
+                "complex_multiply_adds": work.multiply_adds(),
+                "inverse_fft": [mu, mv],
+            },
+        });
+        say!("{out}");
+        return Ok(());
+    }
+
+    let [nx, ny, nz] = dims;
+    say!("input        {}", setup.source.describe());
+    say!(
+        "volume       {nx}x{ny}x{nz}, spacing {}, bounding radius {:.4} (not loaded)",
+        fmt_spacing(spacing),
+        setup.source.bounding_radius()
+    );
+    say!(
+        "view         rays along ({:.4}, {:.4}, {:.4}); image {}x{} pixels of {:.6} world units",
+        d.x,
+        d.y,
+        d.z,
+        setup.geom.width,
+        setup.geom.height,
+        setup.geom.pixel_size
+    );
+    say!("shading      {}", setup.describe_scene());
+    for l in setup.describe_lights() {
+        say!("light        {l}");
+    }
+    say!("term set     {}", setup.terms.describe());
+    let width = terms.iter().map(|t| t.to_string().len()).max().unwrap_or(0);
+    for (i, t) in terms.iter().enumerate() {
+        say!(
+            "  {:>2}  {:<width$}  {}  {} ({per_term} bytes)",
+            i + 1,
+            t.to_string(),
+            plan.precision,
+            mib(per_term)
+        );
+    }
+    say!(
+        "kernel       {}, oversampling {}, {}, predicted error {:.2e}",
+        plan.kernel.describe(),
+        plan.sigma,
+        plan.precision,
+        plan.predicted_error
+    );
+    say!(
+        "spectrum     padded grid {}x{}x{}, {n} term{} interleaved: {} ({} bytes; limit {})",
+        g[0],
+        g[1],
+        g[2],
+        if n == 1 { "" } else { "s" },
+        mib(plan.spectrum_bytes()),
+        plan.spectrum_bytes(),
+        mib(limit)
+    );
+    say!("frame grid   {mu}x{mv} inverse FFT (complex along v, complex-to-real along u)");
+    say!(
+        "per frame    {} slice samples x {} taps (W^3) x {n} term{} = {} complex multiply-adds{}; inverse FFT {mu}x{mv}",
+        work.samples,
+        work.taps,
+        if n == 1 { "" } else { "s" },
+        work.samples * work.taps * work.terms,
+        if work.derivative {
+            format!(
+                " (x2 with the depth cue's kernel derivative: {})",
+                work.multiply_adds()
+            )
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
+}

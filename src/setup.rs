@@ -1,0 +1,379 @@
+//! What `render` and `plan` share: the source, the view and image, the
+//! shading scene, its term set, the FVR plan and the predicted frame work,
+//! all resolved from the command line before any sample is loaded.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Context, Result};
+use fvr_core::geometry::GeometryError;
+use fvr_core::plan::{PlanError, PlanRequest, RenderPlan};
+use fvr_core::renderer::FrameGrid;
+use fvr_core::shading::{Light, Scene, ShadingError, ShadingModel, TermSet};
+use fvr_core::{DVec3, ImageGeometry, View};
+
+use crate::source::Source;
+use crate::{PlanArgs, SceneArgs, SetupArgs, ViewArgs};
+
+/// Rays travel this way by default: from the front-left-above of the head, downwards.
+pub const DEFAULT_VIEW: [f64; 3] = [0.5, -1.0, -0.45];
+
+/// Default ambient weight `ka` (the paper's).
+pub const DEFAULT_AMBIENT: f64 = 0.3;
+
+/// Default diffuse weight `kd`.
+pub const DEFAULT_DIFFUSE: f64 = 1.0;
+
+/// A note on stderr.
+pub fn note(msg: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "fvr: note: {msg}");
+}
+
+/// Where the scene's lights came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LightSource {
+    /// `--light`.
+    Given,
+    /// The default light from the upper left of the view.
+    Default,
+    /// None: `--env-map` alone lights the scene.
+    Environment,
+}
+
+/// The resolved command line of `render` and `plan`.
+pub struct Setup {
+    /// The volume source (probed, not loaded).
+    pub source: Source,
+    /// The view.
+    pub view: View,
+    /// The image geometry.
+    pub geom: ImageGeometry,
+    /// The emission model and its parameters.
+    pub scene: Scene,
+    /// Where the lights came from.
+    pub lights: LightSource,
+    /// The environment map file, when one lights the scene.
+    pub env_map: Option<PathBuf>,
+    /// The term volumes the scene needs.
+    pub terms: TermSet,
+}
+
+impl Setup {
+    /// Resolves everything but the plan, checking every flag; loads nothing
+    /// but the file header and the environment map.
+    pub fn resolve(args: &SetupArgs) -> Result<Self> {
+        let view = make_view(&args.view)?;
+        let source = Source::resolve(&args.input)?;
+        let geom = make_geometry(&args.view, source.bounding_radius())?;
+        let (scene, lights) = make_scene(&args.scene, &view, source.spacing())?;
+        let terms = TermSet::plan(&scene, args.scene.relightable).map_err(|e| scene_error(e, &args.scene))?;
+        Ok(Self {
+            source,
+            view,
+            geom,
+            scene,
+            lights,
+            env_map: args.scene.env_map.clone(),
+            terms,
+        })
+    }
+
+    /// The FVR plan for this scene's term volumes.
+    pub fn plan(&self, args: &PlanArgs) -> Result<RenderPlan> {
+        make_plan(args, self.source.dims(), &self.terms)
+    }
+
+    /// One line describing the scene: model, weights, smoothing, depth cue.
+    pub fn describe_scene(&self) -> String {
+        let s = &self.scene;
+        let cue = if s.depth_cue > 0.0 {
+            format!("depth cue {}", s.depth_cue)
+        } else {
+            "no depth cue".to_string()
+        };
+        if !s.model.is_shaded() {
+            return format!("none (the density itself), {cue}");
+        }
+        format!(
+            "{}, ambient {}, diffuse {}, gradient smoothing {} world units, {cue}",
+            s.model, s.ambient, s.diffuse, s.smoothing
+        )
+    }
+
+    /// One line per light (and the environment), for the report.
+    pub fn describe_lights(&self) -> Vec<String> {
+        if !self.scene.model.is_shaded() {
+            return Vec::new();
+        }
+        let mut v: Vec<String> = self
+            .scene
+            .lights
+            .iter()
+            .map(|l| {
+                let d = l.direction;
+                format!(
+                    "towards ({:.4}, {:.4}, {:.4}), intensity {}{}",
+                    d.x,
+                    d.y,
+                    d.z,
+                    l.intensity,
+                    if self.lights == LightSource::Default {
+                        " (default: from the upper left of the view)"
+                    } else {
+                        ""
+                    }
+                )
+            })
+            .collect();
+        if let Some(p) = &self.env_map {
+            v.push(format!("environment {} (projected onto the SH bands)", p.display()));
+        }
+        v
+    }
+}
+
+fn fmt_vec(v: [f64; 3]) -> String {
+    format!("{},{},{}", v[0], v[1], v[2])
+}
+
+/// The view from `--view` and `--up`.
+pub fn make_view(args: &ViewArgs) -> Result<View> {
+    let dir = DVec3::from_array(args.view.unwrap_or(DEFAULT_VIEW));
+    let view_flag = || match args.view {
+        Some(v) => format!("--view {}", fmt_vec(v)),
+        None => "the default view".to_string(),
+    };
+    let result = match (args.view, args.up) {
+        (None, None) => View::new(dir, DVec3::Z),
+        (_, Some(up)) => View::new(dir, DVec3::from_array(up)),
+        (Some(_), None) => View::looking(dir),
+    };
+    result.map_err(|e| match e {
+        GeometryError::BadDirection(_) => anyhow!("{}: {e}", view_flag()),
+        GeometryError::BadUp { .. } => match args.up {
+            Some(up) => anyhow!("--up {}: {e}", fmt_vec(up)),
+            None => anyhow!("{}: {e}", view_flag()),
+        },
+        other => anyhow!("{}: {other}", view_flag()),
+    })
+}
+
+/// The image geometry from `--size` and `--pixel-size` (or the bounding sphere).
+pub fn make_geometry(args: &ViewArgs, radius: f64) -> Result<ImageGeometry> {
+    let (w, h) = args.size;
+    let r = match args.pixel_size {
+        Some(p) => ImageGeometry::new(w, h, p),
+        None => ImageGeometry::covering(w, h, radius),
+    };
+    r.map_err(|e| match e {
+        GeometryError::BadPixelSize(_) if args.pixel_size.is_some() => {
+            anyhow!("--pixel-size {}: {e}", args.pixel_size.unwrap_or_default())
+        }
+        GeometryError::BadPixelSize(_) => anyhow!("the volume's extent gives no usable pixel size: {e}"),
+        _ => anyhow!("--size {w}x{h}: {e}"),
+    })
+}
+
+/// The default light: from the upper left of the view, towards the viewer,
+/// `normalize(-right + up - view)`, intensity 1.
+pub fn default_light(view: &View) -> Light {
+    Light::new(-view.right() + view.up() - view.direction(), 1.0).expect("an orthonormal frame gives a non-zero sum")
+}
+
+/// The scene from the shading flags; `spacing` gives the default smoothing.
+/// Refuses bad numbers and combinations naming the flag, and reads and
+/// projects `--env-map`.
+pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(Scene, LightSource)> {
+    let mut model = args.shading;
+    if let Some(order) = args.sh_order {
+        match &mut model {
+            ShadingModel::Sh { order: o } => *o = order,
+            _ => note("--sh-order applies to --shading sh only"),
+        }
+    }
+    if !model.is_shaded()
+        && (!args.lights.is_empty() || args.ambient.is_some() || args.diffuse.is_some() || args.smooth.is_some())
+    {
+        note("--light, --ambient, --diffuse and --smooth apply to shaded models only (not --shading none)");
+    }
+    if args.relightable && model != ShadingModel::Gchs {
+        note("--relightable applies to --shading gchs only");
+    }
+    let (lights, source) = if !args.lights.is_empty() {
+        (args.lights.clone(), LightSource::Given)
+    } else if args.env_map.is_some() {
+        (Vec::new(), LightSource::Environment)
+    } else {
+        (vec![default_light(view)], LightSource::Default)
+    };
+    let mut scene = Scene {
+        model,
+        ambient: args.ambient.unwrap_or(DEFAULT_AMBIENT),
+        diffuse: args.diffuse.unwrap_or(DEFAULT_DIFFUSE),
+        smoothing: args.smooth.unwrap_or(spacing[0].min(spacing[1]).min(spacing[2])),
+        lights,
+        environment: None,
+        depth_cue: args.depth_cue,
+    };
+    scene.validate().map_err(|e| scene_error(e, args))?;
+    if let Some(path) = &args.env_map {
+        let ShadingModel::Sh { order } = model else {
+            bail!(
+                "--env-map {}: {}",
+                path.display(),
+                ShadingError::EnvironmentNeedsSh(model)
+            );
+        };
+        // The loader's errors start with the path.
+        let env = fvr_core::io::load_env_map(path).context("cannot read --env-map")?;
+        let sh = fvr_core::sh::project_environment(&env, order)
+            .with_context(|| format!("--env-map {}: cannot project it onto the SH bands", path.display()))?;
+        scene.environment = Some(sh);
+        scene.validate().map_err(|e| scene_error(e, args))?;
+    }
+    Ok((scene, source))
+}
+
+/// A scene error, prefixed with the flag it comes from.
+pub fn scene_error(e: ShadingError, args: &SceneArgs) -> anyhow::Error {
+    match &e {
+        ShadingError::BadParameter { name, value, .. } => {
+            let flag = match *name {
+                "ambient" => "--ambient",
+                "diffuse" => "--diffuse",
+                "smoothing" => "--smooth",
+                "depth cue" => "--depth-cue",
+                _ => return anyhow!("{e}"),
+            };
+            anyhow!("{flag} {value}: {e}")
+        }
+        ShadingError::BadLight(_) | ShadingError::BadIntensity(_) => anyhow!("--light: {e}"),
+        ShadingError::BadShOrder(o) => anyhow!("--sh-order {o}: {e}"),
+        ShadingError::EnvironmentNeedsSh(_) => match &args.env_map {
+            Some(p) => anyhow!("--env-map {}: {e}", p.display()),
+            None => anyhow!("{e}"),
+        },
+        _ => anyhow!("shading: {e}"),
+    }
+}
+
+/// The FVR plan for a volume of `dims` and the term volumes of `terms`.
+pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet) -> Result<RenderPlan> {
+    let limit = args.memory.unwrap_or(args.memory_limit.saturating_mul(1 << 20));
+    let req = PlanRequest {
+        kernel: args.kernel,
+        oversampling: args.oversampling,
+        tolerance: args.tolerance,
+        precision: args.precision,
+        memory_limit: limit,
+    };
+    let n = terms.terms().len();
+    RenderPlan::choose(dims, n, &req).map_err(|e| {
+        let flag = match &e {
+            PlanError::BadTolerance(t) => format!("--tolerance {t}"),
+            PlanError::Unreachable { tolerance, .. } => format!("--tolerance {tolerance:e}"),
+            PlanError::BadOversampling(s) => format!("--oversampling {s}"),
+            PlanError::TooLarge { .. } => match args.memory {
+                Some(b) => format!("--memory {b}"),
+                None => format!("--memory-limit {}", args.memory_limit),
+            },
+            PlanError::BadPrecision(p) => format!("--precision {p}"),
+        };
+        let why = match &e {
+            PlanError::TooLarge { .. } if n > 1 => format!(
+                " (the spectrum holds one copy per term volume: {} needs {n}, --shading none 1)",
+                terms.model()
+            ),
+            _ => String::new(),
+        };
+        anyhow!("{flag}: {e}{why}")
+    })
+}
+
+/// What one FVR frame computes, predicted from the plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameWork {
+    /// The image FFT grid.
+    pub grid: FrameGrid,
+    /// Slice samples inside the volume's Nyquist box (each one stencil).
+    pub samples: u64,
+    /// Kernel taps per sample, `W^3`.
+    pub taps: u64,
+    /// Term volumes per tap.
+    pub terms: u64,
+    /// Whether the depth cue adds the kernel derivative on the same stencil
+    /// (as many multiply-adds again).
+    pub derivative: bool,
+}
+
+impl FrameWork {
+    /// Predicts the work of a frame of `view` at `geom` for a volume of
+    /// `dims` x `spacing` with `plan` and `terms` term volumes.
+    pub fn predict(
+        view: &View,
+        geom: ImageGeometry,
+        dims: [usize; 3],
+        spacing: [f64; 3],
+        plan: &RenderPlan,
+        terms: usize,
+        depth_cue: f64,
+    ) -> Self {
+        let radius = crate::source::bounding_radius(dims, spacing);
+        let grid = FrameGrid::new(geom, radius);
+        let w = plan.kernel.width() as u64;
+        Self {
+            grid,
+            samples: grid.slice_samples(view, spacing),
+            taps: w * w * w,
+            terms: terms as u64,
+            derivative: depth_cue > 0.0,
+        }
+    }
+
+    /// Complex multiply-adds of the slice: samples x taps x terms (twice
+    /// that with the depth cue's derivative).
+    pub fn multiply_adds(&self) -> u64 {
+        self.samples * self.taps * self.terms * if self.derivative { 2 } else { 1 }
+    }
+}
+
+/// The slice samples of a frame: the bins `(k, l)`, `k in [0, mu/2]`,
+/// `l in [-mv/2, mv/2]` (the image Nyquist row sampled on both sides),
+/// whose frequency `k du right + l dv up` lies in the volume's Nyquist box
+/// `|w_a| <= 1 / (2 s_a)` (the renderer's in-box rule, per column).
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_light_is_upper_left_towards_the_viewer() {
+        let view = View::new(DVec3::new(0.5, -1.0, -0.45), DVec3::Z).unwrap();
+        let l = default_light(&view);
+        assert!((l.direction.length() - 1.0).abs() < 1e-12);
+        assert!(l.direction.dot(view.right()) < 0.0, "left");
+        assert!(l.direction.dot(view.up()) > 0.0, "up");
+        assert!(
+            l.direction.dot(view.direction()) < 0.0,
+            "towards the viewer: front faces lit"
+        );
+        assert_eq!(l.intensity, 1.0);
+    }
+
+    #[test]
+    fn slice_samples_fill_the_nyquist_box_along_an_axis() {
+        // Looking along z at a cube of spacing 1 with pixels of 1: the slice
+        // plane is the (x, y) plane, the box |w| <= 1/2, the image band too.
+        let view = View::new(DVec3::Z, DVec3::Y).unwrap();
+        let geom = ImageGeometry::new(64, 64, 1.0).unwrap();
+        let grid = FrameGrid::new(geom, 40.0);
+        let n = grid.slice_samples(&view, [1.0; 3]);
+        // Every bin of the half plane: (mu/2 + 1) columns x (mv + 1) rows.
+        assert_eq!(n, (grid.mu as u64 / 2 + 1) * (grid.mv as u64 + 1));
+        // Spacing 2 halves the box: about a quarter of the bins.
+        let m = grid.slice_samples(&view, [2.0; 3]);
+        assert!(
+            m * 4 < n + 2 * grid.mv as u64 && m * 4 > n - 4 * grid.mv as u64,
+            "{m} vs {n}"
+        );
+    }
+}
