@@ -305,6 +305,9 @@ impl<T: Real> SpectralVolume<T> {
             data,
         };
         let deapod = sv.deapodization();
+        // Pass buffers reused by every term: allocating them per term costs
+        // a page fault and a zeroing per page of each, every time.
+        let mut buffers = PassBuffers::default();
         for (t, v) in volumes.iter().enumerate() {
             let background = v.border_mean();
             let dev = v
@@ -321,7 +324,7 @@ impl<T: Real> SpectralVolume<T> {
                     fraction: (t as f64 + within) / nt as f64,
                 })
             };
-            sv.transform_term(t, v, background, scale, &deapod, &mut report);
+            sv.transform_term(t, v, background, scale, &deapod, &mut buffers, &mut report);
         }
         Ok(sv)
     }
@@ -346,6 +349,7 @@ impl<T: Real> SpectralVolume<T> {
         background: f64,
         scale: f64,
         deapod: &[Vec<f64>; 3],
+        buffers: &mut PassBuffers<T>,
         report: &mut dyn FnMut(Stage, f64),
     ) {
         let [nx, ny, nz] = self.dims;
@@ -359,9 +363,14 @@ impl<T: Real> SpectralVolume<T> {
         // Stage A: x rows -> real FFT. a[k][j][x], nz*ny rows of mxh.
         report(Stage::RowsX, 0.0);
         let r2c = RealFftPlanner::<T>::new().plan_fft_forward(mx);
-        let mut a = vec![zero; nz * ny * mxh];
+        // Every pass below overwrites its whole buffer, so reused buffers
+        // need no clearing.
+        let PassBuffers { a, b, c } = buffers;
+        a.resize(nz * ny * mxh, zero);
+        b.resize(nz * my * mxh, zero);
+        c.resize(my * mz * mxh, zero);
         par_units_reporting(
-            &mut a,
+            a,
             mxh,
             || (r2c.make_input_vec(), r2c.make_scratch_vec()),
             |(row, scratch), r, out| {
@@ -382,9 +391,8 @@ impl<T: Real> SpectralVolume<T> {
         // Stage B: y columns. b[k][y][x], nz planes of my*mxh.
         report(Stage::ColumnsY, 0.25);
         let fft_y = FftPlanner::<T>::new().plan_fft_forward(my);
-        let mut b = vec![zero; nz * my * mxh];
         par_units_reporting(
-            &mut b,
+            b,
             my * mxh,
             || (vec![zero; mxh * my], vec![zero; fft_y.get_inplace_scratch_len()]),
             |(buf, scratch), k, plane| {
@@ -405,14 +413,12 @@ impl<T: Real> SpectralVolume<T> {
             },
             |f| report(Stage::ColumnsY, 0.25 + 0.25 * f),
         );
-        drop(a);
 
         // Stage C: z columns. c[y][z][x], my slabs of mz*mxh.
         report(Stage::ColumnsZ, 0.5);
         let fft_z = FftPlanner::<T>::new().plan_fft_forward(mz);
-        let mut c = vec![zero; my * mz * mxh];
         par_units_reporting(
-            &mut c,
+            c,
             mz * mxh,
             || (vec![zero; mxh * mz], vec![zero; fft_z.get_inplace_scratch_len()]),
             |(buf, scratch), y, slab| {
@@ -433,7 +439,6 @@ impl<T: Real> SpectralVolume<T> {
             },
             |f| report(Stage::ColumnsZ, 0.5 + 0.35 * f),
         );
-        drop(b);
 
         // Layout: every stored (zs, ys) row from c, with periodic y/z halos
         // and Hermitian x halos.
@@ -546,6 +551,23 @@ impl<T: Real> SpectralVolume<T> {
             .map(|a| (self.dims[a] as f64 * self.spacing[a] / 2.0).powi(2))
             .sum::<f64>()
             .sqrt()
+    }
+}
+
+/// The intermediate arrays of the three FFT passes, kept across terms.
+struct PassBuffers<T: Real> {
+    a: Vec<Complex<T>>,
+    b: Vec<Complex<T>>,
+    c: Vec<Complex<T>>,
+}
+
+impl<T: Real> Default for PassBuffers<T> {
+    fn default() -> Self {
+        Self {
+            a: Vec::new(),
+            b: Vec::new(),
+            c: Vec::new(),
+        }
     }
 }
 
