@@ -11,7 +11,7 @@ use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
 use fvr_core::plan::RenderPlan;
 use fvr_core::raycast::{RayCaster, RaycastError};
 use fvr_core::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
-use fvr_core::shading::{Scene, Term};
+use fvr_core::shading::{Scene, Term, TermSet};
 use fvr_core::spectrum::{SpectralVolume, Stage};
 use fvr_core::{DVec3, Image, Real, Volume};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -138,10 +138,17 @@ fn check_output_dir(out: &Path) -> Result<()> {
 
 /// A progress bar on stderr for preprocessing (hidden when stderr is not a terminal).
 fn progress_bar() -> ProgressBar {
+    labelled_progress_bar("preprocessing")
+}
+
+/// A progress bar on stderr whose line starts with `label` (hidden when
+/// stderr is not a terminal); positions are fractions via [`set_fraction`].
+pub(crate) fn labelled_progress_bar(label: &str) -> ProgressBar {
     let bar = ProgressBar::new(1000);
-    let style = ProgressStyle::with_template("preprocessing {bar:40} {percent:>3}% {msg} ({elapsed})")
+    let style = ProgressStyle::with_template("{prefix} {bar:40} {percent:>3}% {msg} ({elapsed})")
         .unwrap_or_else(|_| ProgressStyle::default_bar());
     bar.set_style(style);
+    bar.set_prefix(label.to_string());
     bar
 }
 
@@ -154,15 +161,31 @@ fn stage_name(s: Stage) -> &'static str {
     }
 }
 
-fn set_fraction(bar: &ProgressBar, fraction: f64) {
+pub(crate) fn set_fraction(bar: &ProgressBar, fraction: f64) {
     bar.set_position((fraction.clamp(0.0, 1.0) * 1000.0) as u64);
 }
 
-/// Build the term volumes, preprocess, set up and render `repeat` frames in precision `T`.
-fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat: usize) -> Result<Rendered> {
-    let bar = progress_bar();
+/// A spectrum and what building it took.
+pub(crate) struct Preprocessed<T: Real> {
+    /// The term volumes' spectrum.
+    pub(crate) spectrum: SpectralVolume<T>,
+    /// Building the term volumes (zero for plain FVR, which transforms the volume itself).
+    pub(crate) t_terms: Duration,
+    /// The FFT preprocessing.
+    pub(crate) t_fft: Duration,
+    /// Whether the set is the density alone (no term volumes built).
+    pub(crate) plain: bool,
+}
+
+/// Builds the term volumes of `terms` for `volume` and their spectrum with
+/// `plan`'s kernel and oversampling, reporting on `bar` (left unfinished).
+pub(crate) fn preprocess<T: Real>(
+    volume: &Volume,
+    terms: &TermSet,
+    plan: &RenderPlan,
+    bar: &ProgressBar,
+) -> Result<Preprocessed<T>> {
     let t = Instant::now();
-    let terms = &setup.terms;
     // Plain FVR transforms the volume itself; shaded models their term volumes.
     let built: Vec<Volume>;
     let plain = terms.terms() == [Term::Density];
@@ -171,7 +194,7 @@ fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat
     } else {
         bar.set_message(SHADING_STAGE);
         built = terms
-            .build_volumes(volume, |f| set_fraction(&bar, f))
+            .build_volumes(volume, |f| set_fraction(bar, f))
             .context("cannot build the shading term volumes")?;
         built.iter().collect()
     };
@@ -185,16 +208,34 @@ fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat
             stage_name(stage).to_string()
         }
     };
-    set_fraction(&bar, 0.0);
+    set_fraction(bar, 0.0);
     bar.set_message(fft_message(Stage::RowsX, 0, refs.len()));
     let spectrum = SpectralVolume::<T>::build(&refs, plan.kernel, plan.sigma, |p| {
-        set_fraction(&bar, p.fraction);
+        set_fraction(bar, p.fraction);
         bar.set_message(fft_message(p.stage, p.term, p.terms));
     });
-    bar.finish_and_clear();
     drop(refs);
     let spectrum = spectrum.context("preprocessing failed")?;
-    let t_pre = t.elapsed();
+    Ok(Preprocessed {
+        spectrum,
+        t_terms,
+        t_fft: t.elapsed(),
+        plain,
+    })
+}
+
+/// Build the term volumes, preprocess, set up and render `repeat` frames in precision `T`.
+fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat: usize) -> Result<Rendered> {
+    let bar = progress_bar();
+    let terms = &setup.terms;
+    let pre = preprocess::<T>(volume, terms, plan, &bar);
+    bar.finish_and_clear();
+    let Preprocessed {
+        spectrum,
+        t_terms,
+        t_fft: t_pre,
+        plain,
+    } = pre?;
 
     let t = Instant::now();
     let mut renderer = Renderer::new(Arc::new(spectrum), setup.geom);

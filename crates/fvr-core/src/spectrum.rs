@@ -315,7 +315,8 @@ impl<T: Real> SpectralVolume<T> {
                 .iter()
                 .fold(0.0f64, |m, &x| m.max((x as f64 - background).abs()));
             let scale = if dev > 0.0 { dev } else { 1.0 };
-            sv.terms.push(TermSpectrum { background, scale });
+            let term = TermSpectrum { background, scale };
+            sv.terms.push(term);
             let mut report = |stage: Stage, within: f64| {
                 progress(Progress {
                     term: t,
@@ -324,7 +325,7 @@ impl<T: Real> SpectralVolume<T> {
                     fraction: (t as f64 + within) / nt as f64,
                 })
             };
-            sv.transform_term(t, v, background, scale, &deapod, &mut buffers, &mut report);
+            sv.transform_term(t, v, term, &deapod, &mut buffers, &mut report);
         }
         Ok(sv)
     }
@@ -346,8 +347,7 @@ impl<T: Real> SpectralVolume<T> {
         &mut self,
         t: usize,
         v: &Volume,
-        background: f64,
-        scale: f64,
+        TermSpectrum { background, scale }: TermSpectrum,
         deapod: &[Vec<f64>; 3],
         buffers: &mut PassBuffers<T>,
         report: &mut dyn FnMut(Stage, f64),
