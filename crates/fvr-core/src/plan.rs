@@ -190,12 +190,23 @@ impl RenderPlan {
             }
         };
         if let Some(choice) = req.kernel {
-            let sigma = req.oversampling.unwrap_or(2.0);
             let precision = req.precision.unwrap_or(match req.tolerance {
                 Some(t) if t < 5e-7 => Precision::F64,
                 _ => Precision::F32,
             });
-            return check_memory(make(choice.at(sigma), sigma, precision));
+            // A fixed kernel: sigma 2 unless given, or the largest smaller
+            // oversampling that fits the memory limit.
+            if let Some(sigma) = req.oversampling {
+                return check_memory(make(choice.at(sigma), sigma, precision));
+            }
+            let first = check_memory(make(choice.at(2.0), 2.0, precision));
+            return first.or_else(|e| {
+                [1.5, 1.25]
+                    .into_iter()
+                    .map(|sigma| make(choice.at(sigma), sigma, precision))
+                    .find(|p| p.spectrum_bytes() <= req.memory_limit)
+                    .ok_or(e)
+            });
         }
         let tol = req.tolerance.unwrap_or(DEFAULT_TOLERANCE);
         let precision = req
@@ -306,6 +317,17 @@ mod tests {
             RenderPlan::choose(dims, 1, &req),
             Err(PlanError::TooLarge { .. })
         ));
+        // A fixed kernel with free oversampling: seven SH terms of 256^3 at
+        // sigma 2 need 3.9 GB; under a 2 GiB limit sigma drops to fit.
+        let req = PlanRequest {
+            kernel: Some("trilinear".parse().unwrap()),
+            memory_limit: 2 << 30,
+            ..Default::default()
+        };
+        let p = RenderPlan::choose(dims, 7, &req).unwrap();
+        assert!(p.sigma < 2.0 && p.spectrum_bytes() <= 2 << 30, "{p:?}");
+        let err = RenderPlan::choose(dims, 7, &PlanRequest { memory_limit: 1 << 20, ..req }).unwrap_err();
+        assert!(err.to_string().contains("MiB"), "{err}");
     }
 
     #[test]

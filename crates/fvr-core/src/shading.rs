@@ -532,7 +532,7 @@ impl TermSet {
     }
 
     /// The per-frame weights of the terms for `scene` into `out` (one per
-    /// term). Allocates nothing except for SH lighting.
+    /// term). Allocates nothing, so a viewer can relight every frame.
     pub fn weights(&self, scene: &Scene, out: &mut [TermWeight]) -> Result<(), ShadingError> {
         scene.validate()?;
         if out.len() != self.terms.len() {
@@ -603,7 +603,21 @@ impl TermSet {
             }
             ShadingModel::Sh { order } => {
                 // kd |g| sum_lm E_lm Y_lm(N); band 1: |g| Y_1m(N) = -c3 g_axis.
-                let e = scene.sh_lighting(order)?.irradiance_coefficients();
+                // E_lm = A_l (sum_j I_j Y_lm(L_j) + env_lm), on the stack.
+                let count = sh::coefficient_count(order);
+                let mut e = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
+                let mut y = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
+                for l in &scene.lights {
+                    sh::eval_basis(order, l.direction, &mut y);
+                    e[..count].iter_mut().zip(&y).for_each(|(e, y)| *e += l.intensity * y);
+                }
+                if let Some(env) = &scene.environment {
+                    e.iter_mut().zip(env.coefficients()).take(count).for_each(|(e, c)| *e += c);
+                }
+                for band in 0..=order {
+                    let a = sh::clamped_cosine_band(band);
+                    e[band * band..(band + 1) * (band + 1)].iter_mut().for_each(|c| *c *= a);
+                }
                 let gm = index(Term::GradientMagnitude).expect("planned");
                 out[gm].constant = kd * e[0] * 0.5 / std::f64::consts::PI.sqrt();
                 let c3 = (3.0 / (4.0 * std::f64::consts::PI)).sqrt();
