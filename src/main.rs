@@ -7,6 +7,7 @@
 //! * `fvr plan` prints what `render` would build and compute (term volumes,
 //!   kernel, memory, per-frame work) without loading the volume.
 //! * `fvr info FILE` describes a volume file and what rendering it costs.
+//! * `fvr paper --out DIR` reproduces the paper's figures 3 to 7 and frame-rate table.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -21,6 +22,7 @@ use fvr_core::raycast::Interpolation;
 use fvr_core::shading::{Light, ShadingModel};
 
 mod info;
+mod paper;
 mod parse;
 mod plan;
 mod render;
@@ -54,6 +56,9 @@ enum Command {
     Plan(Box<PlanCmdArgs>),
     /// Describe a volume file: format, dimensions, spacing, values, memory needed.
     Info(InfoArgs),
+    /// Reproduce the paper's figures 3 to 7 (spheres and brain, each shading
+    /// model without and with depth cue) and its frame-rate table into DIR.
+    Paper(Box<paper::PaperArgs>),
 }
 
 /// How the projection is computed.
@@ -286,6 +291,7 @@ fn main() -> ExitCode {
         Command::Render(args) => render::run(&args),
         Command::Plan(args) => plan::run(&args),
         Command::Info(args) => info::run(&args),
+        Command::Paper(args) => paper::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
