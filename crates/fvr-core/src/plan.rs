@@ -326,7 +326,15 @@ mod tests {
         };
         let p = RenderPlan::choose(dims, 7, &req).unwrap();
         assert!(p.sigma < 2.0 && p.spectrum_bytes() <= 2 << 30, "{p:?}");
-        let err = RenderPlan::choose(dims, 7, &PlanRequest { memory_limit: 1 << 20, ..req }).unwrap_err();
+        let err = RenderPlan::choose(
+            dims,
+            7,
+            &PlanRequest {
+                memory_limit: 1 << 20,
+                ..req
+            },
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("MiB"), "{err}");
     }
 

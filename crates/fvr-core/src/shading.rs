@@ -612,7 +612,10 @@ impl TermSet {
                     e[..count].iter_mut().zip(&y).for_each(|(e, y)| *e += l.intensity * y);
                 }
                 if let Some(env) = &scene.environment {
-                    e.iter_mut().zip(env.coefficients()).take(count).for_each(|(e, c)| *e += c);
+                    e.iter_mut()
+                        .zip(env.coefficients())
+                        .take(count)
+                        .for_each(|(e, c)| *e += c);
                 }
                 for band in 0..=order {
                     let a = sh::clamped_cosine_band(band);

@@ -1,0 +1,72 @@
+//! The crate's error type.
+
+use fvr_core::renderer::RenderError;
+use thiserror::Error;
+
+/// Errors of the GPU path.
+#[derive(Debug, Error)]
+pub enum GpuError {
+    /// No adapter with compute shaders was found.
+    #[error("no GPU adapter with compute shaders found (backends {backends}); adapters seen: {seen}")]
+    NoAdapter {
+        /// The backends searched (after `WGPU_BACKEND`).
+        backends: String,
+        /// The adapters enumerated, with why each was passed over.
+        seen: String,
+    },
+    /// `WGPU_ADAPTER_NAME` names no adapter.
+    #[error("WGPU_ADAPTER_NAME={name:?} matches no adapter; adapters seen: {seen}")]
+    AdapterNotFound {
+        /// The requested (lower-cased) name fragment.
+        name: String,
+        /// The adapters enumerated.
+        seen: String,
+    },
+    /// The device could not be created.
+    #[error("requesting a device from {adapter}: {source}")]
+    RequestDevice {
+        /// Adapter name.
+        adapter: String,
+        /// wgpu's error.
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    /// The spectrum or a frame buffer exceeds a device limit.
+    #[error("{what} needs {need}, more than the device limit {limit_name} = {limit}")]
+    ExceedsLimit {
+        /// What was to be created.
+        what: String,
+        /// How much it needs (texels per side, or bytes).
+        need: u64,
+        /// The wgpu limit's name.
+        limit_name: &'static str,
+        /// The limit's value on this device.
+        limit: u64,
+    },
+    /// The device ran out of memory creating or filling a resource.
+    #[error("out of GPU memory while {0}")]
+    OutOfMemory(String),
+    /// wgpu reported a validation or internal error (a bug in this crate).
+    #[error("wgpu error while {what}: {message}")]
+    Wgpu {
+        /// What was being done.
+        what: String,
+        /// wgpu's message.
+        message: String,
+    },
+    /// The GPU did not finish within [`crate::POLL_TIMEOUT`].
+    #[error("the GPU did not finish {0} within the poll timeout")]
+    Timeout(String),
+    /// The device was lost (driver reset, or an earlier error).
+    #[error("the GPU device was lost: {0}")]
+    DeviceLost(String),
+    /// Mapping a readback buffer failed.
+    #[error("mapping a readback buffer failed: {0}")]
+    Map(String),
+    /// The frame's parameters are invalid (the same checks as the CPU renderer).
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    /// The spectrum has a kernel or term count the GPU path does not handle.
+    #[error("unsupported on the GPU: {0}")]
+    Unsupported(String),
+}
