@@ -124,6 +124,50 @@ impl<'a> Emission<'a> {
             depth_cue: 0.0,
         }
     }
+
+    /// Checks the emission against a spectrum of `terms` terms: the depth
+    /// cue in `[0, 1]`, finite non-negative smoothing, finite weights, one
+    /// weight per term, at most [`MAX_TERMS`] terms. Every renderer (CPU
+    /// or GPU) calls this before a frame.
+    pub fn validate(&self, terms: usize) -> Result<(), RenderError> {
+        let cue = self.depth_cue;
+        if !(0.0..=1.0).contains(&cue) {
+            return Err(RenderError::BadParameter {
+                name: "depth cue",
+                value: cue,
+                expected: "between 0 and 1",
+            });
+        }
+        let smooth = self.gradient_smoothing;
+        if !(smooth.is_finite() && smooth >= 0.0) {
+            return Err(RenderError::BadParameter {
+                name: "gradient smoothing",
+                value: smooth,
+                expected: "finite and >= 0",
+            });
+        }
+        if let Some(w) = self
+            .weights
+            .iter()
+            .find(|w| !(w.constant.is_finite() && w.gradient.is_finite()))
+        {
+            return Err(RenderError::BadParameter {
+                name: "term weight",
+                value: if w.constant.is_finite() { f64::NAN } else { w.constant },
+                expected: "finite constant and gradient",
+            });
+        }
+        if terms > MAX_TERMS {
+            return Err(RenderError::TooManyTerms(terms));
+        }
+        if self.weights.len() != terms {
+            return Err(RenderError::TermCount {
+                got: self.weights.len(),
+                want: terms,
+            });
+        }
+        Ok(())
+    }
 }
 
 /// The largest pixel size at which the image's Nyquist band holds the whole
@@ -321,44 +365,10 @@ impl<T: Real> Renderer<T> {
         emission: &Emission<'_>,
         out: &mut Image,
     ) -> Result<FrameTimings, RenderError> {
-        let weights = emission.weights;
-        let cue = emission.depth_cue;
-        if !(0.0..=1.0).contains(&cue) {
-            return Err(RenderError::BadParameter {
-                name: "depth cue",
-                value: cue,
-                expected: "between 0 and 1",
-            });
-        }
-        let smooth = emission.gradient_smoothing;
-        if !(smooth.is_finite() && smooth >= 0.0) {
-            return Err(RenderError::BadParameter {
-                name: "gradient smoothing",
-                value: smooth,
-                expected: "finite and >= 0",
-            });
-        }
-        if let Some(w) = weights
-            .iter()
-            .find(|w| !(w.constant.is_finite() && w.gradient.is_finite()))
-        {
-            return Err(RenderError::BadParameter {
-                name: "term weight",
-                value: if w.constant.is_finite() { f64::NAN } else { w.constant },
-                expected: "finite constant and gradient",
-            });
-        }
         let spec = &*self.spectrum;
         let nt = spec.shape().terms;
-        if nt > MAX_TERMS {
-            return Err(RenderError::TooManyTerms(nt));
-        }
-        if weights.len() != nt {
-            return Err(RenderError::TermCount {
-                got: weights.len(),
-                want: nt,
-            });
-        }
+        emission.validate(nt)?;
+        let (weights, cue, smooth) = (emission.weights, emission.depth_cue, emission.gradient_smoothing);
         let f = &mut self.frame;
         let img = f.grid.image;
         if out.width() != img.width || out.height() != img.height {

@@ -5,7 +5,6 @@
 
 use bytemuck::{Pod, Zeroable};
 use fvr_core::renderer::{Emission, FrameGrid, RenderError};
-use fvr_core::slice::MAX_TERMS;
 use fvr_core::View;
 use glam::DVec3;
 use num_complex::Complex;
@@ -122,43 +121,9 @@ impl SliceFrame {
         view: &View,
         emission: &Emission<'_>,
     ) -> Result<(), RenderError> {
-        let weights = emission.weights;
-        let cue = emission.depth_cue;
-        if !(0.0..=1.0).contains(&cue) {
-            return Err(RenderError::BadParameter {
-                name: "depth cue",
-                value: cue,
-                expected: "between 0 and 1",
-            });
-        }
-        let smooth = emission.gradient_smoothing;
-        if !(smooth.is_finite() && smooth >= 0.0) {
-            return Err(RenderError::BadParameter {
-                name: "gradient smoothing",
-                value: smooth,
-                expected: "finite and >= 0",
-            });
-        }
-        if let Some(w) = weights
-            .iter()
-            .find(|w| !(w.constant.is_finite() && w.gradient.is_finite()))
-        {
-            return Err(RenderError::BadParameter {
-                name: "term weight",
-                value: if w.constant.is_finite() { f64::NAN } else { w.constant },
-                expected: "finite constant and gradient",
-            });
-        }
         let nt = info.shape.terms;
-        if nt > MAX_TERMS {
-            return Err(RenderError::TooManyTerms(nt));
-        }
-        if weights.len() != nt {
-            return Err(RenderError::TermCount {
-                got: weights.len(),
-                want: nt,
-            });
-        }
+        emission.validate(nt)?;
+        let (weights, cue, smooth) = (emission.weights, emission.depth_cue, emission.gradient_smoothing);
         let img = grid.image;
         let (mu, mv) = (grid.mu, grid.mv);
         let ku = mu / 2 + 1;
