@@ -8,7 +8,7 @@
 use num_traits::{Float, FloatConst};
 
 /// `f32` or `f64`: what the FFTs, the spectral volumes and the slices use.
-pub trait Real: rustfft::FftNum + Float + FloatConst + Default + std::iter::Sum + 'static {
+pub trait Real: rustfft::FftNum + Float + FloatConst + Default + std::iter::Sum + bytemuck::Pod + 'static {
     /// Converts an `f64` (rounding for `f32`).
     fn cast(x: f64) -> Self;
     /// Widens to `f64`.

@@ -289,7 +289,9 @@ impl<T: Real> SpectralVolume<T> {
         let nt = volumes.len();
         let shape = SpectrumShape::new(dims, sigma, width, nt);
         let total = shape.len();
-        let data = vec![Complex::new(T::zero(), T::zero()); total as usize];
+        // Zeroed by the allocator (calloc): untouched pages cost nothing, so
+        // the layout pass is the first and only write of each page.
+        let data: Vec<Complex<T>> = bytemuck::zeroed_vec(total as usize);
         let center_shift = dims.map(|n| if n % 2 == 0 { 0.5 } else { 0.0 });
         let table = KernelTable::new(kernel);
         let mut sv = Self {
