@@ -1,50 +1,20 @@
 //! End-to-end tests of the `fvr` binary: renders, `info`, and user errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::process::Command;
 
 use fvr_core::image::relative_rmse;
 use ndarray::Array2;
 use ndarray_npy::ReadNpyExt;
 
-const BIN: &str = env!("CARGO_BIN_EXE_fvr");
+mod common;
+
+use common::{fvr, ok, text, BIN};
+
+fn temp_dir_cli(name: &str) -> PathBuf {
+    common::temp_dir("cli", name)
+}
 const BRAIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/colin27_t1.nii.gz");
-
-/// A fresh, empty directory for one test's outputs (removed when the test
-/// passes, kept for inspection when it fails).
-fn temp_dir(name: &str) -> PathBuf {
-    static N: AtomicUsize = AtomicUsize::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "fvr-cli-{}-{name}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("create a temporary directory");
-    dir
-}
-
-fn fvr(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run the fvr binary")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
-/// Runs `args`, asserts success, returns stdout.
-fn ok(args: &[&str]) -> String {
-    let out = fvr(args);
-    assert!(
-        out.status.success(),
-        "fvr {args:?} failed ({}):\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    text(&out.stdout)
-}
 
 fn read_npy(path: &Path) -> Array2<f32> {
     let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("open {}: {e}", path.display()));
@@ -64,7 +34,7 @@ fn entries(dir: &Path) -> Vec<String> {
 
 #[test]
 fn fvr_and_raycast_render_blobs_and_agree() {
-    let dir = temp_dir("blobs");
+    let dir = temp_dir_cli("blobs");
     let f = dir.join("fvr.npy");
     let r = dir.join("raycast.npy");
     // Unshaded and without depth cue: the projection the closed forms measure.
@@ -121,7 +91,7 @@ fn fvr_matches_the_tricubic_ray_caster_on_resolved_blobs() {
     // resolves them: FVR is 1.6e-4 from the exact projection, the tricubic
     // ray caster 1.8e-3 and the trilinear one 2.2e-2 (measured with
     // Phantom::project), so the renderers must agree to the ray caster's error.
-    let dir = temp_dir("resolved");
+    let dir = temp_dir_cli("resolved");
     let common = [
         "render",
         "--phantom",
@@ -163,7 +133,7 @@ fn render_without_arguments_shades_the_bundled_head() {
     // the bundled head with SH order 2 shading, the default light and depth
     // cue 0.25 to ./fvr.png at 512x512 (about 12 s on two cores, nearly all
     // of it the seven term volumes' FFTs).
-    let dir = temp_dir("default");
+    let dir = temp_dir_cli("default");
     let out = Command::new(BIN)
         .arg("render")
         .current_dir(&dir)
@@ -262,7 +232,7 @@ fn finite_and_lit(name: &str, img: &Array2<f32>) -> f32 {
 
 #[test]
 fn every_shading_model_renders_a_finite_image() {
-    let dir = temp_dir("models");
+    let dir = temp_dir_cli("models");
     let mut images: Vec<(String, Array2<f32>)> = Vec::new();
     for (i, (flags, count, describe)) in MODELS.iter().enumerate() {
         for method in ["fvr", "raycast"] {
@@ -309,7 +279,7 @@ fn shaded_fvr_matches_the_shading_ray_caster() {
     // third order like Catmull-Rom's error, the same with and without
     // shading (measured at 48^3, 64^3, 80^3: shaded 4.2e-3, 1.9e-3, 9.7e-4;
     // unshaded 5.2e-3, 1.8e-3, 7.7e-4). Bound 2e-3, twice the measured.
-    let dir = temp_dir("shaded");
+    let dir = temp_dir_cli("shaded");
     let common = [
         "render",
         "--phantom",
@@ -355,7 +325,7 @@ fn shaded_fvr_matches_the_shading_ray_caster() {
 fn env_map_lights_sh_shading() {
     // An environment map made by fvr itself: a ray-cast (non-negative) EXR
     // of the spheres phantom, 32x16, read as luminance.
-    let dir = temp_dir("envmap");
+    let dir = temp_dir_cli("envmap");
     let env = dir.join("env.exr");
     let env = env.to_str().unwrap();
     ok(&[
@@ -402,7 +372,7 @@ fn env_map_lights_sh_shading() {
 
 #[test]
 fn timings_table_separates_the_term_volumes_from_the_fft() {
-    let dir = temp_dir("timings");
+    let dir = temp_dir_cli("timings");
     let p = dir.join("x.npy");
     let out = ok(&small_blobs(p.to_str().unwrap(), &["--timings", "--repeat", "3"]));
     for word in [
@@ -567,7 +537,7 @@ fn phantom16<'a>(extra: &[&'a str]) -> Vec<&'a str> {
 
 #[test]
 fn user_errors_are_reported_without_output() {
-    let dir = temp_dir("errors");
+    let dir = temp_dir_cli("errors");
     let out = dir.join("x.npy");
     let out = out.to_str().unwrap();
     let missing = dir.join("no-such-volume.nii.gz");
@@ -635,8 +605,8 @@ fn user_errors_are_reported_without_output() {
 
 #[test]
 fn bad_shading_options_are_reported_without_output() {
-    let dir = temp_dir("shading-errors");
-    let inputs = temp_dir("shading-inputs");
+    let dir = temp_dir_cli("shading-errors");
+    let inputs = temp_dir_cli("shading-inputs");
     let out = dir.join("x.npy");
     let out = out.to_str().unwrap();
     let not_exr = inputs.join("not-an-image.exr");

@@ -1,51 +1,21 @@
 //! End-to-end tests of `fvr paper`: the figure grids, figures.md, and a bad `--out`.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use ndarray::Array3;
 use ndarray_npy::WriteNpyExt;
 
-const BIN: &str = env!("CARGO_BIN_EXE_fvr");
+mod common;
+
+use common::{fvr, ok, text};
+
+fn temp_dir_paper(name: &str) -> PathBuf {
+    common::temp_dir("paper", name)
+}
 
 /// The paper's frame rates: spheres (no cue, cue) per model, then the brain.
 const PAPER_SPHERES: [[f64; 2]; 4] = [[116.0, 79.0], [98.0, 64.0], [98.0, 64.0], [21.0, 13.0]];
 const PAPER_BRAIN: [[f64; 2]; 4] = [[27.0, 17.0], [21.0, 14.0], [21.0, 14.0], [5.0, 3.0]];
-
-/// A fresh, empty directory for one test (kept when the test fails).
-fn temp_dir(name: &str) -> PathBuf {
-    static N: AtomicUsize = AtomicUsize::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "fvr-paper-{}-{name}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("create a temporary directory");
-    dir
-}
-
-fn fvr(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run the fvr binary")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
-/// Runs `args`, asserts success, returns stdout.
-fn ok(args: &[&str]) -> String {
-    let out = fvr(args);
-    assert!(
-        out.status.success(),
-        "fvr {args:?} failed ({}):\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    text(&out.stdout)
-}
 
 /// A small head-like stand-in for the brain: a bright shell around a
 /// dimmer ellipsoid with an off-centre blob, smooth enough to shade.
@@ -161,7 +131,7 @@ fn check_tables(md: &str, datasets: &[(&str, [[f64; 2]; 4])]) {
 
 #[test]
 fn paper_quick_writes_every_figure_and_the_tables() {
-    let dir = temp_dir("all");
+    let dir = temp_dir_paper("all");
     let brain = dir.join("brain.npy");
     write_tiny_brain(&brain);
     // A directory that does not exist yet: `paper` creates it.
@@ -209,7 +179,7 @@ fn paper_quick_writes_every_figure_and_the_tables() {
 
 #[test]
 fn paper_without_the_brain_writes_the_spheres_figures() {
-    let dir = temp_dir("spheres");
+    let dir = temp_dir_paper("spheres");
     ok(&[
         "paper",
         "--quick",
@@ -235,7 +205,7 @@ fn paper_without_the_brain_writes_the_spheres_figures() {
 
 #[test]
 fn unwritable_out_is_a_clear_error() {
-    let dir = temp_dir("bad-out");
+    let dir = temp_dir_paper("bad-out");
     let file = dir.join("a-file");
     std::fs::write(&file, b"not a directory").unwrap();
     for bad in [file.join("sub"), file.clone()] {

@@ -7,6 +7,9 @@
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
+mod common;
+
+use common::gauss_legendre;
 use fvr_core::image::relative_rmse;
 use fvr_core::io::{load_env_map, EnvMap, EnvMapError};
 use fvr_core::phantom::{Blob, Ellipsoid, Phantom};
@@ -18,34 +21,6 @@ use fvr_core::{DVec3, ImageGeometry, View};
 use glam::{DMat3, DQuat};
 
 // ---------------------------------------------------------------- helpers
-
-/// Gauss-Legendre nodes and weights on [-1, 1] (Newton on the recurrence).
-fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
-    let mut xs = Vec::with_capacity(n);
-    let mut ws = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-        let mut dp = 0.0;
-        for _ in 0..100 {
-            let (mut p0, mut p1) = (1.0, x);
-            for k in 2..=n {
-                let k = k as f64;
-                let p2 = ((2.0 * k - 1.0) * x * p1 - (k - 1.0) * p0) / k;
-                p0 = p1;
-                p1 = p2;
-            }
-            dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
-            let dx = p1 / dp;
-            x -= dx;
-            if dx.abs() < 1e-16 {
-                break;
-            }
-        }
-        xs.push(x);
-        ws.push(2.0 / ((1.0 - x * x) * dp * dp));
-    }
-    (xs, ws)
-}
 
 /// splitmix64, for reproducible random directions.
 struct Rng(u64);
