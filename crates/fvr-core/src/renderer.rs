@@ -31,7 +31,7 @@ use thiserror::Error;
 use crate::geometry::{ImageGeometry, View};
 use crate::image::Image;
 use crate::real::Real;
-use crate::slice::{gather, gather_with_derivative, with_width, GridMap, MAX_TERMS};
+use crate::slice::{gather, gather_with_derivative, with_width, MAX_TERMS};
 use crate::spectrum::{next_fast_even, SpectralVolume};
 
 /// Errors from rendering a frame.
@@ -249,6 +249,198 @@ impl FrameGrid {
     }
 }
 
+/// What a spectrum contributes to a frame's constants: enough for a
+/// renderer that holds only an upload of the spectrum (the GPU path).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpectrumFacts {
+    /// Padded grid `(mx, my, mz)`.
+    pub grid: [usize; 3],
+    /// Voxel spacing.
+    pub spacing: [f64; 3],
+    /// [`SpectralVolume::center_shift`].
+    pub center_shift: [f64; 3],
+    /// [`SpectralVolume::bounding_radius`].
+    pub bounding_radius: f64,
+    /// The largest term scale (coefficients are relative to it).
+    pub scale_ref: f64,
+}
+
+impl SpectrumFacts {
+    /// The facts of `spec`.
+    pub fn of<T: Real>(spec: &SpectralVolume<T>) -> Self {
+        Self {
+            grid: spec.shape().grid,
+            spacing: spec.spacing(),
+            center_shift: spec.center_shift(),
+            bounding_radius: spec.bounding_radius(),
+            scale_ref: spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale)),
+        }
+    }
+}
+
+/// A term's coefficient on the slice: `constant + i G (per_k k + per_l l)`,
+/// and `beta` for the depth cue's gradient part (see
+/// [`SliceConstants`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TermCoef {
+    /// Real weight, relative to the largest term scale.
+    pub constant: f64,
+    /// Gradient part per slice column.
+    pub per_k: f64,
+    /// Gradient part per signed slice row.
+    pub per_l: f64,
+    /// Depth cue of the gradient part.
+    pub beta: f64,
+}
+
+/// The per-frame constants of a slice, in f64: the phases, the term
+/// coefficients, the depth cue and the gradient smoothing. Every renderer
+/// (the CPU one here, the GPU mirror) derives its frame from these, so the
+/// two compute the same frame.
+///
+/// With `I_t` the interpolated term and `J_t` its derivative along the
+/// view, each term enters the slice as
+/// `(c_t + i G g_t.w') (a0 I_t + i a1 J_t) + G beta_t I_t`, where
+/// `G = exp(-2 pi^2 s^2 |w|^2)` is the gradient smoothing (separable on the
+/// slice: a k factor times an l factor), `a0 = 1 - C/2 - C (d.shift)/D`,
+/// `a1 = -C / (2 pi D)` and `beta_t = C (g_t . d) / D`, `D = 2R`. The
+/// phases are the half-voxel offset of even axes and the half-pixel offset
+/// of even image sides, both linear in frequency.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SliceConstants {
+    /// Frequency step per slice column and row (cycles per world unit).
+    pub du: f64,
+    /// See `du`.
+    pub dv: f64,
+    /// The phase of column `k` is `exp(2 pi i k theta_u)`, of signed row `l` `exp(2 pi i l theta_v)`.
+    pub theta_u: f64,
+    /// See `theta_u`.
+    pub theta_v: f64,
+    /// `mv / 2`: signed rows run over `[-half_v, half_v]`.
+    pub half_v: i64,
+    /// World frequency to grid coordinates, per axis.
+    pub to_grid: [f64; 3],
+    /// Grid step per slice row.
+    pub step: [f64; 3],
+    /// Depth cue constants (`a0 = 1`, `a1 = 0` without one).
+    pub a0: f64,
+    /// See `a0`.
+    pub a1: f64,
+    /// The view direction in grid units (for the kernel derivative).
+    pub dgrid: [f64; 3],
+    /// Whether the depth cue is on.
+    pub depth_cue: bool,
+    cue: f64,
+    depth: f64,
+    smoothing: f64,
+    scale_ref: f64,
+    right: DVec3,
+    up: DVec3,
+    dir: DVec3,
+    half_grid: [f64; 3],
+}
+
+impl SliceConstants {
+    /// The constants of a frame of `view` on `grid` of `emission` (already
+    /// validated with [`Emission::validate`]).
+    pub fn new(facts: &SpectrumFacts, grid: &FrameGrid, view: &View, emission: &Emission<'_>) -> Self {
+        let img = grid.image;
+        let (mu, mv) = (grid.mu, grid.mv);
+        let p = img.pixel_size;
+        let du = 1.0 / (mu as f64 * p);
+        let dv = 1.0 / (mv as f64 * p);
+        let (right, up, dir) = (view.right(), view.up(), view.direction());
+        let (eps, s) = (facts.center_shift, facts.spacing);
+        let shift = DVec3::new(eps[0] * s[0], eps[1] * s[1], eps[2] * s[2]);
+        let delta_u = if img.width % 2 == 0 { 0.5 } else { 0.0 };
+        let delta_v = if img.height % 2 == 0 { 0.5 } else { 0.0 };
+        let tau = 2.0 * std::f64::consts::PI;
+        let cue = emission.depth_cue;
+        let depth = 2.0 * facts.bounding_radius;
+        let g = facts.grid;
+        let to_grid = [s[0] * g[0] as f64, s[1] * g[1] as f64, s[2] * g[2] as f64];
+        let step_w = up * dv;
+        Self {
+            du,
+            dv,
+            theta_u: delta_u / mu as f64 - du * right.dot(shift),
+            theta_v: delta_v / mv as f64 - dv * up.dot(shift),
+            half_v: (mv / 2) as i64,
+            to_grid,
+            step: [step_w.x * to_grid[0], step_w.y * to_grid[1], step_w.z * to_grid[2]],
+            a0: 1.0 - cue / 2.0 - cue * dir.dot(shift) / depth,
+            a1: -cue / (tau * depth),
+            dgrid: [dir.x * to_grid[0], dir.y * to_grid[1], dir.z * to_grid[2]],
+            depth_cue: cue > 0.0,
+            cue,
+            depth,
+            smoothing: emission.gradient_smoothing,
+            scale_ref: facts.scale_ref,
+            right,
+            up,
+            dir,
+            half_grid: g.map(|m| m as f64 / 2.0),
+        }
+    }
+
+    /// The coefficient of a term of `scale` with `weight`.
+    pub fn term_coef(&self, weight: &TermWeight, scale: f64) -> TermCoef {
+        let r = scale / self.scale_ref;
+        let g = weight.gradient * (2.0 * std::f64::consts::PI * r);
+        TermCoef {
+            constant: weight.constant * r,
+            per_k: g.dot(self.right) * self.du,
+            per_l: g.dot(self.up) * self.dv,
+            beta: self.cue * (weight.gradient * r).dot(self.dir) / self.depth,
+        }
+    }
+
+    /// The largest term scale: the image is scaled back by it.
+    pub fn scale_ref(&self) -> f64 {
+        self.scale_ref
+    }
+
+    /// The depth cue as `g(t) = g0 - g1 t` along a ray (t = view . x):
+    /// `(1 - C/2, C/D)`, `(1, 0)` without one.
+    pub fn cue_line(&self) -> (f64, f64) {
+        (1.0 - self.cue / 2.0, self.cue / self.depth)
+    }
+
+    /// Phase of slice column `k`.
+    pub fn phase_u(&self, k: usize) -> Complex<f64> {
+        Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * k as f64 * self.theta_u)
+    }
+
+    /// Phase of signed slice row `l`.
+    pub fn phase_v(&self, l: i64) -> Complex<f64> {
+        Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * l as f64 * self.theta_v)
+    }
+
+    /// Gradient smoothing factor of column `k`.
+    pub fn gauss_u(&self, k: usize) -> f64 {
+        self.gauss(k as f64 * self.du)
+    }
+
+    /// Gradient smoothing factor of signed row `l`.
+    pub fn gauss_v(&self, l: i64) -> f64 {
+        self.gauss(l as f64 * self.dv)
+    }
+
+    fn gauss(&self, f: f64) -> f64 {
+        let s = self.smoothing;
+        (-2.0 * std::f64::consts::PI.powi(2) * s * s * f * f).exp()
+    }
+
+    /// Column `k`'s grid coordinates at row 0 and its in-box signed row
+    /// range `[lo, hi]` (empty when `lo > hi`).
+    pub fn column(&self, k: usize) -> ([f64; 3], i64, i64) {
+        let w = self.right * (k as f64 * self.du);
+        let u0 = [w.x * self.to_grid[0], w.y * self.to_grid[1], w.z * self.to_grid[2]];
+        let (lo, hi) = inside_range(u0, self.step, self.half_grid, self.half_v);
+        (u0, lo, hi)
+    }
+}
+
 /// Preallocated per-frame state for one image geometry.
 struct FrameBuffers<T: Real> {
     grid: FrameGrid,
@@ -368,7 +560,7 @@ impl<T: Real> Renderer<T> {
         let spec = &*self.spectrum;
         let nt = spec.shape().terms;
         emission.validate(nt)?;
-        let (weights, cue, smooth) = (emission.weights, emission.depth_cue, emission.gradient_smoothing);
+        let weights = emission.weights;
         let f = &mut self.frame;
         let img = f.grid.image;
         if out.width() != img.width || out.height() != img.height {
@@ -382,84 +574,32 @@ impl<T: Real> Renderer<T> {
         let t0 = Instant::now();
         let (mu, mv) = (f.grid.mu, f.grid.mv);
         let ku = mu / 2 + 1;
-        let p = img.pixel_size;
-        let du = 1.0 / (mu as f64 * p);
-        let dv = 1.0 / (mv as f64 * p);
-        let right = view.right();
-        let up = view.up();
-
-        // Phases: the half-voxel offset of even axes and the half-pixel
-        // offset of even image sides, both linear in frequency.
-        let eps = spec.center_shift();
-        let s = spec.spacing();
-        let shift = DVec3::new(eps[0] * s[0], eps[1] * s[1], eps[2] * s[2]);
-        let delta_u = if img.width % 2 == 0 { 0.5 } else { 0.0 };
-        let delta_v = if img.height % 2 == 0 { 0.5 } else { 0.0 };
-        let tau = 2.0 * std::f64::consts::PI;
-        let theta_u = delta_u / mu as f64 - du * right.dot(shift);
-        let theta_v = delta_v / mv as f64 - dv * up.dot(shift);
+        let sc = SliceConstants::new(&SpectrumFacts::of(spec), &f.grid, view, emission);
+        let (du, dv, half_v) = (sc.du, sc.dv, sc.half_v);
         for (k, ph) in f.phase_u.iter_mut().enumerate() {
-            let c = Complex::from_polar(1.0, tau * k as f64 * theta_u);
+            let c = sc.phase_u(k);
             *ph = Complex::new(T::cast(c.re), T::cast(c.im));
         }
-        let half_v = (mv / 2) as i64;
         for (i, ph) in f.phase_v.iter_mut().enumerate() {
-            let l = i as i64 - half_v;
-            let c = Complex::from_polar(1.0, tau * l as f64 * theta_v);
+            let c = sc.phase_v(i as i64 - half_v);
             *ph = Complex::new(T::cast(c.re), T::cast(c.im));
         }
-
-        // Term coefficients, relative to the largest term scale: term t's
-        // slice is multiplied by c_t + i g_t.w, and g_t.w is linear along a
-        // slice column, so it is carried as (g_t.right du, g_t.up dv).
-        //
-        // Depth cue (see `Emission`): with I_t the interpolated term and J_t
-        // its derivative along the view, each term enters as
-        // (c_t + i G g_t.w') (a0 I_t + i a1 J_t) + G beta_t I_t, where
-        // G = exp(-2 pi^2 s^2 |w|^2) is the gradient smoothing (separable
-        // on the slice: a k table times an l table), a0 = 1 - C/2 - C (d.shift)/D,
-        // a1 = -C / (2 pi D) and beta_t = C (g_t . d) / D, D = 2R.
-        let dir = view.direction();
-        let depth = 2.0 * spec.bounding_radius();
-        let a0 = 1.0 - cue / 2.0 - cue * dir.dot(shift) / depth;
-        let a1 = -cue / (tau * depth);
-        let scale_ref = spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale));
         let mut coef = [TermCoef::default(); MAX_TERMS];
         for (t, w) in weights.iter().enumerate() {
-            let r = spec.terms()[t].scale / scale_ref;
-            let g = w.gradient * (tau * r);
-            coef[t] = TermCoef {
-                constant: w.constant * r,
-                per_k: g.dot(right) * du,
-                per_l: g.dot(up) * dv,
-                beta: cue * (w.gradient * r).dot(dir) / depth,
-            };
+            coef[t] = sc.term_coef(w, spec.terms()[t].scale);
         }
-        let gauss = |f: f64| (-2.0 * std::f64::consts::PI.powi(2) * smooth * smooth * f * f).exp();
         for (k, gk) in f.gauss_u.iter_mut().enumerate() {
-            *gk = gauss(k as f64 * du);
+            *gk = sc.gauss_u(k);
         }
         for (i, gl) in f.gauss_v.iter_mut().enumerate() {
-            *gl = gauss((i as f64 - half_v as f64) * dv);
+            *gl = sc.gauss_v(i as i64 - half_v);
         }
-        let g = spec.shape().grid;
-        let s3 = spec.spacing();
-        let to_grid = [s3[0] * g[0] as f64, s3[1] * g[1] as f64, s3[2] * g[2] as f64];
         let ctx = SliceContext {
+            sc: &sc,
             coef: &coef[..nt],
-            depth: (cue > 0.0).then_some(DepthTerms {
-                a0,
-                a1,
-                dgrid: [dir.x * to_grid[0], dir.y * to_grid[1], dir.z * to_grid[2]],
-            }),
             gauss_u: &f.gauss_u,
             gauss_v: &f.gauss_v,
-            map: GridMap::new(spec),
             mv,
-            du,
-            dv,
-            right,
-            up,
             phase_u: &f.phase_u,
             phase_v: &f.phase_v,
         };
@@ -520,14 +660,14 @@ impl<T: Real> Renderer<T> {
         let t2 = Instant::now();
 
         // Crop, scale, add the background back (constant x chord length).
-        let g = du * dv * spec.voxel_volume() * scale_ref;
+        let g = du * dv * spec.voxel_volume() * sc.scale_ref();
         let background: f64 = weights
             .iter()
             .zip(spec.terms())
             .map(|(w, t)| w.constant * t.background)
             .sum();
         // The background's depth-cued chord integral: g is linear in t.
-        let cue_line = (1.0 - cue / 2.0, cue / depth);
+        let cue_line = sc.cue_line();
         let (wd, ht) = (img.width, img.height);
         let half_w = (wd / 2) as i64;
         let top = (ht.div_ceil(2) as i64) - 1;
@@ -713,37 +853,13 @@ impl ChordLine {
     }
 }
 
-/// A term's coefficient on the slice: `constant + i G (per_k k + per_l l)`,
-/// and `beta` for the depth cue's gradient part.
-#[derive(Debug, Clone, Copy, Default)]
-struct TermCoef {
-    constant: f64,
-    per_k: f64,
-    per_l: f64,
-    beta: f64,
-}
-
-/// The depth cue's per-frame constants (see `render_emission`).
-#[derive(Debug, Clone, Copy)]
-struct DepthTerms {
-    a0: f64,
-    a1: f64,
-    /// View direction in grid units.
-    dgrid: [f64; 3],
-}
-
 /// What every slice task reads.
 struct SliceContext<'a, T: Real> {
+    sc: &'a SliceConstants,
     coef: &'a [TermCoef],
-    depth: Option<DepthTerms>,
     gauss_u: &'a [f64],
     gauss_v: &'a [f64],
-    map: GridMap,
     mv: usize,
-    du: f64,
-    dv: f64,
-    right: DVec3,
-    up: DVec3,
     phase_u: &'a [Complex<T>],
     phase_v: &'a [Complex<T>],
 }
@@ -783,11 +899,7 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
     let half_v = (mv / 2) as i64;
     let rows_here = chunk.len() / mv;
     let table = spec.kernel_table();
-    let g = ctx.map.to_grid;
-    let grid = spec.shape().grid;
-    let half_grid = [grid[0] as f64 / 2.0, grid[1] as f64 / 2.0, grid[2] as f64 / 2.0];
-    let step_w = ctx.up * ctx.dv;
-    let step = [step_w.x * g[0], step_w.y * g[1], step_w.z * g[2]];
+    let step = ctx.sc.step;
     let zero = Complex::new(T::zero(), T::zero());
     let nt = if NT == 0 { ctx.coef.len() } else { NT };
     let single = nt == 1 && ctx.coef[0].per_k == 0.0 && ctx.coef[0].per_l == 0.0;
@@ -804,9 +916,9 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
     let mut u0s = [[0.0f64; 3]; K_BLOCK];
     let mut ranges = [(1i64, 0i64); K_BLOCK];
     for kk in 0..rows_here {
-        let wk = ctx.right * ((k0 + kk) as f64 * ctx.du);
-        u0s[kk] = [wk.x * g[0], wk.y * g[1], wk.z * g[2]];
-        ranges[kk] = inside_range(u0s[kk], step, half_grid, half_v);
+        let (u0, lo, hi) = ctx.sc.column(k0 + kk);
+        u0s[kk] = u0;
+        ranges[kk] = (lo, hi);
     }
     let mut dacc = [zero; MAX_TERMS];
     let mut sample = |u0: [f64; 3], k: usize, ls: i64, acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
@@ -815,7 +927,8 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
         let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
         let (kt, lt) = (T::cast(k as f64), T::cast(lf));
         // sum_t c_t X_t + i G sum_t (k ck_t + l cl_t) X_t (+ G sum_t beta_t I_t).
-        let v = if let Some(dt) = ctx.depth {
+        let v = if ctx.sc.depth_cue {
+            let dt = ctx.sc;
             gather_with_derivative::<T, W, NT>(spec, table, u, dt.dgrid, acc, &mut dacc);
             let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
             let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
