@@ -46,6 +46,21 @@ impl GridMap {
     }
 }
 
+/// The storage offsets of the `W` taps per axis of the stencil whose first
+/// taps are `q` (signed grid indices), from the brick index.
+#[inline(always)]
+fn stencil_offsets<T: Real, const W: usize>(spec: &SpectralVolume<T>, q: [i64; 3]) -> [&[usize; W]; 3] {
+    let off = spec.shape().offset;
+    let index = spec.index();
+    let first = |a: usize| (q[a] + off[a] as i64) as usize;
+    let (x0, y0, z0) = (first(0), first(1), first(2));
+    [
+        index.x[x0..x0 + W].try_into().expect("W taps"),
+        index.y[y0..y0 + W].try_into().expect("W taps"),
+        index.z[z0..z0 + W].try_into().expect("W taps"),
+    ]
+}
+
 /// Interpolates every term of `spec` at grid coordinates `u` (already
 /// inside the Nyquist box) into `acc[..terms]`, with weights from `table`.
 /// `NT` is the number of terms when known at compile time (the loops over
@@ -62,20 +77,12 @@ pub(crate) fn gather<T: Real, const W: usize, const NT: usize>(
     let (qx, wx) = table.weights::<W>(u[0]);
     let (qy, wy) = table.weights::<W>(u[1]);
     let (qz, wz) = table.weights::<W>(u[2]);
-    let sh = spec.shape();
-    let nt = if NT == 0 { sh.terms } else { NT };
-    debug_assert_eq!(nt, sh.terms);
-    let [ox, oy, oz] = sh.offset;
-    let x0 = (qx + ox as i64) as usize;
-    let y0 = (qy + oy as i64) as usize;
-    let z0 = (qz + oz as i64) as usize;
+    let nt = if NT == 0 { spec.shape().terms } else { NT };
+    debug_assert_eq!(nt, spec.shape().terms);
     let wx: [T; W] = wx.map(T::cast);
     let wy: [T; W] = wy.map(T::cast);
     let wz: [T; W] = wz.map(T::cast);
-    let index = spec.index();
-    let xi: &[usize; W] = index.x[x0..x0 + W].try_into().expect("W taps");
-    let yi: &[usize; W] = index.y[y0..y0 + W].try_into().expect("W taps");
-    let zi: &[usize; W] = index.z[z0..z0 + W].try_into().expect("W taps");
+    let [xi, yi, zi] = stencil_offsets::<T, W>(spec, [qx, qy, qz]);
     let data = spec.data();
     let zero = Complex::new(T::zero(), T::zero());
     let acc = &mut acc[..nt];
@@ -149,22 +156,14 @@ pub(crate) fn gather_with_derivative<T: Real, const W: usize, const NT: usize>(
     let (qx, wx, dx) = table.weights_and_derivatives::<W>(u[0]);
     let (qy, wy, dy) = table.weights_and_derivatives::<W>(u[1]);
     let (qz, wz, dz) = table.weights_and_derivatives::<W>(u[2]);
-    let sh = spec.shape();
-    let nt = if NT == 0 { sh.terms } else { NT };
-    debug_assert_eq!(nt, sh.terms);
-    let [ox, oy, oz] = sh.offset;
-    let x0 = (qx + ox as i64) as usize;
-    let y0 = (qy + oy as i64) as usize;
-    let z0 = (qz + oz as i64) as usize;
+    let nt = if NT == 0 { spec.shape().terms } else { NT };
+    debug_assert_eq!(nt, spec.shape().terms);
     // Per x row the value sum r0 and the x-derivative sum r1; the row's
     // weights in the value and in the directional derivative:
     // value += wz wy r0, deriv += wz wy gx r1 + (gy wz dy + gz dz wy) r0.
     let wx: [T; W] = wx.map(T::cast);
     let dxs: [T; W] = dx.map(|v| T::cast(v * dgrid[0]));
-    let index = spec.index();
-    let xi: &[usize; W] = index.x[x0..x0 + W].try_into().expect("W taps");
-    let yi: &[usize; W] = index.y[y0..y0 + W].try_into().expect("W taps");
-    let zi: &[usize; W] = index.z[z0..z0 + W].try_into().expect("W taps");
+    let [xi, yi, zi] = stencil_offsets::<T, W>(spec, [qx, qy, qz]);
     let data = spec.data();
     let zero = Complex::new(T::zero(), T::zero());
     let acc = &mut acc[..nt];

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::gauss_legendre;
+use common::{gauss_legendre, Rng};
 use fvr_core::phantom::{build, Blob, Ellipsoid, Phantom, PhantomKind};
 use fvr_core::{DVec3, ImageGeometry, View, Volume};
 use glam::DMat3;
@@ -24,16 +24,7 @@ fn integrate(f: impl Fn(f64) -> f64, a: f64, b: f64, panels: usize, rule: &(Vec<
     sum
 }
 
-/// Small deterministic generator for test lines (splitmix64).
-struct Rng(u64);
 impl Rng {
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
     fn sym(&mut self, a: f64) -> f64 {
         a * (2.0 * self.unit() - 1.0)
     }

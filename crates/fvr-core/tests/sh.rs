@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 mod common;
 
-use common::gauss_legendre;
+use common::{gauss_legendre, Rng};
 use fvr_core::image::relative_rmse;
 use fvr_core::io::{load_env_map, EnvMap, EnvMapError};
 use fvr_core::phantom::{Blob, Ellipsoid, Phantom};
@@ -22,18 +22,7 @@ use glam::{DMat3, DQuat};
 
 // ---------------------------------------------------------------- helpers
 
-/// splitmix64, for reproducible random directions.
-struct Rng(u64);
-
 impl Rng {
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-
     fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.unit()
     }
