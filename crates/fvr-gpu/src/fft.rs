@@ -356,11 +356,12 @@ impl GpuFrameFft {
         })
     }
 
-    /// Records both passes.
-    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
+    /// Records both transforms, as one compute pass that writes
+    /// `timestamps` (when given) at its start and end.
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites<'_>>) {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("fvr frame inverse fft"),
-            timestamp_writes: None,
+            timestamp_writes: timestamps,
         });
         self.fft_v.encode_lines(&mut pass, &self.bind_v);
         self.fft_u.encode_c2r(&mut pass, &self.bind_u);

@@ -287,12 +287,13 @@ impl GpuSlicer {
     }
 
     /// Records the slice dispatches (one per term) of the last
-    /// [`GpuSlicer::prepare`] into `encoder`.
-    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
+    /// [`GpuSlicer::prepare`] into `encoder`, as one compute pass that
+    /// writes `timestamps` (when given) at its start and end.
+    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites<'_>>) {
         let (ku, mv) = (self.grid.mu / 2 + 1, self.grid.mv);
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("fvr slice pass"),
-            timestamp_writes: None,
+            timestamp_writes: timestamps,
         });
         pass.set_pipeline(if self.frame.depth { &self.cued } else { &self.plain });
         pass.set_bind_group(0, &self.frame_group, &[]);
@@ -308,7 +309,7 @@ impl GpuSlicer {
         let mut encoder = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("fvr slice encoder"),
         });
-        self.encode(&mut encoder);
+        self.encode(&mut encoder, None);
         let index = ctx.queue.submit([encoder.finish()]);
         ctx.wait(Some(index), "slicing")
     }

@@ -423,7 +423,7 @@ fn gpu_slice_gives_the_cpu_renderers_image() {
         // And the GPU's own inverse FFT of the same slice.
         let fft = GpuFrameFft::new(&ctx, slicer.frame_grid(), slicer.slice_buffer()).expect("frame fft");
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
-        fft.encode(&mut encoder);
+        fft.encode(&mut encoder, None);
         ctx.queue.submit([encoder.finish()]);
         let real: Vec<f64> = fft
             .read_real(&ctx)
