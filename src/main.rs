@@ -20,6 +20,7 @@ use fvr_core::phantom::PhantomKind;
 use fvr_core::plan::Precision;
 use fvr_core::raycast::Interpolation;
 use fvr_core::shading::{Light, ShadingModel};
+use fvr_core::tonemap::Colormap;
 
 mod info;
 mod paper;
@@ -68,6 +69,30 @@ pub(crate) enum Method {
     Fvr,
     /// The reference ray caster: march every ray through the volume.
     Raycast,
+}
+
+/// Where FVR's frames are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub(crate) enum Backend {
+    /// The GPU when an adapter is found and the plan fits it, else the CPU.
+    #[default]
+    Auto,
+    /// The CPU renderer (rayon threads).
+    Cpu,
+    /// The GPU (wgpu compute); an error when no adapter is found or the plan does not fit.
+    Gpu,
+}
+
+/// How the GPU stores the term spectra.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub(crate) enum GpuTextures {
+    /// One complex f32 per texel (`rg32float`), read texel by texel: every kernel.
+    #[default]
+    F32,
+    /// Two complex f16 per texel (`rgba16float`) through the hardware
+    /// trilinear filter: half the memory and fewer fetches, `--kernel
+    /// trilinear` only, about 1.5e-4 relative error added.
+    F16,
 }
 
 /// How to read a headerless raw file.
@@ -235,6 +260,15 @@ pub(crate) struct RenderArgs {
     /// Renderer.
     #[arg(long, value_enum, default_value_t = Method::Fvr, help_heading = "Method")]
     pub(crate) method: Method,
+    /// Where FVR's frames run: auto (the GPU when an adapter is found and the
+    /// plan fits, else the CPU), cpu or gpu. WGPU_ADAPTER_NAME and
+    /// WGPU_BACKEND pick the adapter, as in wgpu's own tools.
+    #[arg(long, value_enum, default_value_t = Backend::Auto, help_heading = "Method")]
+    pub(crate) backend: Backend,
+    /// How the GPU stores the term spectra: f32 (rg32float, every kernel) or
+    /// f16 (rgba16float through the hardware trilinear filter; --kernel trilinear).
+    #[arg(long, value_enum, default_value_t = GpuTextures::F32, help_heading = "Method")]
+    pub(crate) gpu_textures: GpuTextures,
     /// Ray-caster step in voxels (of the smallest spacing).
     #[arg(long, value_name = "S", value_parser = parse::step, default_value = "0.5", help_heading = "Method")]
     pub(crate) step: f64,
@@ -249,6 +283,10 @@ pub(crate) struct RenderArgs {
     /// PNG window: values mapped to black and white [default: 0.5 and 99.5 percentiles].
     #[arg(long, value_name = "LO,HI", value_parser = parse::window, allow_hyphen_values = true, help_heading = "Output")]
     pub(crate) window: Option<(f32, f32)>,
+    /// PNG colormap: grey, inverted (dense is dark), hot or cubehelix; the
+    /// last two write an RGB PNG.
+    #[arg(long, value_name = "MAP", default_value = "grey", help_heading = "Output")]
+    pub(crate) colormap: Colormap,
     /// PNG bits per pixel: 8 or 16.
     #[arg(long, value_name = "8|16", value_parser = parse::bit_depth, default_value = "8", help_heading = "Output")]
     pub(crate) bit_depth: BitDepth,

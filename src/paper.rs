@@ -618,7 +618,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
             t_terms: pre.t_terms,
             t_fft: pre.t_fft,
         });
-        let spectrum = Arc::new(pre.spectrum);
+        let spectrum = pre.spectrum;
         let mut renderer = Renderer::new(Arc::clone(&spectrum), ds.panel);
         let t_render = Instant::now();
 

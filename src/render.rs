@@ -8,18 +8,21 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context, Result};
 use fvr_core::gradient::smoothed_gradient;
 use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
-use fvr_core::plan::RenderPlan;
+use fvr_core::kernel::Kernel;
+use fvr_core::plan::{Precision, RenderPlan};
 use fvr_core::raycast::{RayCaster, RaycastError};
 use fvr_core::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
 use fvr_core::shading::{Scene, Term, TermSet};
 use fvr_core::spectrum::{SpectralVolume, Stage};
+use fvr_core::tonemap::Colormap;
 use fvr_core::{DVec3, Image, Real, Volume};
+use fvr_gpu::{check_spectrum_fits, GpuContext, GpuError, GpuOptions, GpuRenderer, GpuSpectrum, SpectrumFormat};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::setup::{note, FrameWork, Setup};
 use crate::source::fmt_spacing;
-use crate::{say, Method, RenderArgs};
+use crate::{say, Backend, GpuTextures, Method, RenderArgs};
 
 /// What a frame loop produced.
 struct Rendered {
@@ -30,6 +33,17 @@ struct Rendered {
     frames: Vec<FrameTimings>,
     /// The FVR frame grid.
     grid: Option<FrameGrid>,
+    /// Where the frames ran: the CPU or the GPU adapter, in words.
+    backend: String,
+    /// GPU frames: each frame's wall time from submission to completion
+    /// (`frames` then holds the GPU's own per-pass times, when it has timestamps).
+    gpu_wall: Option<GpuWall>,
+}
+
+/// The wall times of GPU frames and whether `Rendered::frames` are timestamps.
+struct GpuWall {
+    frames: Vec<Duration>,
+    timestamps: bool,
 }
 
 /// Stage name of building the term volumes (FVR) or the emission volume (ray caster).
@@ -45,9 +59,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         )
     })?;
     check_output_dir(&args.out)?;
-    let png_only = args.window.is_some() || args.bit_depth != BitDepth::Eight || args.gamma != 1.0;
+    let png_only = args.window.is_some()
+        || args.bit_depth != BitDepth::Eight
+        || args.gamma != 1.0
+        || args.colormap != Colormap::Grey;
     if png_only && format != ImageFormat::Png {
-        note("--window, --bit-depth and --gamma apply to PNG output only; the values are written exactly");
+        note("--window, --bit-depth, --gamma and --colormap apply to PNG output only; the values are written exactly");
     }
     let setup = Setup::resolve(&args.setup)?;
 
@@ -60,8 +77,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             }
             let t = Instant::now();
             let plan = setup.plan(plan_args)?;
+            let (plan, gpu) = choose_backend(plan, &setup, args)?;
             stages.push(("plan", t.elapsed()));
-            Some(plan)
+            Some((plan, gpu))
         }
         Method::Raycast => {
             if plan_args.kernel.is_some()
@@ -87,12 +105,18 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
 
     let repeat = args.repeat as usize;
+    let (plan, gpu) = match plan {
+        Some((plan, gpu)) => (Some(plan), gpu),
+        None => (None, None),
+    };
     let rendered = match &plan {
-        Some(plan) => match plan.precision {
-            fvr_core::plan::Precision::F32 => render_fvr::<f32>(&volume, &setup, plan, repeat)?,
-            fvr_core::plan::Precision::F64 => render_fvr::<f64>(&volume, &setup, plan, repeat)?,
-        },
-        None => render_raycast(&volume, &setup, args, repeat)?,
+        Some(plan) => render_fvr(&volume, &setup, plan, repeat, args, gpu)?,
+        None => {
+            if args.backend != Backend::Auto {
+                note("--backend applies to --method fvr only: the ray caster runs on the CPU");
+            }
+            render_raycast(&volume, &setup, args, repeat)?
+        }
     };
     stages.extend(rendered.prep.iter().copied());
 
@@ -100,6 +124,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         window: args.window,
         gamma: args.gamma,
         bit_depth: args.bit_depth,
+        colormap: args.colormap,
         ..SaveOptions::default()
     };
     let t = Instant::now();
@@ -168,7 +193,7 @@ pub(crate) fn set_fraction(bar: &ProgressBar, fraction: f64) {
 /// A spectrum and what building it took.
 pub(crate) struct Preprocessed<T: Real> {
     /// The term volumes' spectrum.
-    pub(crate) spectrum: SpectralVolume<T>,
+    pub(crate) spectrum: Arc<SpectralVolume<T>>,
     /// Building the term volumes (zero for plain FVR, which transforms the volume itself).
     pub(crate) t_terms: Duration,
     /// The FFT preprocessing.
@@ -217,34 +242,163 @@ pub(crate) fn preprocess<T: Real>(
     drop(refs);
     let spectrum = spectrum.context("preprocessing failed")?;
     Ok(Preprocessed {
-        spectrum,
+        spectrum: Arc::new(spectrum),
         t_terms,
         t_fft: t.elapsed(),
         plain,
     })
 }
 
-/// Build the term volumes, preprocess, set up and render `repeat` frames in precision `T`.
-fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat: usize) -> Result<Rendered> {
-    let bar = progress_bar();
-    let terms = &setup.terms;
-    let pre = preprocess::<T>(volume, terms, plan, &bar);
-    bar.finish_and_clear();
-    let Preprocessed {
-        spectrum,
-        t_terms,
-        t_fft: t_pre,
-        plain,
-    } = pre?;
+/// The GPU device for the frames, when `--backend` asks for one and the
+/// plan can run on it, and the plan to run. With `auto`, anything that
+/// keeps the GPU from the frame (no adapter, a software rasterizer, an f64
+/// plan, a device limit) is a note and the CPU renders; with `gpu` it is an
+/// error. A plan whose term textures exceed the adapter's 3D texture size
+/// is replaced by the cheapest lower oversampling that fits (unless
+/// `--oversampling` fixed it), with a note.
+fn choose_backend(plan: RenderPlan, setup: &Setup, args: &RenderArgs) -> Result<(RenderPlan, Option<GpuContext>)> {
+    let backend = args.backend;
+    if args.gpu_textures == GpuTextures::F16 && plan.kernel != Kernel::Trilinear {
+        bail!(
+            "--gpu-textures f16 samples with the hardware trilinear filter: it needs --kernel trilinear (the plan has {})",
+            plan.kernel.describe()
+        );
+    }
+    if backend == Backend::Cpu {
+        if args.gpu_textures != GpuTextures::F32 {
+            note("--gpu-textures applies to the GPU backend only");
+        }
+        return Ok((plan, None));
+    }
+    let refuse = |why: String| -> Result<(RenderPlan, Option<GpuContext>)> {
+        if backend == Backend::Gpu {
+            bail!("--backend gpu: {why}")
+        }
+        note(&format!("rendering on the CPU: {why}"));
+        Ok((plan, None))
+    };
+    if plan.precision == Precision::F64 {
+        return refuse(
+            "the plan is f64 (asked for with --precision f64, or by a --tolerance below 5e-7); \
+             the GPU renders f32 plans"
+                .into(),
+        );
+    }
+    let ctx = match GpuContext::new(&GpuOptions::default()) {
+        Ok(ctx) => ctx,
+        Err(e) => return refuse(e.to_string()),
+    };
+    if backend == Backend::Auto && ctx.is_software() {
+        // Hardware adapters rank first, so this is the only one there is.
+        return refuse(format!(
+            "the only GPU adapter is {}, a software rasterizer, slower than the CPU renderer \
+             (--backend gpu uses it anyway)",
+            ctx.describe()
+        ));
+    }
+    let limits = ctx.limits();
+    let fits = |p: &RenderPlan| check_spectrum_fits(&limits, &p.shape, p.kernel.width());
+    let Err(too_big) = fits(&plan) else {
+        return Ok((plan, Some(ctx)));
+    };
+    if args.setup.plan.oversampling.is_none() {
+        for sigma in [1.5, 1.25].into_iter().filter(|&s| s < plan.sigma) {
+            let plan_args = crate::PlanArgs {
+                oversampling: Some(sigma),
+                ..args.setup.plan.clone()
+            };
+            let Ok(cheaper) = setup.plan(&plan_args) else { continue };
+            if cheaper.precision == Precision::F32 && fits(&cheaper).is_ok() {
+                note(&format!(
+                    "{}: {too_big}; planned oversampling {sigma} instead of {} for the GPU \
+                     (kernel {}, predicted error {:.2e})",
+                    ctx.describe(),
+                    plan.sigma,
+                    cheaper.kernel.describe(),
+                    cheaper.predicted_error
+                ));
+                return Ok((cheaper, Some(ctx)));
+            }
+        }
+    }
+    let why = format!("the plan does not fit {}: {too_big}", ctx.describe());
+    refuse(why)
+}
 
-    let t = Instant::now();
-    let mut renderer = Renderer::new(Arc::new(spectrum), setup.geom);
-    let mut image = renderer.new_image();
-    let mut weights = vec![TermWeight::constant(0.0); terms.terms().len()];
-    terms
+/// Renders `repeat` FVR frames: on `gpu` when [`choose_backend`] gave
+/// one, else on the CPU in the plan's precision. A GPU that cannot take
+/// the frame after all (its image passes exceed a limit, it runs out of
+/// memory) is an error with `--backend gpu` and a note with `auto`, and the
+/// CPU renders from the spectrum already built.
+fn render_fvr(
+    volume: &Volume,
+    setup: &Setup,
+    plan: &RenderPlan,
+    repeat: usize,
+    args: &RenderArgs,
+    gpu: Option<GpuContext>,
+) -> Result<Rendered> {
+    let backend = args.backend;
+    let format = match args.gpu_textures {
+        GpuTextures::F32 => SpectrumFormat::Complex32,
+        GpuTextures::F16 => SpectrumFormat::PackedHalf,
+    };
+    match (gpu, plan.precision) {
+        (Some(ctx), _) => {
+            let pre = preprocess_with_bar::<f32>(volume, setup, plan)?;
+            match GpuFrames::new(&ctx, &pre.spectrum, setup, format) {
+                Ok(frames) => frames.render(&ctx, pre, setup, repeat),
+                Err(e) if backend == Backend::Gpu => {
+                    Err(anyhow!(e).context(format!("--backend gpu: cannot render on {}", ctx.describe())))
+                }
+                Err(e) => {
+                    note(&format!(
+                        "rendering on the CPU: {} cannot take this frame: {e}",
+                        ctx.describe()
+                    ));
+                    render_cpu(pre, setup, repeat)
+                }
+            }
+        }
+        (None, Precision::F32) => render_cpu(preprocess_with_bar::<f32>(volume, setup, plan)?, setup, repeat),
+        (None, Precision::F64) => render_cpu(preprocess_with_bar::<f64>(volume, setup, plan)?, setup, repeat),
+    }
+}
+
+/// [`preprocess`] behind a progress bar.
+fn preprocess_with_bar<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan) -> Result<Preprocessed<T>> {
+    let bar = progress_bar();
+    let pre = preprocess::<T>(volume, &setup.terms, plan, &bar);
+    bar.finish_and_clear();
+    pre
+}
+
+/// The preprocessing stages of `pre` and the renderer setup, for the report.
+fn prep_stages<T: Real>(pre: &Preprocessed<T>, t_setup: Duration) -> Vec<(&'static str, Duration)> {
+    let mut prep = vec![("preprocess", pre.t_fft), ("renderer setup", t_setup)];
+    if !pre.plain {
+        prep.insert(0, (SHADING_STAGE, pre.t_terms));
+    }
+    prep
+}
+
+/// The frame's term weights for the scene.
+fn scene_weights(setup: &Setup) -> Result<Vec<TermWeight>> {
+    let mut weights = vec![TermWeight::constant(0.0); setup.terms.terms().len()];
+    setup
+        .terms
         .weights(&setup.scene, &mut weights)
         .context("cannot weight the shading terms")?;
-    let emission = terms.emission(&setup.scene, &weights);
+    Ok(weights)
+}
+
+/// Renders `repeat` frames of `pre`'s spectrum with the CPU renderer.
+fn render_cpu<T: Real>(pre: Preprocessed<T>, setup: &Setup, repeat: usize) -> Result<Rendered> {
+    let t = Instant::now();
+    let weights = scene_weights(setup)?;
+    let emission = setup.terms.emission(&setup.scene, &weights);
+    let mut renderer = Renderer::new(Arc::clone(&pre.spectrum), setup.geom);
+    let mut image = renderer.new_image();
     let t_setup = t.elapsed();
     let mut frames = Vec::with_capacity(repeat);
     for _ in 0..repeat {
@@ -254,16 +408,95 @@ fn render_fvr<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan, repeat
                 .context("rendering failed")?,
         );
     }
-    let mut prep = vec![("preprocess", t_pre), ("renderer setup", t_setup)];
-    if !plain {
-        prep.insert(0, (SHADING_STAGE, t_terms));
-    }
     Ok(Rendered {
         image,
-        prep,
+        prep: prep_stages(&pre, t_setup),
         frames,
         grid: Some(renderer.frame_grid()),
+        backend: format!("CPU, {} threads", rayon::current_num_threads()),
+        gpu_wall: None,
     })
+}
+
+/// The GPU frame of a spectrum: the upload and the renderer, built once.
+struct GpuFrames {
+    renderer: GpuRenderer,
+    format: SpectrumFormat,
+    t_setup: Duration,
+}
+
+impl GpuFrames {
+    /// Uploads `spectrum` and builds the frame's passes for the setup's image.
+    fn new(
+        ctx: &GpuContext,
+        spectrum: &SpectralVolume<f32>,
+        setup: &Setup,
+        format: SpectrumFormat,
+    ) -> Result<Self, GpuError> {
+        let t = Instant::now();
+        let uploaded = GpuSpectrum::upload_with(ctx, spectrum, format)?;
+        let renderer = GpuRenderer::new(ctx, &uploaded, setup.geom)?;
+        Ok(Self {
+            renderer,
+            format,
+            t_setup: t.elapsed(),
+        })
+    }
+
+    /// Renders `repeat` frames, each waited for and timed (wall time, and
+    /// the GPU's per-pass timestamps where the adapter has them), and
+    /// reads the last one back.
+    fn render(mut self, ctx: &GpuContext, pre: Preprocessed<f32>, setup: &Setup, repeat: usize) -> Result<Rendered> {
+        let weights = scene_weights(setup)?;
+        let emission = setup.terms.emission(&setup.scene, &weights);
+        let gpu_error = |e: GpuError| anyhow!(e).context(format!("rendering on {} failed", ctx.describe()));
+        let r = &mut self.renderer;
+        let mut frames = Vec::with_capacity(repeat);
+        let mut walls = Vec::with_capacity(repeat);
+        for _ in 0..repeat {
+            let t = Instant::now();
+            r.render(ctx, &setup.view, &emission, None).map_err(gpu_error)?;
+            r.finish(ctx).map_err(gpu_error)?;
+            let wall = t.elapsed();
+            walls.push(wall);
+            frames.push(match r.timings(ctx).map_err(gpu_error)? {
+                Some(g) => FrameTimings {
+                    slice: g.slice,
+                    inverse_fft: g.inverse_fft,
+                    finish: g.finish,
+                },
+                None => FrameTimings {
+                    slice: wall,
+                    ..Default::default()
+                },
+            });
+        }
+        let mut image = Image::new(setup.geom.width, setup.geom.height);
+        r.read_image(ctx, &mut image).map_err(gpu_error)?;
+        Ok(Rendered {
+            image,
+            prep: prep_stages(&pre, self.t_setup),
+            frames,
+            grid: Some(r.frame_grid()),
+            backend: format!(
+                "GPU, {}{}; term textures {}",
+                ctx.describe(),
+                if ctx.is_software() {
+                    ", a software rasterizer"
+                } else {
+                    ""
+                },
+                match self.format {
+                    SpectrumFormat::Complex32 => "rg32float",
+                    SpectrumFormat::PackedHalf => "rgba16float (two terms each, hardware trilinear)",
+                }
+            ),
+            gpu_wall: Some(GpuWall {
+                frames: walls,
+                timestamps: r.has_timings(),
+            }),
+        })
+    }
 }
 
 /// The scene's emission without the depth cue, voxel by voxel: `f` for
@@ -330,7 +563,16 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
         prep,
         frames,
         grid: None,
+        backend: format!("CPU, {} threads", rayon::current_num_threads()),
+        gpu_wall: None,
     })
+}
+
+/// The median of `times` (the lower one for even counts).
+fn median(times: &[Duration]) -> Duration {
+    let mut v = times.to_vec();
+    v.sort();
+    v.get((v.len().saturating_sub(1)) / 2).copied().unwrap_or_default()
 }
 
 /// The frame whose total time is the median (the lower one for even counts).
@@ -424,6 +666,7 @@ fn report(
                 mib(p.spectrum_bytes())
             );
             say!("spectrum    padded grid {}x{}x{}", g[0], g[1], g[2]);
+            say!("backend     {}", rendered.backend);
             if let Some(fg) = rendered.grid {
                 let work = FrameWork::predict(view, geom, volume.dims(), volume.spacing(), p, n, setup.scene.depth_cue);
                 say!(
@@ -481,13 +724,27 @@ fn report(
         if let Some(t) = stage_time("preprocess") {
             line += &format!(", preprocess (FFT) {}", ms(t));
         }
-        line += &format!(
-            ", {frame_label} {} (slice {}, inverse FFT {}, finish {})",
-            ms(med.total()),
-            ms(med.slice),
-            ms(med.inverse_fft),
-            ms(med.finish)
-        );
+        match &rendered.gpu_wall {
+            Some(wall) if wall.timestamps => {
+                line += &format!(
+                    ", {frame_label} {} wall (GPU passes: slice {}, inverse FFT {}, finish {})",
+                    ms(median(&wall.frames)),
+                    ms(med.slice),
+                    ms(med.inverse_fft),
+                    ms(med.finish)
+                )
+            }
+            Some(wall) => line += &format!(", {frame_label} {} wall", ms(median(&wall.frames))),
+            None => {
+                line += &format!(
+                    ", {frame_label} {} (slice {}, inverse FFT {}, finish {})",
+                    ms(med.total()),
+                    ms(med.slice),
+                    ms(med.inverse_fft),
+                    ms(med.finish)
+                )
+            }
+        }
     } else {
         line += &format!(", raycast {frame_label} {}", ms(med.total()));
     }
@@ -528,10 +785,24 @@ fn report(
         for (name, t) in stages {
             say!("{:<30} {:>12}", name, ms(*t));
         }
-        let totals: Vec<Duration> = rendered.frames.iter().map(FrameTimings::total).collect();
+        let totals: Vec<Duration> = match &rendered.gpu_wall {
+            Some(wall) => wall.frames.clone(),
+            None => rendered.frames.iter().map(FrameTimings::total).collect(),
+        };
         let min = totals.iter().min().copied().unwrap_or_default();
         let max = totals.iter().max().copied().unwrap_or_default();
-        if plan.is_some() {
+        let fps_time = median(&totals);
+        if let Some(wall) = &rendered.gpu_wall {
+            say!("{:<30} {:>12}", format!("{frame_label}, wall"), ms(fps_time));
+            if wall.timestamps {
+                say!("{:<30} {:>12}", "  GPU passes", ms(med.total()));
+                say!("{:<30} {:>12}", "    slice", ms(med.slice));
+                say!("{:<30} {:>12}", "    inverse FFT", ms(med.inverse_fft));
+                say!("{:<30} {:>12}", "    finish", ms(med.finish));
+            } else {
+                say!("  (the adapter has no timestamp queries: no per-pass GPU times)");
+            }
+        } else if plan.is_some() {
             say!("{:<30} {:>12}", frame_label, ms(med.total()));
             say!("{:<30} {:>12}", "  slice", ms(med.slice));
             say!("{:<30} {:>12}", "  inverse FFT", ms(med.inverse_fft));
@@ -542,7 +813,7 @@ fn report(
         if n > 1 {
             say!("{:<30} {:>12}", "  fastest frame", ms(min));
             say!("{:<30} {:>12}", "  slowest frame", ms(max));
-            let fps = 1.0 / med.total().as_secs_f64().max(1e-9);
+            let fps = 1.0 / fps_time.as_secs_f64().max(1e-9);
             say!("{:<30} {:>12}", "  frames per second", format!("{fps:.1}"));
         }
         say!("{:<30} {:>12}", "save", ms(t_save));

@@ -69,6 +69,7 @@ pub mod sh;
 pub mod shading;
 pub mod slice;
 pub mod spectrum;
+pub mod tonemap;
 pub mod volume;
 
 pub use geometry::{GeometryError, ImageGeometry, View};

@@ -161,9 +161,11 @@ impl GpuContext {
     /// Creates the device of `adapter` with `limits`, or the adapter's own.
     pub fn from_adapter(instance: Instance, adapter: Adapter, limits: Option<wgpu::Limits>) -> Result<Self, GpuError> {
         let info = adapter.get_info();
+        // Timestamp queries where the adapter has them (per-pass GPU timings).
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
         let desc = wgpu::DeviceDescriptor {
             label: Some("fvr device"),
-            required_features: wgpu::Features::empty(),
+            required_features: features,
             required_limits: limits.unwrap_or_else(|| adapter.limits()),
             ..Default::default()
         };
@@ -203,6 +205,11 @@ impl GpuContext {
     /// One line naming the adapter, for reports beside every figure.
     pub fn describe(&self) -> String {
         describe_info(&self.info)
+    }
+
+    /// Whether the device can time compute passes (`TIMESTAMP_QUERY`).
+    pub fn has_timestamps(&self) -> bool {
+        self.device.features().contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
     /// Whether the adapter is a software rasterizer (lavapipe, llvmpipe, WARP).
@@ -277,6 +284,46 @@ impl GpuContext {
     /// Copies the first `size` bytes of `source` (which needs `COPY_SRC`)
     /// back to the CPU. For tests and file output only: frames stay on the GPU.
     pub fn read_buffer(&self, source: &wgpu::Buffer, size: u64, what: &str) -> Result<Vec<u8>, GpuError> {
+        self.read_back(size, what, |encoder, staging| {
+            encoder.copy_buffer_to_buffer(source, 0, staging, 0, Some(size));
+        })
+    }
+
+    /// Reads a 2D `rgba8unorm` texture (which needs `COPY_SRC`) back as
+    /// tightly packed rows of `4 * width` bytes. For tests and file output.
+    pub fn read_texture_rgba8(&self, texture: &wgpu::Texture, what: &str) -> Result<Vec<u8>, GpuError> {
+        let (w, h) = (texture.width(), texture.height());
+        let row = 4 * w;
+        let padded = row.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let bytes = self.read_back(padded as u64 * h as u64, what, |encoder, staging| {
+            encoder.copy_texture_to_buffer(
+                texture.as_image_copy(),
+                wgpu::TexelCopyBufferInfo {
+                    buffer: staging,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(padded),
+                        rows_per_image: Some(h),
+                    },
+                },
+                texture.size(),
+            );
+        })?;
+        Ok(bytes
+            .chunks_exact(padded as usize)
+            .flat_map(|r| &r[..row as usize])
+            .copied()
+            .collect())
+    }
+
+    /// Records `copy` into a staging buffer of `size` bytes, submits it,
+    /// waits and returns the staging buffer's bytes.
+    fn read_back(
+        &self,
+        size: u64,
+        what: &str,
+        copy: impl FnOnce(&mut wgpu::CommandEncoder, &wgpu::Buffer),
+    ) -> Result<Vec<u8>, GpuError> {
         let staging = self.scoped(what, || {
             self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("fvr readback staging"),
@@ -288,10 +335,21 @@ impl GpuContext {
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("fvr readback copy"),
         });
-        encoder.copy_buffer_to_buffer(source, 0, &staging, 0, Some(size));
+        copy(&mut encoder, &staging);
         let index = self.queue.submit([encoder.finish()]);
+        self.map_read(&staging, index, what)
+    }
+
+    /// Maps `buffer` (`MAP_READ`) once submission `index` is done and
+    /// returns its bytes, leaving it unmapped again.
+    pub(crate) fn map_read(
+        &self,
+        buffer: &wgpu::Buffer,
+        index: wgpu::SubmissionIndex,
+        what: &str,
+    ) -> Result<Vec<u8>, GpuError> {
         let (tx, rx) = mpsc::channel();
-        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
         self.wait(Some(index), what)?;
@@ -305,12 +363,12 @@ impl GpuContext {
             }
         };
         mapped.map_err(|e| GpuError::Map(e.to_string()))?;
-        let bytes = staging
+        let bytes = buffer
             .slice(..)
             .get_mapped_range()
             .map_err(|e| GpuError::Map(e.to_string()))?
             .to_vec();
-        staging.unmap();
+        buffer.unmap();
         Ok(bytes)
     }
 }

@@ -1,4 +1,33 @@
 //! Batched FFTs on the GPU (`shaders/fft.wgsl`) and the frame's inverse 2D FFT.
+//!
+//! [`GpuFft`] runs unnormalised FFTs of any length `n = 2^a 3^b 5^c`, in
+//! place on lines of a complex buffer, or complex-to-real from Hermitian half
+//! lines into a real buffer. How, depends on the device's
+//! `max_compute_workgroup_storage_size` (16 bytes per point; 32 KiB on most
+//! adapters, so one workgroup holds `n <= 2048`):
+//!
+//! * a line that fits one workgroup runs in one pass in workgroup memory
+//!   (mixed-radix Stockham, one workgroup per line);
+//! * a longer line runs Bailey's four-step algorithm in two passes through a
+//!   global scratch buffer, `n = n1 n2` with both factors fitting (the most
+//!   balanced such split): strided FFTs of length `n1`, the twiddle
+//!   `exp(s 2 pi i j2 k1 / n)` applied on their store, FFTs of length `n2`
+//!   whose store writes the transposed, final order back in place. Each
+//!   workgroup of these passes takes several adjacent subsequences (up to
+//!   1024 points), so its memory accesses run over adjacent values. With
+//!   32 KiB per workgroup this reaches `n = 2048^2`;
+//! * a complex-to-real line too long for one workgroup is packed: the real
+//!   output of even length `n` is computed as `z[m] = x[2m] + i x[2m+1]`, a
+//!   complex transform of length `n/2` whose input is built from the half
+//!   spectrum on load. That halves the work and keeps lines up to twice the
+//!   workgroup limit (e.g. 2160 or 4096 for 2048^2 images) in one pass.
+//!
+//! Everything (pipelines, twiddle table, bind groups, the scratch buffer) is
+//! built once by [`GpuFft::new`] and [`GpuFft::bind`]; the encode methods
+//! only record dispatches. Twiddles are computed in f64 and rounded to f32:
+//! the four-step path adds one rounded multiply per element, and the f32
+//! error grows slowly with `n` (relative RMSE about 1.2e-7 at 2048 in one
+//! pass, 1.5e-7 at 16200 in two; the tests print it).
 
 use fvr_core::renderer::FrameGrid;
 use num_complex::Complex;
@@ -31,11 +60,22 @@ pub fn is_5_smooth(n: usize) -> bool {
     r == 1
 }
 
+/// The most balanced split `n = n1 n2` with `n1 <= n2 <= max` and `n1 > 1`
+/// (balanced: the fewest stages in the longer pass, the most workgroups in
+/// each), or `None` when there is none.
+fn split(n: usize, max: usize) -> Option<(usize, usize)> {
+    (2..=n)
+        .take_while(|&d| d * d <= n)
+        .filter(|&d| n.is_multiple_of(d) && n / d <= max)
+        .last()
+        .map(|d| (d, n / d))
+}
+
 /// How a batch of lines sits in a buffer of complex values: line `b`,
 /// element `i` at `b * batch_stride + i * elem_stride`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Lines {
-    /// Number of lines (one workgroup each).
+    /// Number of lines.
     pub batch: usize,
     /// Offset between consecutive lines, in complex values.
     pub batch_stride: usize,
@@ -43,26 +83,50 @@ pub struct Lines {
     pub elem_stride: usize,
 }
 
-/// A bound batch of lines: its uniform and bind group, built once.
+/// A bound batch of lines: its uniform, bind group, scratch and dispatch
+/// grids, built once.
 #[derive(Debug)]
 pub struct FftBinding {
     group: wgpu::BindGroup,
-    batch: u32,
+    /// Bound with a real output, for [`GpuFft::encode_c2r`].
+    c2r: bool,
+    /// Workgroups `(x, y)` of each pass of the plan it was bound for.
+    grids: Vec<(u32, u32)>,
     _params: wgpu::Buffer,
+    _scratch: Option<wgpu::Buffer>,
 }
 
-/// Unnormalised batched FFTs of one length `n = 2^a 3^b 5^c` in
-/// workgroup memory: `out[m] = sum_j x[j] exp(s 2 pi i j m / n)` with `s = +1`
-/// for the inverse. One workgroup per line, so `n` is bounded by the
-/// device's `max_compute_workgroup_storage_size` (16 bytes per point).
+/// One dispatch of a plan: the pipeline, and its workgroups per line.
+#[derive(Debug)]
+struct Pass {
+    pipeline: wgpu::ComputePipeline,
+    per_line: usize,
+}
+
+/// How one kind of transform (complex, or complex-to-real) runs.
+#[derive(Debug)]
+struct Plan {
+    passes: Vec<Pass>,
+    /// Scratch complex values per line (0 for one pass).
+    scratch: usize,
+    /// For messages and tests, e.g. "two passes, 45 x 48".
+    describe: String,
+}
+
+/// Unnormalised batched FFTs of one length `n = 2^a 3^b 5^c`:
+/// `out[m] = sum_j x[j] exp(s 2 pi i j m / n)` with `s = +1` for the
+/// inverse. One pass in workgroup memory when `16 n` bytes fit the device's
+/// `max_compute_workgroup_storage_size`, two passes through a scratch buffer
+/// (four-step) otherwise; see the module docs.
 #[derive(Debug)]
 pub struct GpuFft {
     n: usize,
-    lines: wgpu::ComputePipeline,
-    c2r: wgpu::ComputePipeline,
+    complex: Option<Plan>,
+    c2r: Option<Plan>,
     layout: wgpu::BindGroupLayout,
     twiddles: wgpu::Buffer,
-    dummy_real: wgpu::Buffer,
+    /// Bound where a pass has no real output or no scratch.
+    unused: wgpu::Buffer,
 }
 
 fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
@@ -78,23 +142,163 @@ fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// The largest storage buffer one binding may hold, in bytes.
+fn max_binding(limits: &wgpu::Limits) -> u64 {
+    limits.max_storage_buffer_binding_size.min(limits.max_buffer_size)
+}
+
+/// Points a workgroup of a two-pass FFT aims at (16 KiB of workgroup
+/// memory): enough subsequences per workgroup for coalesced loads and
+/// stores and few workgroups, small enough for several workgroups per core.
+const GROUP_POINTS: usize = 1024;
+
+/// Subsequences of length `len` per workgroup of a two-pass FFT: the
+/// largest divisor of `count` (so a workgroup stays inside one line) with
+/// at most `max` points in all.
+fn group(len: usize, count: usize, max: usize) -> usize {
+    (1..=count)
+        .rev()
+        .find(|&g| count.is_multiple_of(g) && g * len <= max)
+        .unwrap_or(1)
+}
+
+/// A dispatch grid `(x, y)` with at least `count` workgroups and neither
+/// side over `limit` (the shader skips the surplus of the last row).
+fn grid(count: usize, limit: u32) -> Option<(u32, u32)> {
+    let limit = limit as usize;
+    if count == 0 || limit == 0 {
+        return None;
+    }
+    let x = count.min(limit);
+    let y = count.div_ceil(x);
+    (y <= limit).then_some((x as u32, y as u32))
+}
+
+/// A pipeline's entry point and override constants.
+struct Stage {
+    entry: &'static str,
+    len: usize,
+    other: usize,
+    /// Subsequences per workgroup (1 for one pass).
+    group: usize,
+    packed: bool,
+    per_line: usize,
+}
+
 impl GpuFft {
     /// Pipelines and the twiddle table for length `n`; `inverse` picks the
-    /// sign of the exponent (+ for the inverse).
+    /// sign of the exponent (+ for the inverse). Builds both the complex
+    /// transform and, for even `n`, the complex-to-real one.
     pub fn new(ctx: &GpuContext, n: usize, inverse: bool) -> Result<Self, GpuError> {
+        Self::build(ctx, n, inverse, true, n.is_multiple_of(2))
+    }
+
+    /// The passes of the complex transform (`complex`) and the
+    /// complex-to-real one (`c2r`), after checking the device limits.
+    fn stages(ctx: &GpuContext, n: usize, complex: bool, c2r: bool) -> Result<[Option<Vec<Stage>>; 2], GpuError> {
+        let limits = ctx.limits();
+        // Twiddles, data, real output, scratch.
+        if limits.max_storage_buffers_per_shader_stage < 4 {
+            return Err(GpuError::ExceedsLimit {
+                what: "the FFT's storage buffers".into(),
+                need: 4,
+                limit_name: "max_storage_buffers_per_shader_stage",
+                limit: limits.max_storage_buffers_per_shader_stage as u64,
+            });
+        }
+        let storage = limits.max_compute_workgroup_storage_size as u64;
+        let max = (storage / 16) as usize;
+        let too_long = |what: String, need: usize| GpuError::ExceedsLimit {
+            what,
+            need: 16 * need as u64,
+            limit_name: "max_compute_workgroup_storage_size",
+            limit: storage,
+        };
+        let single = |entry| Stage {
+            entry,
+            len: n,
+            other: 1,
+            group: 1,
+            packed: false,
+            per_line: 1,
+        };
+        let four_step = |h: usize, packed: bool| -> Result<Vec<Stage>, GpuError> {
+            let (n1, n2) = split(h, max).ok_or_else(|| {
+                // The smallest longer factor any split has, for the message.
+                let need = split(h, h).map_or(h, |(_, b)| b);
+                too_long(
+                    format!("a two-pass FFT of length {h} (a workgroup FFT of its split's longer factor {need})"),
+                    need,
+                )
+            })?;
+            let points = max.min(GROUP_POINTS);
+            let (g1, g2) = (group(n1, n2, points), group(n2, n1, points));
+            Ok(vec![
+                Stage {
+                    entry: "four_step_1",
+                    len: n1,
+                    other: n2,
+                    group: g1,
+                    packed,
+                    per_line: n2 / g1,
+                },
+                Stage {
+                    entry: "four_step_2",
+                    len: n2,
+                    other: n1,
+                    group: g2,
+                    packed,
+                    per_line: n1 / g2,
+                },
+            ])
+        };
+        let complex = if !complex {
+            None
+        } else if n <= max {
+            Some(vec![single("fft_lines")])
+        } else {
+            Some(four_step(n, false)?)
+        };
+        let c2r = if !c2r {
+            None
+        } else if !n.is_multiple_of(2) {
+            return Err(GpuError::Unsupported(format!(
+                "a complex-to-real FFT of odd length {n}"
+            )));
+        } else if n <= max {
+            Some(vec![single("c2r_lines")])
+        } else if n / 2 <= max {
+            Some(vec![Stage {
+                entry: "c2r_packed",
+                len: n / 2,
+                other: 1,
+                group: 1,
+                packed: true,
+                per_line: 1,
+            }])
+        } else {
+            Some(four_step(n / 2, true)?)
+        };
+        Ok([complex, c2r])
+    }
+
+    /// [`GpuFft::new`] building only the transforms asked for (the frame
+    /// needs one of each length).
+    fn build(ctx: &GpuContext, n: usize, inverse: bool, complex: bool, c2r: bool) -> Result<Self, GpuError> {
         if !is_5_smooth(n) {
             return Err(GpuError::Unsupported(format!(
                 "FFT length {n}: the GPU FFT handles 2^a 3^b 5^c"
             )));
         }
+        let [complex, c2r] = Self::stages(ctx, n, complex, c2r)?;
+        let table_bytes = 8 * n as u64;
         let limits = ctx.limits();
-        let shared = 16 * n as u64;
-        if shared > limits.max_compute_workgroup_storage_size as u64 {
+        if table_bytes > max_binding(&limits) {
             return Err(GpuError::ExceedsLimit {
-                what: format!("a workgroup FFT of length {n}"),
-                need: shared,
-                limit_name: "max_compute_workgroup_storage_size",
-                limit: limits.max_compute_workgroup_storage_size as u64,
+                what: format!("the twiddle table of an FFT of length {n}"),
+                need: table_bytes,
+                limit_name: "max_storage_buffer_binding_size",
+                limit: max_binding(&limits),
             });
         }
         let sign = if inverse { 1.0 } else { -1.0 };
@@ -128,6 +332,7 @@ impl GpuFft {
                     storage(1, true),
                     storage(2, false),
                     storage(3, false),
+                    storage(4, false),
                 ],
             });
             let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -135,13 +340,21 @@ impl GpuFft {
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
-            let constants = [("N", n as f64), ("TWO_N", 2.0 * n as f64), ("SIGN", sign)];
-            let pipeline = |entry: &str| {
+            let pipeline = |s: &Stage| {
+                let constants = [
+                    ("N", s.len as f64),
+                    ("SIGN", sign),
+                    ("TW_STRIDE", (n / s.len) as f64),
+                    ("OTHER", s.other as f64),
+                    ("G", s.group as f64),
+                    ("PACKED", f64::from(u8::from(s.packed))),
+                    ("BUF", (2 * s.len * s.group) as f64),
+                ];
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(&format!("fvr fft {n} {dir} {entry}")),
+                    label: Some(&format!("fvr fft {n} {dir} {} (length {})", s.entry, s.len)),
                     layout: Some(&pipeline_layout),
                     module: &module,
-                    entry_point: Some(entry),
+                    entry_point: Some(s.entry),
                     compilation_options: wgpu::PipelineCompilationOptions {
                         constants: &constants,
                         zero_initialize_workgroup_memory: false,
@@ -149,28 +362,58 @@ impl GpuFft {
                     cache: None,
                 })
             };
-            let lines = pipeline("fft_lines");
-            let c2r = pipeline("c2r_lines");
+            let plan = |stages: Vec<Stage>| {
+                let scratch = if stages.len() > 1 {
+                    stages[0].len * stages[0].other
+                } else {
+                    0
+                };
+                let describe = match &stages[..] {
+                    [one] if one.packed => format!("one pass, packed to length {}", one.len),
+                    [_] => "one pass".to_string(),
+                    [first, second, ..] => format!(
+                        "two passes, {} x {}{}",
+                        first.len,
+                        second.len,
+                        if first.packed { " (packed)" } else { "" }
+                    ),
+                    [] => "none".to_string(),
+                };
+                let passes = stages
+                    .iter()
+                    .map(|s| Pass {
+                        pipeline: pipeline(s),
+                        per_line: s.per_line,
+                    })
+                    .collect();
+                Plan {
+                    passes,
+                    scratch,
+                    describe,
+                }
+            };
+            let complex = complex.map(plan);
+            let c2r = c2r.map(plan);
             let twiddles = device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(&format!("fvr fft {n} {dir} twiddles")),
-                size: (n * 8) as u64,
+                size: table_bytes,
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
             ctx.queue.write_buffer(&twiddles, 0, bytemuck::cast_slice(&table));
-            let dummy_real = device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("fvr fft unused real output"),
+            let unused = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("fvr fft unused real output / scratch"),
                 size: 16,
                 usage: wgpu::BufferUsages::STORAGE,
                 mapped_at_creation: false,
             });
             Self {
                 n,
-                lines,
+                complex,
                 c2r,
                 layout,
                 twiddles,
-                dummy_real,
+                unused,
             }
         })
     }
@@ -185,9 +428,27 @@ impl GpuFft {
         false
     }
 
+    /// How the complex transform runs ("one pass", "two passes, 45 x 48": the pass lengths).
+    pub fn describe(&self) -> &str {
+        self.complex.as_ref().map_or("not built", |p| &p.describe)
+    }
+
+    /// How the complex-to-real transform runs (see [`GpuFft::describe`]).
+    pub fn describe_c2r(&self) -> &str {
+        self.c2r.as_ref().map_or("not built", |p| &p.describe)
+    }
+
+    /// Bytes of scratch a binding of `batch` lines needs (0 for one pass),
+    /// complex or, with `c2r`, complex-to-real.
+    pub fn scratch_bytes(&self, batch: usize, c2r: bool) -> u64 {
+        let plan = if c2r { &self.c2r } else { &self.complex };
+        plan.as_ref().map_or(0, |p| 8 * (p.scratch * batch) as u64)
+    }
+
     /// Binds `lines` of `data` (complex f32, `vec2<f32>`), and for
     /// [`GpuFft::encode_c2r`] the real output `real_out` (`batch * n` f32),
-    /// after checking that every index stays inside the buffers.
+    /// after checking that every index stays inside the buffers. A
+    /// two-pass length gets its own scratch buffer.
     pub fn bind(
         &self,
         ctx: &GpuContext,
@@ -196,37 +457,106 @@ impl GpuFft {
         data: &wgpu::Buffer,
         real_out: Option<&wgpu::Buffer>,
     ) -> Result<FftBinding, GpuError> {
+        self.bind_with_scratch(ctx, label, lines, data, real_out, None)
+    }
+
+    /// [`GpuFft::bind`] with a caller's scratch buffer (at least
+    /// [`GpuFft::scratch_bytes`], `STORAGE`), so transforms that run one
+    /// after the other can share one; `None` creates one when needed.
+    pub fn bind_with_scratch(
+        &self,
+        ctx: &GpuContext,
+        label: &str,
+        lines: Lines,
+        data: &wgpu::Buffer,
+        real_out: Option<&wgpu::Buffer>,
+        scratch: Option<&wgpu::Buffer>,
+    ) -> Result<FftBinding, GpuError> {
         let n = self.n;
+        let c2r = real_out.is_some();
+        let plan = if c2r { &self.c2r } else { &self.complex };
+        let Some(plan) = plan else {
+            return Err(GpuError::Unsupported(format!(
+                "{label}: this FFT of length {n} was built without the {} transform",
+                if c2r {
+                    "complex-to-real (an even length)"
+                } else {
+                    "complex"
+                }
+            )));
+        };
         let len = data.size() as usize / 8;
         let last = |count: usize| (lines.batch.max(1) - 1) * lines.batch_stride + (count - 1) * lines.elem_stride;
-        let reach = if real_out.is_some() { last(n / 2 + 1) } else { last(n) };
+        let reach = if c2r { last(n / 2 + 1) } else { last(n) };
         if lines.batch == 0 || reach >= len {
             return Err(GpuError::Unsupported(format!(
                 "{label}: {lines:?} of length {n} reach element {reach} of a buffer of {len}"
             )));
         }
         if let Some(real) = real_out {
-            if !n.is_multiple_of(2) || (real.size() as usize) < 4 * n * lines.batch {
+            if (real.size() as usize) < 4 * n * lines.batch {
                 return Err(GpuError::Unsupported(format!(
-                    "{label}: a complex-to-real FFT needs an even length ({n}) and {} bytes of output ({} given)",
+                    "{label}: a complex-to-real FFT of length {n} needs {} bytes of output ({} given)",
                     4 * n * lines.batch,
                     real.size()
                 )));
             }
         }
-        let limit = ctx.limits().max_compute_workgroups_per_dimension;
-        if lines.batch as u64 > limit as u64 {
-            return Err(GpuError::ExceedsLimit {
-                what: format!("{label}: {} FFT lines", lines.batch),
-                need: lines.batch as u64,
+        // The shader indexes in u32.
+        let scratch_len = plan.scratch * lines.batch;
+        if [reach, n * lines.batch, scratch_len]
+            .iter()
+            .any(|&i| i > u32::MAX as usize)
+        {
+            return Err(GpuError::Unsupported(format!(
+                "{label}: {lines:?} of length {n} index past u32"
+            )));
+        }
+        let limits = ctx.limits();
+        for buffer in std::iter::once(data).chain(real_out) {
+            if buffer.size() > max_binding(&limits) {
+                return Err(GpuError::ExceedsLimit {
+                    what: format!("{label}: binding a buffer of {} bytes", buffer.size()),
+                    need: buffer.size(),
+                    limit_name: "max_storage_buffer_binding_size",
+                    limit: max_binding(&limits),
+                });
+            }
+        }
+        let per_dim = limits.max_compute_workgroups_per_dimension;
+        let mut grids = Vec::with_capacity(plan.passes.len());
+        for pass in &plan.passes {
+            let count = lines.batch * pass.per_line;
+            let g = grid(count, per_dim).ok_or_else(|| GpuError::ExceedsLimit {
+                what: format!("{label}: a grid of {count} FFT workgroups in rows of {per_dim}"),
+                need: count.div_ceil(per_dim.max(1) as usize) as u64,
                 limit_name: "max_compute_workgroups_per_dimension",
-                limit: limit as u64,
-            });
+                limit: per_dim as u64,
+            })?;
+            grids.push(g);
+        }
+        let scratch_bytes = 8 * scratch_len as u64;
+        match scratch {
+            Some(s) if s.size() < scratch_bytes => {
+                return Err(GpuError::Unsupported(format!(
+                    "{label}: the scratch buffer has {} bytes, {scratch_bytes} needed",
+                    s.size()
+                )));
+            }
+            None if scratch_bytes > max_binding(&limits) => {
+                return Err(GpuError::ExceedsLimit {
+                    what: format!("{label}: the FFT scratch of {} lines of length {n}", lines.batch),
+                    need: scratch_bytes,
+                    limit_name: "max_storage_buffer_binding_size",
+                    limit: max_binding(&limits),
+                });
+            }
+            _ => {}
         }
         let values = FftParams {
             batch: lines.batch as u32,
-            batch_stride: lines.batch_stride as u32,
-            elem_stride: lines.elem_stride as u32,
+            batch_stride: lines.batch_stride.min(u32::MAX as usize) as u32,
+            elem_stride: lines.elem_stride.min(u32::MAX as usize) as u32,
             _pad: 0,
         };
         ctx.scoped(&format!("binding {label}"), || {
@@ -237,6 +567,15 @@ impl GpuFft {
                 mapped_at_creation: false,
             });
             ctx.queue.write_buffer(&params, 0, bytemuck::bytes_of(&values));
+            let own = (scratch.is_none() && scratch_bytes > 0).then(|| {
+                ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("{label} scratch")),
+                    size: scratch_bytes,
+                    usage: wgpu::BufferUsages::STORAGE,
+                    mapped_at_creation: false,
+                })
+            });
+            let scratch = scratch.or(own.as_ref()).unwrap_or(&self.unused);
             let group = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(&format!("{label} bind group")),
                 layout: &self.layout,
@@ -255,31 +594,49 @@ impl GpuFft {
                     },
                     wgpu::BindGroupEntry {
                         binding: 3,
-                        resource: real_out.unwrap_or(&self.dummy_real).as_entire_binding(),
+                        resource: real_out.unwrap_or(&self.unused).as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: scratch.as_entire_binding(),
                     },
                 ],
             });
             FftBinding {
                 group,
-                batch: lines.batch as u32,
+                c2r,
+                grids,
                 _params: params,
+                _scratch: own,
             }
         })
     }
 
-    /// Records the in-place complex FFT of every bound line.
-    pub fn encode_lines(&self, pass: &mut wgpu::ComputePass<'_>, binding: &FftBinding) {
-        pass.set_pipeline(&self.lines);
+    fn record(pass: &mut wgpu::ComputePass<'_>, plan: &Plan, binding: &FftBinding) {
         pass.set_bind_group(0, &binding.group, &[]);
-        pass.dispatch_workgroups(binding.batch, 1, 1);
+        for (p, &(x, y)) in plan.passes.iter().zip(&binding.grids) {
+            pass.set_pipeline(&p.pipeline);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+    }
+
+    /// Records the in-place complex FFT of every bound line (a binding
+    /// made without a real output).
+    pub fn encode_lines(&self, pass: &mut wgpu::ComputePass<'_>, binding: &FftBinding) {
+        assert!(!binding.c2r, "encode_lines with a complex-to-real binding");
+        if let Some(plan) = &self.complex {
+            Self::record(pass, plan, binding);
+        }
     }
 
     /// Records the complex-to-real transform of every bound Hermitian half
-    /// line (elements `0..=n/2`) into the real output.
+    /// line (elements `0..=n/2`) into the real output (a binding made with
+    /// one).
     pub fn encode_c2r(&self, pass: &mut wgpu::ComputePass<'_>, binding: &FftBinding) {
-        pass.set_pipeline(&self.c2r);
-        pass.set_bind_group(0, &binding.group, &[]);
-        pass.dispatch_workgroups(binding.batch, 1, 1);
+        assert!(binding.c2r, "encode_c2r with a binding without a real output");
+        if let Some(plan) = &self.c2r {
+            Self::record(pass, plan, binding);
+        }
     }
 }
 
@@ -288,6 +645,8 @@ impl GpuFft {
 /// buffer), then the complex-to-real inverse along `u` of every row `b`
 /// (the `k = 0` and `k = mu/2` imaginary parts dropped) into a real buffer
 /// `[b][a]` of `mv * mu` f32, unnormalised (the crop scales by `du dv V`).
+/// Sides too long for one workgroup take two passes; both transforms share
+/// one scratch buffer.
 #[derive(Debug)]
 pub struct GpuFrameFft {
     grid: FrameGrid,
@@ -296,6 +655,7 @@ pub struct GpuFrameFft {
     bind_v: FftBinding,
     bind_u: FftBinding,
     real: wgpu::Buffer,
+    _scratch: Option<wgpu::Buffer>,
 }
 
 impl GpuFrameFft {
@@ -304,27 +664,42 @@ impl GpuFrameFft {
     pub fn new(ctx: &GpuContext, grid: FrameGrid, slice: &wgpu::Buffer) -> Result<Self, GpuError> {
         let (mu, mv) = (grid.mu, grid.mv);
         let ku = mu / 2 + 1;
-        let fft_v = GpuFft::new(ctx, mv, true)?;
-        let fft_u = GpuFft::new(ctx, mu, true)?;
+        let fft_v = GpuFft::build(ctx, mv, true, true, false)?;
+        let fft_u = GpuFft::build(ctx, mu, true, false, true)?;
         let real_bytes = (mu * mv * 4) as u64;
+        let scratch_bytes = fft_v.scratch_bytes(ku, false).max(fft_u.scratch_bytes(mv, true));
         let limits = ctx.limits();
-        if real_bytes > limits.max_storage_buffer_binding_size.min(limits.max_buffer_size) {
-            return Err(GpuError::ExceedsLimit {
-                what: format!("the {mu}x{mv} real image grid"),
-                need: real_bytes,
-                limit_name: "max_storage_buffer_binding_size",
-                limit: limits.max_storage_buffer_binding_size,
-            });
+        for (what, bytes) in [
+            (format!("the {mu}x{mv} real image grid"), real_bytes),
+            (format!("the FFT scratch of the {mu}x{mv} grid"), scratch_bytes),
+        ] {
+            if bytes > max_binding(&limits) {
+                return Err(GpuError::ExceedsLimit {
+                    what,
+                    need: bytes,
+                    limit_name: "max_storage_buffer_binding_size",
+                    limit: max_binding(&limits),
+                });
+            }
         }
-        let real = ctx.scoped("creating the real image grid", || {
-            ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        let (real, scratch) = ctx.scoped("creating the real image grid", || {
+            let real = ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("fvr frame real grid"),
                 size: real_bytes,
                 usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
-            })
+            });
+            let scratch = (scratch_bytes > 0).then(|| {
+                ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("fvr frame fft scratch"),
+                    size: scratch_bytes,
+                    usage: wgpu::BufferUsages::STORAGE,
+                    mapped_at_creation: false,
+                })
+            });
+            (real, scratch)
         })?;
-        let bind_v = fft_v.bind(
+        let bind_v = fft_v.bind_with_scratch(
             ctx,
             "fvr frame fft v",
             Lines {
@@ -334,8 +709,9 @@ impl GpuFrameFft {
             },
             slice,
             None,
+            scratch.as_ref(),
         )?;
-        let bind_u = fft_u.bind(
+        let bind_u = fft_u.bind_with_scratch(
             ctx,
             "fvr frame fft u",
             Lines {
@@ -345,6 +721,7 @@ impl GpuFrameFft {
             },
             slice,
             Some(&real),
+            scratch.as_ref(),
         )?;
         Ok(Self {
             grid,
@@ -353,6 +730,7 @@ impl GpuFrameFft {
             bind_v,
             bind_u,
             real,
+            _scratch: scratch,
         })
     }
 
@@ -365,6 +743,17 @@ impl GpuFrameFft {
         });
         self.fft_v.encode_lines(&mut pass, &self.bind_v);
         self.fft_u.encode_c2r(&mut pass, &self.bind_u);
+    }
+
+    /// How the `v` (complex) and `u` (complex-to-real) transforms run.
+    pub fn describe(&self) -> String {
+        format!(
+            "v: {} {}, u: {} {}",
+            self.grid.mv,
+            self.fft_v.describe(),
+            self.grid.mu,
+            self.fft_u.describe_c2r()
+        )
     }
 
     /// The real grid `[b][a]`, `mv * mu` f32.
@@ -381,5 +770,40 @@ impl GpuFrameFft {
     /// The frame grid.
     pub fn frame_grid(&self) -> FrameGrid {
         self.grid
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splits_are_balanced_and_fit() {
+        assert_eq!(split(4096, 2048), Some((64, 64)));
+        assert_eq!(split(2160, 2048), Some((45, 48)));
+        assert_eq!(split(6000, 2048), Some((75, 80)));
+        assert_eq!(split(300, 256), Some((15, 20)));
+        assert_eq!(split(3072, 1000), Some((48, 64)));
+        assert_eq!(split(2 * 1024, 512), Some((32, 64)));
+        assert_eq!(split(5, 8), None);
+        assert_eq!(split(1 << 20, 512), None);
+    }
+
+    #[test]
+    fn groups_divide_and_fit() {
+        assert_eq!(group(45, 48, 1024), 16);
+        assert_eq!(group(48, 45, 1024), 15);
+        assert_eq!(group(15, 20, 256), 10);
+        assert_eq!(group(2048, 2048, 2048), 1);
+        assert_eq!(group(7, 1, 4), 1);
+    }
+
+    #[test]
+    fn grids_cover_the_count() {
+        assert_eq!(grid(10, 65535), Some((10, 1)));
+        assert_eq!(grid(65536, 65535), Some((65535, 2)));
+        assert_eq!(grid(7, 3), Some((3, 3)));
+        assert_eq!(grid(10, 3), None);
+        assert_eq!(grid(0, 3), None);
     }
 }

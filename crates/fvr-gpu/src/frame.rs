@@ -55,13 +55,16 @@ pub(crate) struct Coef {
     pub beta: f32,
 }
 
-/// `Term` of `shaders/slice.wgsl` (a uniform per term, 16 bytes).
+/// `Term` of `shaders/slice.wgsl` (a uniform per dispatch, 16 bytes): the
+/// (first) term's index, whether this dispatch writes rather than adds, and
+/// how many terms its texture holds (1; or 1 or 2 for a packed texture).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
 pub(crate) struct TermUniform {
     pub index: u32,
     pub first: u32,
-    pub _pad: [u32; 2],
+    pub count: u32,
+    pub _pad: u32,
 }
 
 /// One frame's slice constants, kept between frames (no allocation per frame).
@@ -112,7 +115,10 @@ impl SliceFrame {
         let sc = SliceConstants::new(&facts, grid, view, emission);
         let (mv, ku, half_v) = (grid.mv, grid.mu / 2 + 1, sc.half_v);
         for (t, (w, c)) in weights.iter().zip(self.coefs.iter_mut()).enumerate() {
-            let tc = sc.term_coef(w, info.terms[t].scale);
+            // The texture holds the term times storage_scales[t] (a power of
+            // two, f16 range): every part of the coefficient is linear in
+            // the term's scale, so dividing that scale by it undoes it exactly.
+            let tc = sc.term_coef(w, info.terms[t].scale / info.storage_scales[t]);
             *c = Coef {
                 constant: tc.constant as f32,
                 per_k: tc.per_k as f32,

@@ -1,12 +1,26 @@
 //! The WGSL sources, one file per compute pass in the workspace's
 //! top-level `shaders/` directory, compiled into the crate.
 
-/// The slice pass: one invocation per slice bin `(k, l)`, one dispatch per term.
+/// The slice pass: one invocation per slice bin `(k, l)`, one dispatch per
+/// term texture (`slice_term` for `rg32float`, `slice_pair` for two terms
+/// in `rgba16float` through the hardware filter).
 pub const SLICE: &str = include_str!("../../../shaders/slice.wgsl");
 
-/// Batched 1D FFTs (mixed-radix Stockham in workgroup memory) and the
-/// complex-to-real inverse of a Hermitian half spectrum.
+/// Batched 1D FFTs (mixed-radix Stockham in workgroup memory; four-step in
+/// two passes for longer lines) and the complex-to-real inverse of a
+/// Hermitian half spectrum.
 pub const FFT: &str = include_str!("../../../shaders/fft.wgsl");
 
+/// Crop, world-unit scaling and the background's chord: the frame's image.
+pub const FINISH: &str = include_str!("../../../shaders/finish.wgsl");
+
+/// Window, gamma and colormap into an `rgba8unorm` texture.
+pub const TONEMAP: &str = include_str!("../../../shaders/tonemap.wgsl");
+
 /// Every shader, by file name (the CPU-only naga test validates each).
-pub const ALL: &[(&str, &str)] = &[("fft.wgsl", FFT), ("slice.wgsl", SLICE)];
+pub const ALL: &[(&str, &str)] = &[
+    ("fft.wgsl", FFT),
+    ("finish.wgsl", FINISH),
+    ("slice.wgsl", SLICE),
+    ("tonemap.wgsl", TONEMAP),
+];

@@ -1,6 +1,6 @@
 //! The slice pass: pipelines, frame buffers and bind groups built once per
 //! (spectrum, image geometry); per frame a few small buffer writes and one
-//! dispatch per term.
+//! dispatch per texture (per term, or per pair of terms when packed).
 
 use fvr_core::renderer::{Emission, FrameGrid};
 use fvr_core::{ImageGeometry, View};
@@ -10,7 +10,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::frame::{Coef, Column, Params, Row, SliceFrame, TermUniform};
 use crate::shaders;
-use crate::spectrum::{GpuSpectrum, SpectrumInfo};
+use crate::spectrum::{GpuSpectrum, SpectrumFormat, SpectrumInfo};
 
 /// Invocations per workgroup along `l` and `k` (`@workgroup_size(8, 8)` in `slice.wgsl`).
 const GROUP: u32 = 8;
@@ -19,6 +19,11 @@ const GROUP: u32 = 8;
 /// storage buffer of complex f32 `[k][l]` (`k in [0, mu/2]`, `l` the FFT
 /// index of the signed row), the same buffer the CPU renderer fills before
 /// its inverse FFT.
+///
+/// The gather follows the spectrum's [`SpectrumFormat`]: `slice_term` of
+/// `shaders/slice.wgsl` (the kernel's stencil, texel by texel) for
+/// `Complex32`, `slice_pair` (the hardware trilinear filter, two terms per
+/// fetch) for `PackedHalf`; everything else about the frame is the same.
 #[derive(Debug)]
 pub struct GpuSlicer {
     info: SpectrumInfo,
@@ -26,6 +31,7 @@ pub struct GpuSlicer {
     plain: wgpu::ComputePipeline,
     cued: wgpu::ComputePipeline,
     frame_group: wgpu::BindGroup,
+    /// One per texture (dispatch), in term order.
     term_groups: Vec<wgpu::BindGroup>,
     params: wgpu::Buffer,
     columns: wgpu::Buffer,
@@ -64,6 +70,19 @@ fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
             ty: wgpu::BufferBindingType::Storage { read_only },
             has_dynamic_offset: false,
             min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn texture_entry(binding: u32, filterable: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable },
+            view_dimension: wgpu::TextureViewDimension::D3,
+            multisampled: false,
         },
         count: None,
     }
@@ -120,21 +139,42 @@ impl GpuSlicer {
                     storage_entry(5, false),
                 ],
             });
-            let term_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("fvr slice term layout"),
-                entries: &[
-                    wgpu::BindGroupLayoutEntry {
-                        binding: 0,
-                        visibility: wgpu::ShaderStages::COMPUTE,
-                        ty: wgpu::BindingType::Texture {
-                            sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                            view_dimension: wgpu::TextureViewDimension::D3,
-                            multisampled: false,
+            let packed = info.format == SpectrumFormat::PackedHalf;
+            let term_uniform = uniform_entry(1, std::mem::size_of::<TermUniform>() as u64);
+            let term_layout = if packed {
+                device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some("fvr slice term layout (packed f16, filtered)"),
+                    entries: &[
+                        texture_entry(0, true),
+                        term_uniform,
+                        wgpu::BindGroupLayoutEntry {
+                            binding: 2,
+                            visibility: wgpu::ShaderStages::COMPUTE,
+                            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                            count: None,
                         },
-                        count: None,
-                    },
-                    uniform_entry(1, std::mem::size_of::<TermUniform>() as u64),
-                ],
+                    ],
+                })
+            } else {
+                device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some("fvr slice term layout"),
+                    entries: &[texture_entry(0, false), term_uniform],
+                })
+            };
+            // The hardware trilinear filter; clamp to edge never matters
+            // (the halo covers every in-box stencil), it only pins the
+            // behaviour at the border.
+            let sampler = packed.then(|| {
+                device.create_sampler(&wgpu::SamplerDescriptor {
+                    label: Some("fvr spectrum sampler (trilinear)"),
+                    address_mode_u: wgpu::AddressMode::ClampToEdge,
+                    address_mode_v: wgpu::AddressMode::ClampToEdge,
+                    address_mode_w: wgpu::AddressMode::ClampToEdge,
+                    mag_filter: wgpu::FilterMode::Linear,
+                    min_filter: wgpu::FilterMode::Linear,
+                    mipmap_filter: wgpu::MipmapFilterMode::Nearest,
+                    ..Default::default()
+                })
             });
             let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("fvr slice pipeline layout"),
@@ -143,12 +183,13 @@ impl GpuSlicer {
             });
             let width = info.kernel.width() as f64;
             let degree = info.degree as f64;
+            let entry = if packed { "slice_pair" } else { "slice_term" };
             let pipeline = |label: &str, depth: f64| {
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(label),
                     layout: Some(&layout),
                     module: &module,
-                    entry_point: Some("slice_term"),
+                    entry_point: Some(entry),
                     compilation_options: wgpu::PipelineCompilationOptions {
                         constants: &[("W", width), ("DEG", degree), ("DEPTH", depth)],
                         zero_initialize_workgroup_memory: false,
@@ -156,8 +197,17 @@ impl GpuSlicer {
                     cache: None,
                 })
             };
-            let plain = pipeline("fvr slice pipeline", 0.0);
-            let cued = pipeline("fvr slice pipeline (depth cue)", 1.0);
+            let (plain, cued) = if packed {
+                (
+                    pipeline("fvr slice pipeline (packed f16)", 0.0),
+                    pipeline("fvr slice pipeline (packed f16, depth cue)", 1.0),
+                )
+            } else {
+                (
+                    pipeline("fvr slice pipeline", 0.0),
+                    pipeline("fvr slice pipeline (depth cue)", 1.0),
+                )
+            };
             let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
                 device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some(label),
@@ -218,32 +268,51 @@ impl GpuSlicer {
                     },
                 ],
             });
-            let term_groups = (0..nt)
-                .map(|t| {
+            let per_texture = info.format.terms_per_texture();
+            let term_groups = spectrum
+                .views
+                .iter()
+                .enumerate()
+                .map(|(j, view)| {
+                    let t = j * per_texture;
+                    let count = per_texture.min(nt - t);
+                    let name = if count == 1 {
+                        format!("term {t}")
+                    } else {
+                        format!("terms {t}-{}", t + count - 1)
+                    };
                     let uniform = buffer(
-                        &format!("fvr slice term {t} uniform"),
+                        &format!("fvr slice {name} uniform"),
                         std::mem::size_of::<TermUniform>() as u64,
                         U::UNIFORM | U::COPY_DST,
                     );
                     let value = TermUniform {
                         index: t as u32,
-                        first: u32::from(t == 0),
-                        _pad: [0; 2],
+                        first: u32::from(j == 0),
+                        count: count as u32,
+                        _pad: 0,
                     };
                     ctx.queue.write_buffer(&uniform, 0, bytemuck::bytes_of(&value));
+                    let mut entries = vec![
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: wgpu::BindingResource::TextureView(view),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: uniform.as_entire_binding(),
+                        },
+                    ];
+                    if let Some(sampler) = &sampler {
+                        entries.push(wgpu::BindGroupEntry {
+                            binding: 2,
+                            resource: wgpu::BindingResource::Sampler(sampler),
+                        });
+                    }
                     device.create_bind_group(&wgpu::BindGroupDescriptor {
-                        label: Some(&format!("fvr slice term {t} bind group")),
+                        label: Some(&format!("fvr slice {name} bind group")),
                         layout: &term_layout,
-                        entries: &[
-                            wgpu::BindGroupEntry {
-                                binding: 0,
-                                resource: wgpu::BindingResource::TextureView(&spectrum.views[t]),
-                            },
-                            wgpu::BindGroupEntry {
-                                binding: 1,
-                                resource: uniform.as_entire_binding(),
-                            },
-                        ],
+                        entries: &entries,
                     })
                 })
                 .collect();
@@ -286,7 +355,7 @@ impl GpuSlicer {
         Ok(())
     }
 
-    /// Records the slice dispatches (one per term) of the last
+    /// Records the slice dispatches (one per texture) of the last
     /// [`GpuSlicer::prepare`] into `encoder`, as one compute pass that
     /// writes `timestamps` (when given) at its start and end.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites<'_>>) {

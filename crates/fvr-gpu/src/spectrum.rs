@@ -1,18 +1,79 @@
-//! The spectral volume on the GPU: one 3D `rg32float` texture per term.
+//! The spectral volume on the GPU: one 3D `rg32float` texture per term
+//! ([`SpectrumFormat::Complex32`]), or two terms per `rgba16float` texture
+//! sampled with the hardware trilinear filter ([`SpectrumFormat::PackedHalf`]).
 
 use fvr_core::kernel::{Kernel, KernelTable, MAX_WIDTH};
 use fvr_core::slice::MAX_TERMS;
 use fvr_core::spectrum::{SpectralVolume, SpectrumShape, TermSpectrum};
+use half::f16;
 
 use crate::context::GpuContext;
 use crate::error::GpuError;
 
-/// Bytes per texel: one complex f32 (`rg32float`).
+/// Bytes per texel: one complex f32 (`rg32float`), or two complex f16
+/// (`rgba16float`): the same 8 bytes, so a packed texture holds twice the terms.
 const TEXEL_BYTES: u64 = 8;
 
 /// Most bytes one `write_texture` call stages (a few z slabs at a time, so
 /// uploading a large spectrum never holds a second copy of it).
 const UPLOAD_CHUNK: u64 = 32 << 20;
+
+/// The largest magnitude a [`SpectrumFormat::PackedHalf`] term is scaled to:
+/// `2^15`, half the f16 range (65504), so rounding the largest value can
+/// never reach infinity, and a GPU that filters at f16 precision stays in
+/// range too (a convex combination of texels is no larger than they are).
+/// The price is one of the 29 binades of f16 normals at the bottom.
+const HALF_TARGET: f64 = 32768.0;
+
+/// How a [`GpuSpectrum`] holds its term spectra, and so which gather the
+/// slice pass runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SpectrumFormat {
+    /// One `rg32float` texture per term, read texel by texel (`textureLoad`)
+    /// over the kernel's `W^3` stencil with the CPU's tap polynomials: every
+    /// kernel, the CPU slice to f32 rounding (relative RMSE below 1e-5).
+    #[default]
+    Complex32,
+    /// Terms `2j` and `2j + 1` share one `rgba16float` texture (re, im, re,
+    /// im; an odd last term is paired with zeros), sampled with the hardware
+    /// trilinear filter: [`Kernel::Trilinear`] only (the filter is that
+    /// kernel), half the texture memory of `Complex32` for two terms or
+    /// more, and one filtered fetch per bin and pair of terms (six with the
+    /// depth cue, whose kernel derivative is taken exactly from filtered
+    /// samples on the faces of the cell) instead of eight loads per term.
+    /// On lavapipe, where a filtered fetch costs about eight loads, plain
+    /// frames slice 1.4x (one term) to 2.7x (two or more) faster than
+    /// `Complex32` and depth-cued ones about as fast (0.55x for one term);
+    /// on GPUs with texture units the fetch counts are what counts.
+    ///
+    /// Values are rounded to f16 (11 significant bits: relative error at most
+    /// `2^-11 = 4.9e-4` per value) after each term is multiplied by a power
+    /// of two that brings its largest magnitude into `(2^14, 2^15]`
+    /// ([`GpuSpectrum::storage_scales`]), so spectra beyond the f16 range
+    /// (65504; a 48^3 volume's DC term is easily 1e5) neither overflow to
+    /// infinity nor lose their small values to f16 subnormals needlessly; the
+    /// slice divides the scale back out of the term's coefficient, exactly
+    /// (a power of two). The accuracy bound is measured in `tests/packed.rs`.
+    PackedHalf,
+}
+
+impl SpectrumFormat {
+    /// The texture format of this layout.
+    pub fn texture_format(self) -> wgpu::TextureFormat {
+        match self {
+            SpectrumFormat::Complex32 => wgpu::TextureFormat::Rg32Float,
+            SpectrumFormat::PackedHalf => wgpu::TextureFormat::Rgba16Float,
+        }
+    }
+
+    /// Terms per texture.
+    pub fn terms_per_texture(self) -> usize {
+        match self {
+            SpectrumFormat::Complex32 => 1,
+            SpectrumFormat::PackedHalf => 2,
+        }
+    }
+}
 
 /// What the frame passes need to know about the spectrum, copied from it.
 #[derive(Debug, Clone)]
@@ -24,6 +85,14 @@ pub(crate) struct SpectrumInfo {
     pub kernel: Kernel,
     pub degree: usize,
     pub bounding_radius: f64,
+    /// Half-extent of the volume's cell box per axis (the background's chord).
+    pub half_extent: [f64; 3],
+    /// How the terms are stored (which gather the slice runs).
+    pub format: SpectrumFormat,
+    /// Per term: the texture holds the term's values times this power of
+    /// two (1 for [`SpectrumFormat::Complex32`]); the slice divides it out
+    /// of the term's coefficient.
+    pub storage_scales: Vec<f64>,
 }
 
 /// Checks that a spectrum of `shape` fits a device with `limits`: each
@@ -55,11 +124,12 @@ pub fn check_spectrum_fits(limits: &wgpu::Limits, shape: &SpectrumShape, kernel_
     Ok(())
 }
 
-/// A [`SpectralVolume<f32>`] uploaded for the compute passes: term `t` is
-/// the 3D texture `textures()[t]` of the stored (haloed) extents
-/// `(nxs, nys, nzs)`, texel `(xs, ys, zs)` holding the complex value of
-/// stored cell `(xs, ys, zs)` (plain `[z][y][x]` order, read with
-/// `textureLoad`), plus the kernel's tap-weight series in a storage buffer.
+/// A [`SpectralVolume<f32>`] uploaded for the compute passes: 3D textures of
+/// the stored (haloed) extents `(nxs, nys, nzs)`, texel `(xs, ys, zs)`
+/// holding the value of stored cell `(xs, ys, zs)` (plain `[z][y][x]`
+/// order), laid out as the [`SpectrumFormat`] says: term `t` in texture `t`
+/// (`Complex32`) or in channels `2 (t % 2)..` of texture `t / 2`
+/// (`PackedHalf`); plus the kernel's tap-weight series in a storage buffer.
 #[derive(Debug)]
 pub struct GpuSpectrum {
     pub(crate) info: SpectrumInfo,
@@ -70,19 +140,50 @@ pub struct GpuSpectrum {
 }
 
 impl GpuSpectrum {
-    /// Uploads `spectrum`, after checking it against the device's limits
-    /// (see [`check_spectrum_fits`]); running out of memory on the way is
-    /// [`GpuError::OutOfMemory`].
+    /// Uploads `spectrum` as [`SpectrumFormat::Complex32`], after checking
+    /// it against the device's limits (see [`check_spectrum_fits`]); running
+    /// out of memory on the way is [`GpuError::OutOfMemory`].
     pub fn upload(ctx: &GpuContext, spectrum: &SpectralVolume<f32>) -> Result<Self, GpuError> {
+        Self::upload_with(ctx, spectrum, SpectrumFormat::Complex32)
+    }
+
+    /// Uploads `spectrum` in `format`. [`SpectrumFormat::PackedHalf`] needs
+    /// a [`Kernel::Trilinear`] spectrum (any other kernel is
+    /// [`GpuError::Unsupported`], naming it: the hardware filter is the
+    /// trilinear kernel and nothing else), an adapter that filters
+    /// `rgba16float` (core WebGPU guarantees it; checked anyway) and finite
+    /// values; the limits are those of `Complex32` (same texture sides,
+    /// half the textures).
+    pub fn upload_with(
+        ctx: &GpuContext,
+        spectrum: &SpectralVolume<f32>,
+        format: SpectrumFormat,
+    ) -> Result<Self, GpuError> {
         let shape = *spectrum.shape();
         let kernel = spectrum.kernel();
         check_spectrum_fits(&ctx.limits(), &shape, kernel.width())?;
+        if format == SpectrumFormat::PackedHalf {
+            if kernel != Kernel::Trilinear {
+                return Err(GpuError::Unsupported(format!(
+                    "the packed half-float spectrum (hardware trilinear filter) needs the trilinear kernel; \
+                     this spectrum was built for {}",
+                    kernel.describe()
+                )));
+            }
+            let features = ctx
+                .adapter
+                .get_texture_format_features(wgpu::TextureFormat::Rgba16Float);
+            let usages = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
+            if !features.allowed_usages.contains(usages)
+                || !features.flags.contains(wgpu::TextureFormatFeatureFlags::FILTERABLE)
+            {
+                return Err(GpuError::Unsupported(format!(
+                    "{} cannot sample rgba16float textures with a linear filter",
+                    ctx.describe()
+                )));
+            }
+        }
         let [nxs, nys, nzs] = shape.stored;
-        let size = wgpu::Extent3d {
-            width: nxs as u32,
-            height: nys as u32,
-            depth_or_array_layers: nzs as u32,
-        };
         let table = spectrum.kernel_table();
         let cheb = chebyshev_taps(table);
         let cheb_buffer = ctx.scoped("creating the kernel-tap buffer", || {
@@ -97,21 +198,70 @@ impl GpuSpectrum {
         })?;
         let index = spectrum.index();
         let data = spectrum.data();
+        // Stored cell (xs, ys, zs) of term t is data[cell(zs, ys, t) + index.x[xs]].
+        let row_of = |zs: usize, ys: usize, t: usize| index.z[zs] + index.y[ys] + t;
+        let storage_scales = match format {
+            SpectrumFormat::Complex32 => vec![1.0; shape.terms],
+            SpectrumFormat::PackedHalf => {
+                let mut peak = vec![0.0f32; shape.terms];
+                for zs in 0..nzs {
+                    for ys in 0..nys {
+                        for (t, m) in peak.iter_mut().enumerate() {
+                            let row = row_of(zs, ys, t);
+                            for &xo in &index.x[..nxs] {
+                                let v = data[row + xo];
+                                // NaN fails max() silently; keep it visible.
+                                *m = if v.re.is_finite() && v.im.is_finite() {
+                                    m.max(v.re.abs()).max(v.im.abs())
+                                } else {
+                                    f32::INFINITY
+                                };
+                            }
+                        }
+                    }
+                }
+                peak.iter()
+                    .enumerate()
+                    .map(|(t, &m)| {
+                        half_scale(m as f64).ok_or_else(|| {
+                            GpuError::Unsupported(format!(
+                                "term {t}'s largest spectrum magnitude {m:e} is non-finite or beyond what a \
+                                 power-of-two scale 2^±{MAX_HALF_EXP} brings into the f16 range"
+                            ))
+                        })
+                    })
+                    .collect::<Result<Vec<f64>, GpuError>>()?
+            }
+        };
+        let per_texture = format.terms_per_texture();
+        let count = shape.terms.div_ceil(per_texture);
+        let size = wgpu::Extent3d {
+            width: nxs as u32,
+            height: nys as u32,
+            depth_or_array_layers: nzs as u32,
+        };
         let slab = (nxs * nys) as u64 * TEXEL_BYTES;
         let per_chunk = (UPLOAD_CHUNK / slab).clamp(1, nzs as u64) as usize;
-        let mut textures = Vec::with_capacity(shape.terms);
-        let mut views = Vec::with_capacity(shape.terms);
-        let mut staging: Vec<[f32; 2]> = Vec::with_capacity(per_chunk * nxs * nys);
-        for t in 0..shape.terms {
-            let label = format!("fvr spectrum term {t}");
-            let texture = ctx.scoped(&format!("creating the {nxs}x{nys}x{nzs} texture of term {t}"), || {
+        let mut textures = Vec::with_capacity(count);
+        let mut views = Vec::with_capacity(count);
+        let mut staging: Vec<u8> = Vec::with_capacity(per_chunk * slab as usize);
+        for j in 0..count {
+            let first = j * per_texture;
+            let last = (first + per_texture).min(shape.terms) - 1;
+            let name = if first == last {
+                format!("term {first}")
+            } else {
+                format!("terms {first}-{last}")
+            };
+            let label = format!("fvr spectrum {name}");
+            let texture = ctx.scoped(&format!("creating the {nxs}x{nys}x{nzs} texture of {name}"), || {
                 ctx.device.create_texture(&wgpu::TextureDescriptor {
                     label: Some(&label),
                     size,
                     mip_level_count: 1,
                     sample_count: 1,
                     dimension: wgpu::TextureDimension::D3,
-                    format: wgpu::TextureFormat::Rg32Float,
+                    format: format.texture_format(),
                     usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
                     view_formats: &[],
                 })
@@ -121,14 +271,33 @@ impl GpuSpectrum {
                 staging.clear();
                 for zs in z0..z1 {
                     for ys in 0..nys {
-                        let row = index.z[zs] + index.y[ys] + t;
-                        staging.extend(index.x[..nxs].iter().map(|&xo| {
-                            let v = data[row + xo];
-                            [v.re, v.im]
-                        }));
+                        match format {
+                            SpectrumFormat::Complex32 => {
+                                let row = row_of(zs, ys, first);
+                                for &xo in &index.x[..nxs] {
+                                    let v = data[row + xo];
+                                    staging.extend_from_slice(bytemuck::bytes_of(&[v.re, v.im]));
+                                }
+                            }
+                            SpectrumFormat::PackedHalf => {
+                                // The scales are powers of two: v * s is exact in f32,
+                                // so each value is rounded once, to nearest even.
+                                let s0 = storage_scales[first] as f32;
+                                let row0 = row_of(zs, ys, first);
+                                let second =
+                                    (last > first).then(|| (row_of(zs, ys, last), storage_scales[last] as f32));
+                                for &xo in &index.x[..nxs] {
+                                    let a = data[row0 + xo];
+                                    let b = second
+                                        .map_or(num_complex::Complex::new(0.0, 0.0), |(row1, s1)| data[row1 + xo] * s1);
+                                    let texel = [a.re * s0, a.im * s0, b.re, b.im].map(|x| f16::from_f32(x).to_bits());
+                                    staging.extend_from_slice(bytemuck::bytes_of(&texel));
+                                }
+                            }
+                        }
                     }
                 }
-                ctx.scoped(&format!("uploading term {t}"), || {
+                ctx.scoped(&format!("uploading {name}"), || {
                     ctx.queue.write_texture(
                         wgpu::TexelCopyTextureInfo {
                             texture: &texture,
@@ -140,7 +309,7 @@ impl GpuSpectrum {
                             },
                             aspect: wgpu::TextureAspect::All,
                         },
-                        bytemuck::cast_slice(&staging),
+                        &staging,
                         wgpu::TexelCopyBufferLayout {
                             offset: 0,
                             bytes_per_row: Some((nxs as u64 * TEXEL_BYTES) as u32),
@@ -155,7 +324,7 @@ impl GpuSpectrum {
                 })?;
             }
             views.push(texture.create_view(&wgpu::TextureViewDescriptor {
-                label: Some(&format!("fvr spectrum term {t} view")),
+                label: Some(&format!("fvr spectrum {name} view")),
                 ..Default::default()
             }));
             textures.push(texture);
@@ -171,17 +340,32 @@ impl GpuSpectrum {
                 kernel,
                 degree: table.degree(),
                 bounding_radius: spectrum.bounding_radius(),
+                half_extent: spectrum.half_extent(),
+                format,
+                storage_scales,
             },
-            bytes: shape.terms as u64 * (nxs * nys * nzs) as u64 * TEXEL_BYTES,
+            bytes: count as u64 * (nxs * nys * nzs) as u64 * TEXEL_BYTES,
             textures,
             views,
             cheb: cheb_buffer,
         })
     }
 
-    /// The term textures.
+    /// The textures: one per term (`Complex32`) or per pair of terms (`PackedHalf`).
     pub fn textures(&self) -> &[wgpu::Texture] {
         &self.textures
+    }
+
+    /// How the terms are stored.
+    pub fn format(&self) -> SpectrumFormat {
+        self.info.format
+    }
+
+    /// Per term, the power of two its stored values were multiplied by (all
+    /// 1 for `Complex32`; for `PackedHalf` the one that puts the term's
+    /// largest magnitude in `(2^14, 2^15]`). The slice undoes it.
+    pub fn storage_scales(&self) -> &[f64] {
+        &self.info.storage_scales
     }
 
     /// The storage shape of the spectrum this came from.
@@ -198,6 +382,35 @@ impl GpuSpectrum {
     pub fn bytes(&self) -> u64 {
         self.bytes
     }
+}
+
+/// Scales of [`half_scale`] stay within `2^-MAX_HALF_EXP..=2^MAX_HALF_EXP`,
+/// so `s` and `1 / s` are far from the ends of f32 and a coefficient times
+/// `1 / s` stays representable.
+const MAX_HALF_EXP: i32 = 64;
+
+/// The power of two `s` with `peak * s` in `(HALF_TARGET / 2, HALF_TARGET]`
+/// (1 for an all-zero term); `None` for a non-finite peak or one that needs
+/// a scale beyond `2^±MAX_HALF_EXP` (peaks outside about `9e-16..6e23`; a
+/// term normalised to its largest deviation has spectrum values no larger
+/// than its voxel count times its deapodization, so neither happens in
+/// practice, and refusing beats overflowing to infinity or flushing to zero).
+fn half_scale(peak: f64) -> Option<f64> {
+    if !peak.is_finite() {
+        return None;
+    }
+    if peak == 0.0 {
+        return Some(1.0);
+    }
+    // log2 can be off by one at exact powers of two: settle by comparison.
+    let mut e = (HALF_TARGET / peak).log2().floor() as i32;
+    while peak * 2f64.powi(e) > HALF_TARGET {
+        e -= 1;
+    }
+    while peak * 2f64.powi(e + 1) <= HALF_TARGET {
+        e += 1;
+    }
+    (e.abs() <= MAX_HALF_EXP).then(|| 2f64.powi(e))
 }
 
 /// The first tap and the `W` tap weights of `table` at `u`, into `out`.
@@ -317,6 +530,49 @@ mod tests {
             assert!(worst < 1e-6, "{kernel:?}: {worst}");
             assert!(worst_d < 1e-4 * (w as f64), "{kernel:?}: {worst_d}");
         }
+    }
+
+    /// The upload's f32 -> f16 rounding is round-to-nearest-even on known
+    /// values: exact ones, ties either way, the top of the range, subnormals.
+    #[test]
+    fn f16_conversion_rounds_to_nearest_even() {
+        let bits = |x: f32| f16::from_f32(x).to_bits();
+        assert_eq!(bits(0.0), 0x0000);
+        assert_eq!(bits(-0.0), 0x8000);
+        assert_eq!(bits(1.0), 0x3c00);
+        assert_eq!(bits(-2.0), 0xc000);
+        assert_eq!(bits(65504.0), 0x7bff);
+        assert_eq!(bits(32768.0), 0x7800);
+        // 1 + 2^-11 is halfway between 1 and 1 + 2^-10: to even (1).
+        assert_eq!(bits(1.0 + 2f32.powi(-11)), 0x3c00);
+        // 1 + 3 * 2^-11 is halfway between 1 + 2^-10 and 1 + 2^-9: to even (0x3c02).
+        assert_eq!(bits(1.0 + 3.0 * 2f32.powi(-11)), 0x3c02);
+        // Just above a tie rounds up.
+        assert_eq!(bits(1.0 + 2f32.powi(-11) + 2f32.powi(-20)), 0x3c01);
+        // 65520 is the tie between 65504 and 2^16: to even, infinity; the
+        // scale keeps every value at or below 2^15 so this never happens.
+        assert_eq!(bits(65519.0), 0x7bff);
+        assert_eq!(bits(65520.0), 0x7c00);
+        // Smallest subnormal 2^-24, and half of it ties to 0.
+        assert_eq!(bits(2f32.powi(-24)), 0x0001);
+        assert_eq!(bits(2f32.powi(-25)), 0x0000);
+        assert_eq!(bits(0.1), 0x2e66);
+    }
+
+    #[test]
+    fn half_scale_brings_the_peak_into_the_top_binade() {
+        for peak in [1e-15, 1e-3, 0.75, 1.0, 16384.0, 16385.0, 32768.0, 65504.0, 1.2e5, 1e23] {
+            let s = half_scale(peak).expect("finite");
+            assert_eq!(s.log2().fract(), 0.0, "{s} is a power of two");
+            let scaled = peak * s;
+            assert!(scaled > HALF_TARGET / 2.0 && scaled <= HALF_TARGET, "{peak}: {scaled}");
+        }
+        assert_eq!(half_scale(0.0), Some(1.0));
+        assert_eq!(half_scale(f64::INFINITY), None);
+        assert_eq!(half_scale(f64::NAN), None);
+        // Out of the scale range: refused, not overflowed or flushed.
+        assert_eq!(half_scale(1e-300), None);
+        assert_eq!(half_scale(3e38), None);
     }
 
     #[test]

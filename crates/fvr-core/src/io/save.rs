@@ -1,6 +1,7 @@
 //! Writing projections: PNG (windowed grey), EXR and `.npy` (exact `f32`).
 
 use crate::image::Image;
+use crate::tonemap::{Colormap, ToneMap};
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
@@ -102,6 +103,9 @@ pub struct SaveOptions {
     pub gamma: f64,
     /// PNG depth.
     pub bit_depth: BitDepth,
+    /// How `t` in the window becomes a colour: grey and inverted write a
+    /// one-channel PNG, the others RGB.
+    pub colormap: Colormap,
 }
 
 impl Default for SaveOptions {
@@ -111,6 +115,7 @@ impl Default for SaveOptions {
             percentiles: (0.5, 99.5),
             gamma: 1.0,
             bit_depth: BitDepth::Eight,
+            colormap: Colormap::Grey,
         }
     }
 }
@@ -236,10 +241,15 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
                 (Ok(a), Ok(b)) => (a, b),
                 _ => return Err(bad(format!("image {w}x{h} is too large for PNG"))),
             };
-            let pixels = map_to_grey(image.data(), window, opts.gamma, opts.bit_depth);
-            let color = match opts.bit_depth {
-                BitDepth::Eight => ::image::ExtendedColorType::L8,
-                BitDepth::Sixteen => ::image::ExtendedColorType::L16,
+            let (pixels, color) = if opts.colormap == Colormap::Grey {
+                let color = match opts.bit_depth {
+                    BitDepth::Eight => ::image::ExtendedColorType::L8,
+                    BitDepth::Sixteen => ::image::ExtendedColorType::L16,
+                };
+                (map_to_grey(image.data(), window, opts.gamma, opts.bit_depth), color)
+            } else {
+                let tone = ToneMap::new(window, opts.gamma, opts.colormap).map_err(|e| bad(e.to_string()))?;
+                map_to_colour(image.data(), &tone, opts.bit_depth)
             };
             let bytes = write_atomic(path, |out| {
                 use ::image::ImageEncoder;
@@ -308,6 +318,31 @@ fn map_to_grey(data: &[f32], (lo, hi): (f32, f32), gamma: f64, depth: BitDepth) 
             .flat_map(|&v| ((unit(v) * 65535.0).round() as u16).to_ne_bytes())
             .collect(),
     }
+}
+
+/// Colours through `tone` as PNG encoder bytes: one channel for the grey
+/// colormaps, RGB for the others (16-bit samples native-endian).
+fn map_to_colour(data: &[f32], tone: &ToneMap, depth: BitDepth) -> (Vec<u8>, ::image::ExtendedColorType) {
+    use ::image::ExtendedColorType as C;
+    let grey = tone.colormap().is_grey();
+    let channels = if grey { 1 } else { 3 };
+    let mut out = Vec::with_capacity(data.len() * channels * if depth == BitDepth::Eight { 1 } else { 2 });
+    for &v in data {
+        let rgb = tone.map(v);
+        for &x in &rgb[..channels] {
+            match depth {
+                BitDepth::Eight => out.push((x * 255.0).round().clamp(0.0, 255.0) as u8),
+                BitDepth::Sixteen => out.extend(((x * 65535.0).round().clamp(0.0, 65535.0) as u16).to_ne_bytes()),
+            }
+        }
+    }
+    let color = match (grey, depth) {
+        (true, BitDepth::Eight) => C::L8,
+        (true, BitDepth::Sixteen) => C::L16,
+        (false, BitDepth::Eight) => C::Rgb8,
+        (false, BitDepth::Sixteen) => C::Rgb16,
+    };
+    (out, color)
 }
 
 /// Distinguishes temporary files of concurrent saves within one process.

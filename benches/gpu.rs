@@ -1,0 +1,181 @@
+//! The GPU frame (fvr-gpu: slice, inverse FFT, finish, tone map), whole
+//! frames with criterion and each pass by timestamp queries, with the
+//! adapter's name beside every figure.
+//!
+//! `cargo bench --bench gpu`. On a software adapter (lavapipe) the default
+//! sizes are 64^3 and 128^3 to 256x256; on a hardware adapter 256^3 to
+//! 512x512 and 1024x1024, and `FVR_BENCH_512=1` adds 512^3. Without an
+//! adapter the bench says so and measures nothing.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use fvr_core::kernel::Kernel;
+use fvr_core::phantom::Phantom;
+use fvr_core::renderer::{Emission, TermWeight};
+use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
+use fvr_core::spectrum::SpectralVolume;
+use fvr_core::tonemap::{Colormap, ToneMap};
+use fvr_core::{DVec3, ImageGeometry, View, Volume};
+use fvr_gpu::{GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum};
+
+/// A seeded blob phantom filling an n^3 unit-spacing grid (as `benches/frame.rs`).
+fn volume(n: usize) -> Volume {
+    let h = n as f64 / 2.0;
+    Phantom::blobs([h, h, h], 12, 2002).sample([n, n, n], [1.0; 3], 1)
+}
+
+fn view() -> View {
+    View::new(DVec3::new(0.5, -1.0, -0.45), DVec3::Z).expect("fixed view")
+}
+
+/// The scenes measured: name, shading model, depth cue, kernel.
+fn scenes() -> Vec<(&'static str, ShadingModel, f64, Kernel)> {
+    vec![
+        ("unshaded_trilinear", ShadingModel::None, 0.0, Kernel::Trilinear),
+        ("unshaded_es4", ShadingModel::None, 0.0, Kernel::exp_semicircle(4, 2.0)),
+        (
+            "sh2_es4",
+            ShadingModel::Sh { order: 2 },
+            0.0,
+            Kernel::exp_semicircle(4, 2.0),
+        ),
+        (
+            "sh2_es4_depth_cue",
+            ShadingModel::Sh { order: 2 },
+            0.25,
+            Kernel::exp_semicircle(4, 2.0),
+        ),
+    ]
+}
+
+/// A short adapter tag for benchmark names (criterion ids are paths).
+fn tag(ctx: &GpuContext) -> String {
+    let name = &ctx.adapter_info().name;
+    let short: String = name
+        .split(['(', ','])
+        .next()
+        .unwrap_or(name)
+        .trim()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    short.to_lowercase()
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+fn gpu_frame(c: &mut Criterion) {
+    let ctx = match GpuContext::new(&GpuOptions::default()) {
+        Ok(ctx) => ctx,
+        Err(e) => {
+            eprintln!("\n** gpu bench: no usable GPU adapter ({e}); nothing measured **\n");
+            return;
+        }
+    };
+    let adapter = ctx.describe();
+    let software = ctx.is_software();
+    eprintln!("gpu bench adapter: {adapter}");
+    let (sizes, images): (Vec<usize>, Vec<usize>) = if software {
+        (vec![64, 128], vec![256])
+    } else {
+        let mut s = vec![256];
+        if std::env::var_os("FVR_BENCH_512").is_some() {
+            s.push(512);
+        }
+        (s, vec![512, 1024])
+    };
+    let mut stage_rows = Vec::new();
+    for &n in &sizes {
+        let vol = volume(n);
+        for (name, model, cue, kernel) in scenes() {
+            let scene = Scene {
+                model,
+                ambient: 0.3,
+                diffuse: 1.0,
+                smoothing: 1.0,
+                lights: vec![Light::new(DVec3::new(-0.4, 0.5, 0.77), 1.0).expect("light")],
+                environment: None,
+                depth_cue: cue,
+            };
+            let terms = TermSet::plan(&scene, false).expect("terms");
+            let built;
+            let refs: Vec<&Volume> = if model == ShadingModel::None {
+                vec![&vol]
+            } else {
+                built = terms.build_volumes(&vol, |_| {}).expect("term volumes");
+                built.iter().collect()
+            };
+            let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+            let uploaded = match GpuSpectrum::upload(&ctx, &spec) {
+                Ok(u) => u,
+                Err(e) => {
+                    eprintln!("{name} {n}^3: not measured on {adapter}: {e}");
+                    continue;
+                }
+            };
+            drop(spec);
+            let mut weights = vec![TermWeight::constant(0.0); terms.terms().len()];
+            terms.weights(&scene, &mut weights).expect("weights");
+            let emission: Emission<'_> = terms.emission(&scene, &weights);
+            for &m in &images {
+                let geom = ImageGeometry::covering(m, m, vol.bounding_radius()).expect("geometry");
+                let mut renderer = match GpuRenderer::new(&ctx, &uploaded, geom) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        eprintln!("{name} {n}^3 -> {m}^2: not measured on {adapter}: {e}");
+                        continue;
+                    }
+                };
+                let tone = ToneMap::new((0.0, n as f32), 1.0, Colormap::Grey).expect("tone map");
+                let v = view();
+                let mut group = c.benchmark_group(format!("gpu_frame_{m}x{m}_{}", tag(&ctx)));
+                group.sample_size(if software { 10 } else { 50 });
+                group.bench_with_input(BenchmarkId::new(name, format!("{n}^3")), &n, |b, _| {
+                    b.iter(|| {
+                        renderer
+                            .render(&ctx, black_box(&v), black_box(&emission), Some(&tone))
+                            .expect("frame");
+                        renderer.finish(&ctx).expect("frame done");
+                    })
+                });
+                group.finish();
+                if renderer.has_timings() {
+                    let runs = if software { 10 } else { 100 };
+                    let mut t: Vec<GpuFrameTimings> = Vec::with_capacity(runs);
+                    for _ in 0..runs {
+                        renderer.render(&ctx, &v, &emission, Some(&tone)).expect("frame");
+                        t.push(renderer.timings(&ctx).expect("timings").expect("timestamps"));
+                    }
+                    let pick = |f: fn(&GpuFrameTimings) -> Duration| median(t.iter().map(f).collect());
+                    stage_rows.push(format!(
+                        "| {name} | {n}^3 | {m}^2 | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                        pick(|t| t.slice).as_secs_f64() * 1e3,
+                        pick(|t| t.inverse_fft).as_secs_f64() * 1e3,
+                        pick(|t| t.finish).as_secs_f64() * 1e3,
+                        pick(|t| t.tone_map).as_secs_f64() * 1e3,
+                        pick(|t| t.total()).as_secs_f64() * 1e3,
+                    ));
+                }
+            }
+        }
+    }
+    if stage_rows.is_empty() {
+        eprintln!("\n{adapter}: no timestamp queries, no per-pass figures\n");
+    } else {
+        eprintln!("\nGPU passes by timestamp queries (median ms) on {adapter}:\n");
+        eprintln!("| scene | volume | image | slice | inverse FFT | finish | tone map | GPU total |");
+        eprintln!("|---|---|---|---|---|---|---|---|");
+        for r in stage_rows {
+            eprintln!("{r}");
+        }
+        eprintln!();
+    }
+}
+
+criterion_group!(benches, gpu_frame);
+criterion_main!(benches);

@@ -1,0 +1,227 @@
+//! The whole GPU frame (`GpuRenderer`: slice, inverse FFT, finish, tone
+//! map) against the CPU renderer on the same spectrum, for every shading
+//! model, with and without depth cueing, on lavapipe-sized problems.
+//!
+//! Bound: relative RMSE of the projection below 1e-5 (f32 kernels: both
+//! renderers round the same f32 spectrum; the CPU sums in f32 too) and the
+//! tone-mapped colours within one 8-bit level of `ToneMap::rgba8` of the
+//! same values.
+
+use std::sync::Arc;
+
+use fvr_core::kernel::Kernel;
+use fvr_core::phantom::{self, PhantomKind};
+use fvr_core::renderer::{Renderer, TermWeight};
+use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
+use fvr_core::spectrum::SpectralVolume;
+use fvr_core::tonemap::{Colormap, ToneMap};
+use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
+use fvr_gpu::{test_context, GpuContext, GpuRenderer, GpuSpectrum};
+
+/// The f32 bound on the GPU frame's relative RMSE against the CPU frame.
+const FRAME_BOUND: f64 = 1e-5;
+
+/// Blobs on a constant floor of 0.2: the floor is the spectrum's
+/// background, which the finish pass adds back along each ray's chord.
+fn volume(dims: [usize; 3], spacing: [f64; 3]) -> Volume {
+    let (_, f) = phantom::build(PhantomKind::Blobs, dims, spacing);
+    let values = f.as_slice().iter().map(|&v| v + 0.2).collect();
+    Volume::from_vec(dims, spacing, values).expect("volume")
+}
+
+struct Frame {
+    gpu: Image,
+    cpu: Image,
+}
+
+fn render_both(
+    ctx: &GpuContext,
+    spec: SpectralVolume<f32>,
+    terms: &TermSet,
+    scene: &Scene,
+    image: ImageGeometry,
+    view: &View,
+) -> Frame {
+    let gpu_spec = GpuSpectrum::upload(ctx, &spec).expect("upload");
+    let mut weights = vec![TermWeight::constant(0.0); terms.terms().len()];
+    terms.weights(scene, &mut weights).expect("weights");
+    let emission = terms.emission(scene, &weights);
+    let mut renderer = Renderer::new(Arc::new(spec), image);
+    let mut cpu = renderer.new_image();
+    renderer.render_emission(view, &emission, &mut cpu).expect("cpu frame");
+    let mut gpu_renderer = GpuRenderer::new(ctx, &gpu_spec, image).expect("gpu renderer");
+    gpu_renderer.render(ctx, view, &emission, None).expect("gpu frame");
+    let mut gpu = renderer.new_image();
+    gpu_renderer.read_image(ctx, &mut gpu).expect("readback");
+    Frame { gpu, cpu }
+}
+
+fn max_rel(a: &Image, b: &Image) -> f64 {
+    let peak = b.data().iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()));
+    a.data()
+        .iter()
+        .zip(b.data())
+        .fold(0.0f64, |m, (&x, &y)| m.max((x as f64 - y as f64).abs()))
+        / peak
+}
+
+#[test]
+fn every_shading_model_matches_the_cpu_frame() {
+    let Some(ctx) = test_context() else { return };
+    let (dims, spacing) = ([32, 30, 28], [1.0, 1.1, 0.9]);
+    let vol = volume(dims, spacing);
+    let light = Light::new(DVec3::new(-0.5, 0.6, 0.62), 1.0).expect("light");
+    let cases: [(ShadingModel, bool, f64, Kernel); 9] = [
+        (ShadingModel::None, false, 0.0, Kernel::exp_semicircle(6, 2.0)),
+        (ShadingModel::None, false, 0.5, Kernel::Trilinear),
+        (ShadingModel::Hemispherical, false, 0.3, Kernel::exp_semicircle(4, 2.0)),
+        (ShadingModel::Gchs, false, 0.0, Kernel::exp_semicircle(4, 2.0)),
+        (ShadingModel::Gchs, true, 0.4, Kernel::Trilinear),
+        (
+            ShadingModel::Sh { order: 2 },
+            false,
+            0.0,
+            Kernel::exp_semicircle(4, 2.0),
+        ),
+        (
+            ShadingModel::Sh { order: 2 },
+            false,
+            0.25,
+            Kernel::exp_semicircle(6, 2.0),
+        ),
+        (
+            ShadingModel::Sh { order: 4 },
+            false,
+            0.6,
+            Kernel::exp_semicircle(4, 2.0),
+        ),
+        (ShadingModel::Diffuse, false, 0.2, Kernel::Trilinear),
+    ];
+    let views = [
+        DVec3::new(0.8, -0.45, -0.35),
+        DVec3::new(0.1, 1.0, 0.2),
+        DVec3::new(0.0, 0.0, -1.0),
+    ];
+    let sizes = [(48, 40), (41, 48), (40, 40)];
+    for (i, &(model, relightable, cue, kernel)) in cases.iter().enumerate() {
+        let scene = Scene {
+            model,
+            ambient: 0.3,
+            diffuse: 2.0,
+            smoothing: 1.2,
+            lights: vec![light],
+            environment: None,
+            depth_cue: cue,
+        };
+        let terms = TermSet::plan(&scene, relightable).expect("plan");
+        let built = terms.build_volumes(&vol, |_| {}).expect("terms");
+        let refs: Vec<&Volume> = built.iter().collect();
+        let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+        assert!(spec.terms()[0].background != 0.0, "the floor is a background");
+        let (w, h) = sizes[i % sizes.len()];
+        let image = ImageGeometry::covering(w, h, spec.bounding_radius() * 0.9).expect("geometry");
+        let view = View::looking(views[i % views.len()]).expect("view");
+        let frame = render_both(&ctx, spec, &terms, &scene, image, &view);
+        let rmse = fvr_core::image::relative_rmse(frame.gpu.data(), frame.cpu.data());
+        let max = max_rel(&frame.gpu, &frame.cpu);
+        println!(
+            "{:<28} depth cue {cue:<4} {:<20} {w}x{h}: GPU vs CPU frame relative RMSE {rmse:.2e}, max {max:.2e} \
+             (bound {FRAME_BOUND:.0e})",
+            terms.describe(),
+            kernel.describe(),
+        );
+        assert!(frame.gpu.data().iter().all(|v| v.is_finite()));
+        assert!(rmse < FRAME_BOUND, "{}: {rmse:e}", terms.describe());
+    }
+}
+
+#[test]
+fn tone_map_matches_the_cpu_tone_map() {
+    let Some(ctx) = test_context() else { return };
+    let vol = volume([32, 32, 32], [1.0; 3]);
+    let spec = SpectralVolume::<f32>::build(&[&vol], Kernel::exp_semicircle(4, 2.0), 2.0, |_| {}).expect("spectrum");
+    let image = ImageGeometry::covering(45, 38, spec.bounding_radius()).expect("geometry");
+    let gpu_spec = GpuSpectrum::upload(&ctx, &spec).expect("upload");
+    let view = View::looking(DVec3::new(0.3, -0.9, -0.2)).expect("view");
+    let weights = [TermWeight::constant(1.0)];
+    let emission = fvr_core::renderer::Emission::new(&weights);
+    let mut renderer = GpuRenderer::new(&ctx, &gpu_spec, image).expect("renderer");
+    let mut values = Image::new(image.width, image.height);
+    /// How a case's window is set.
+    enum Window {
+        /// The frame's 1st and 99th percentiles.
+        Percentiles,
+        /// Fixed.
+        Fixed(f32, f32),
+        /// `m (1 -+ r)` about the frame's 80th percentile `m`: narrow, away from zero.
+        Narrow(f32),
+    }
+    for (colormap, gamma, window) in [
+        (Colormap::Grey, 1.0, Window::Percentiles),
+        (Colormap::Inverted, 2.2, Window::Percentiles),
+        (Colormap::Hot, 1.0, Window::Fixed(5.0, 30.0)),
+        (Colormap::Cubehelix, 0.7, Window::Percentiles),
+        // 1/2000 of the values' size: the (v - lo) form keeps it exact.
+        (Colormap::Grey, 1.0, Window::Narrow(0.0005)),
+    ] {
+        renderer.render(&ctx, &view, &emission, None).expect("frame");
+        renderer.read_image(&ctx, &mut values).expect("values");
+        let window = match window {
+            Window::Percentiles => fvr_core::io::percentile_window(values.data(), 1.0, 99.0),
+            Window::Fixed(lo, hi) => (lo, hi),
+            Window::Narrow(rel) => {
+                let (m, _) = fvr_core::io::percentile_window(values.data(), 80.0, 90.0);
+                (m * (1.0 - rel), m * (1.0 + rel))
+            }
+        };
+        let tone = ToneMap::new(window, gamma, colormap).expect("tone map");
+        renderer.render(&ctx, &view, &emission, Some(&tone)).expect("frame");
+        let got = renderer.read_rgba8(&ctx).expect("rgba");
+        let want = tone.rgba8(values.data());
+        assert_eq!(got.len(), want.len());
+        let worst = got.iter().zip(&want).map(|(&a, &b)| a.abs_diff(b)).max().unwrap_or(0);
+        let off = got.iter().zip(&want).filter(|(a, b)| a != b).count();
+        let distinct = want
+            .chunks_exact(4)
+            .map(|p| p[0] as u32 * 65536 + p[1] as u32 * 256 + p[2] as u32);
+        let levels = distinct.collect::<std::collections::BTreeSet<_>>().len();
+        println!(
+            "{colormap} gamma {gamma} window {window:?}: {levels} colours, {off} of {} channel values differ, \
+             by at most {worst} level(s) (bound 1)",
+            got.len()
+        );
+        assert!(worst <= 1, "{colormap}: {worst} levels");
+        assert!(levels > 10, "the frame spans the window");
+    }
+}
+
+#[test]
+fn timestamps_time_every_pass() {
+    let Some(ctx) = test_context() else { return };
+    let vol = volume([32, 32, 32], [1.0; 3]);
+    let spec = SpectralVolume::<f32>::build(&[&vol], Kernel::Trilinear, 2.0, |_| {}).expect("spectrum");
+    let gpu_spec = GpuSpectrum::upload(&ctx, &spec).expect("upload");
+    let image = ImageGeometry::covering(64, 64, spec.bounding_radius()).expect("geometry");
+    let mut renderer = GpuRenderer::new(&ctx, &gpu_spec, image).expect("renderer");
+    let weights = [TermWeight::constant(1.0)];
+    let emission = fvr_core::renderer::Emission::new(&weights);
+    let view = View::looking(DVec3::new(1.0, 0.2, 0.1)).expect("view");
+    let tone = ToneMap::new((0.0, 10.0), 1.0, Colormap::Grey).expect("tone map");
+    renderer.render(&ctx, &view, &emission, Some(&tone)).expect("frame");
+    match renderer.timings(&ctx).expect("timings") {
+        None => {
+            assert!(!ctx.has_timestamps());
+            println!(
+                "{}: no timestamp queries; GPU pass timings not available",
+                ctx.describe()
+            );
+        }
+        Some(t) => {
+            println!("{}: {t:?}", ctx.describe());
+            // Each pass did work, so each took some time; none took longer than the wait allows.
+            for d in [t.slice, t.inverse_fft, t.finish, t.tone_map] {
+                assert!(d > std::time::Duration::ZERO && d < fvr_gpu::POLL_TIMEOUT, "{t:?}");
+            }
+        }
+    }
+}
