@@ -6,30 +6,46 @@
 // k in [0, mu/2], l the FFT index of the signed row ls in [-mv/2, mv/2), is
 // the grid point u = u0[k] + ls * step; inside the volume's Nyquist box
 // (the per-column range [lo, hi], solved on the CPU in f64) it is the
-// term's interpolant there, conjugated through Hermitian symmetry where
-// u.x < 0; the term enters as (c + i G (per_k k + per_l ls)) X with X the
+// terms' interpolants there, conjugated through Hermitian symmetry where
+// u.x < 0; each term enters as (c + i G (per_k k + per_l ls)) X with X its
 // interpolant (or, with the depth cue, a0 I + i a1 J with J its derivative
-// along the view, plus G beta I), times the row and column phases; the image
-// Nyquist row ls = -mv/2 takes the mean of both sides. One dispatch per
-// texture: the first writes the slice, the others add to it.
+// along the view, plus G beta I), the sum times the row and column phases;
+// the image Nyquist row ls = -mv/2 takes the mean of both sides.
 //
-// Two entry points, one per texture layout (fvr_gpu::SpectrumFormat); they
-// share everything but the gather, and each binds only what it uses:
+// Structure: the term textures are bound in groups of up to eight (group
+// 1, tex0..tex7), one dispatch per group; the first dispatch writes the
+// slice, the others add to it. Per bin and sample point the stencil (first
+// texel, tap weights and, with the depth cue, their derivatives) is
+// computed once, as the CPU's gather does, and every texture of the group
+// is gathered on it, so the weights and the read-modify-write of the bin
+// are paid once per group rather than once per term. WGSL indexes textures
+// only through binding arrays (not core), so the group's textures are
+// function parameters: slice_terms / slice_pairs take eight, gather the
+// first NT (an override: the group's texture count) in an `if NT > i`
+// chain, and the entry points pass the bound ones. An entry point uses only
+// the textures it passes, so slice_terms_4 (2, 1) binds four (two, one):
+// smaller groups for devices whose max_sampled_textures_per_shader_stage is
+// below eight.
 //
-// * slice_term (Complex32): one rg32float texture per term, read with
+// Two gathers, one per texture layout (fvr_gpu::SpectrumFormat); they share
+// everything else, and each entry point binds only what it uses:
+//
+// * slice_terms_* (Complex32): one rg32float texture per term, read with
 //   textureLoad over the kernel's W^3 stencil. Tap weights: the CPU's
 //   KernelTable polynomials in z = 2x - 1, x the stencil's fractional
 //   position in (0, 1], re-expanded as Chebyshev series (stable in f32) and
 //   evaluated by Clenshaw's recurrence: cheb[d * W + t] is the coefficient
 //   of T_d for tap t (d = 0..DEG), and cheb[(DEG + 1) * W + d * W + t]
-//   (d = 0..DEG-1) that of the tap's derivative with respect to u.
-// * slice_pair (PackedHalf, trilinear kernel only): terms term.index and
-//   term.index + 1 (when term.count is 2) in one rgba16float texture (re, im,
-//   re, im), read with the sampler's hardware trilinear filter: grid point u
-//   is texel coordinate u + offset, whose stencil the halo covers. The depth
-//   cue's derivative is exact for the trilinear interpolant: per axis, the
-//   difference of two filtered samples on the faces of u's cell (six in all;
-//   the value is the mix of the two x faces with an f32 weight).
+//   (d = 0..DEG-1) that of the tap's derivative with respect to u. Texture
+//   i of the group holds term group.first + i.
+// * slice_pairs_* (PackedHalf, trilinear kernel only): terms 2i and 2i + 1
+//   (from group.first) in texture i, rgba16float (re, im, re, im; an odd
+//   last term is paired with zeros, and its coefficient slot is zero), read
+//   with the sampler's hardware trilinear filter: grid point u is texel
+//   coordinate u + offset, whose stencil the halo covers. The depth cue's
+//   derivative is exact for the trilinear interpolant: per axis, the
+//   difference of two filtered samples on the faces of u's cell (six in
+//   all; the value is the mix of the two x faces with an f32 weight).
 
 struct Params {
     // Grid step per slice row: up' dv (s_a M_a).
@@ -71,20 +87,21 @@ struct Coef {
     beta: f32,
 }
 
-struct Term {
-    // The (first) term of this dispatch's texture.
-    index: u32,
-    // Nonzero: write the slice; zero: add to it.
+struct Group {
+    // The term in the first channels of the group's first texture.
     first: u32,
-    // Terms in the texture: 1, or 1 or 2 in a packed one.
-    count: u32,
-    _pad: u32,
+    // Nonzero: write the slice; zero: add to it.
+    write: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
-// Kernel taps per axis, polynomial degree of the tap weights, depth cue on.
+// Kernel taps per axis, polynomial degree of the tap weights, depth cue on,
+// textures in this dispatch's group (1 to the entry point's count).
 override W: u32 = 4u;
 override DEG: u32 = 3u;
 override DEPTH: bool = false;
+override NT: u32 = 1u;
 
 const MAX_W: u32 = 16u;
 
@@ -95,11 +112,18 @@ const MAX_W: u32 = 16u;
 @group(0) @binding(4) var<storage, read> cheb: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<vec2<f32>>;
 
-// rg32float (slice_term) or rgba16float (slice_pair).
-@group(1) @binding(0) var spectrum: texture_3d<f32>;
-@group(1) @binding(1) var<uniform> term: Term;
-// Linear min/mag filter, clamp to edge (slice_pair only).
-@group(1) @binding(2) var trilinear: sampler;
+@group(1) @binding(0) var<uniform> group: Group;
+// Linear min/mag filter, clamp to edge (slice_pairs_* only).
+@group(1) @binding(1) var trilinear: sampler;
+// The group's textures: rg32float (slice_terms_*) or rgba16float (slice_pairs_*).
+@group(1) @binding(2) var tex0: texture_3d<f32>;
+@group(1) @binding(3) var tex1: texture_3d<f32>;
+@group(1) @binding(4) var tex2: texture_3d<f32>;
+@group(1) @binding(5) var tex3: texture_3d<f32>;
+@group(1) @binding(6) var tex4: texture_3d<f32>;
+@group(1) @binding(7) var tex5: texture_3d<f32>;
+@group(1) @binding(8) var tex6: texture_3d<f32>;
+@group(1) @binding(9) var tex7: texture_3d<f32>;
 
 struct Taps {
     q0: i32,
@@ -146,26 +170,47 @@ fn times_i(a: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(-a.y, a.x);
 }
 
-// The term's interpolant at grid point u (Hermitian half: u.x < 0 reads -u, conjugated).
-fn gather(u_in: vec3<f32>) -> vec2<f32> {
-    let conj = u_in.x < 0.0;
-    let u = select(u_in, -u_in, conj);
-    let tx = taps(u.x, false);
-    let ty = taps(u.y, false);
-    let tz = taps(u.z, false);
-    let base = vec3<i32>(tx.q0, ty.q0, tz.q0) + params.offset;
-    var acc = vec2<f32>(0.0);
-    for (var c = 0u; c < W; c += 1u) {
-        for (var b = 0u; b < W; b += 1u) {
-            var line = vec2<f32>(0.0);
-            for (var a = 0u; a < W; a += 1u) {
-                let v = textureLoad(spectrum, base + vec3<i32>(i32(a), i32(b), i32(c)), 0).xy;
-                line += v * tx.w[a];
-            }
-            acc += line * (tz.w[c] * ty.w[b]);
-        }
+// Where a sample lies: column k, signed row ls, the smoothing gs there.
+struct Point {
+    k: u32,
+    ls: i32,
+    gs: f32,
+}
+
+// The weighted contribution of a term with coefficient c at p, before the
+// phases, from its interpolant a and derivative da along the view (da
+// unused without the depth cue).
+fn combine(c: Coef, p: Point, a: vec2<f32>, da: vec2<f32>) -> vec2<f32> {
+    let lin = c.per_k * f32(p.k) + c.per_l * f32(p.ls);
+    if DEPTH {
+        let b = vec2<f32>(params.a0 * a.x - params.a1 * da.y, params.a0 * a.y + params.a1 * da.x);
+        return b * c.constant + (times_i(b * lin) + a * c.beta) * p.gs;
     }
-    return select(acc, vec2<f32>(acc.x, -acc.y), conj);
+    return a * c.constant + times_i(a * lin) * p.gs;
+}
+
+// ---- Complex32: the kernel's stencil, texel by texel ----
+
+// The stencil at grid point u, shared by every texture of the group: the
+// Hermitian half (u.x < 0 reads -u, conjugated), the first texel, and the
+// tap weights per axis (with their derivatives for the depth cue).
+struct Stencil {
+    conj: bool,
+    base: vec3<i32>,
+    x: Taps,
+    y: Taps,
+    z: Taps,
+}
+
+fn stencil(u_in: vec3<f32>) -> Stencil {
+    var s: Stencil;
+    s.conj = u_in.x < 0.0;
+    let u = select(u_in, -u_in, s.conj);
+    s.x = taps(u.x, DEPTH);
+    s.y = taps(u.y, DEPTH);
+    s.z = taps(u.z, DEPTH);
+    s.base = vec3<i32>(s.x.q0, s.y.q0, s.z.q0) + params.offset;
+    return s;
 }
 
 struct Gathered {
@@ -173,17 +218,12 @@ struct Gathered {
     deriv: vec2<f32>,
 }
 
-// The interpolant and its derivative along params.dgrid, on one stencil
-// (as fvr_core::slice::gather_with_derivative): F(u) = conj F(-u), so the
-// derivative at u is -conj of the derivative at -u.
-fn gather_with_derivative(u_in: vec3<f32>) -> Gathered {
-    let conj = u_in.x < 0.0;
-    let u = select(u_in, -u_in, conj);
+// One term's interpolant on the stencil and, with the depth cue, its
+// derivative along params.dgrid on the same texels (as
+// fvr_core::slice::gather_with_derivative: F(u) = conj F(-u), so the
+// derivative at u is -conj of the derivative at -u).
+fn gather(tex: texture_3d<f32>, s: ptr<function, Stencil>) -> Gathered {
     let g = params.dgrid;
-    let tx = taps(u.x, true);
-    let ty = taps(u.y, true);
-    let tz = taps(u.z, true);
-    let base = vec3<i32>(tx.q0, ty.q0, tz.q0) + params.offset;
     var acc = vec2<f32>(0.0);
     var dacc = vec2<f32>(0.0);
     for (var c = 0u; c < W; c += 1u) {
@@ -191,18 +231,22 @@ fn gather_with_derivative(u_in: vec3<f32>) -> Gathered {
             var r0 = vec2<f32>(0.0);
             var r1 = vec2<f32>(0.0);
             for (var a = 0u; a < W; a += 1u) {
-                let v = textureLoad(spectrum, base + vec3<i32>(i32(a), i32(b), i32(c)), 0).xy;
-                r0 += v * tx.w[a];
-                r1 += v * (tx.d[a] * g.x);
+                let v = textureLoad(tex, (*s).base + vec3<i32>(i32(a), i32(b), i32(c)), 0).xy;
+                r0 += v * (*s).x.w[a];
+                if DEPTH {
+                    r1 += v * ((*s).x.d[a] * g.x);
+                }
             }
-            let wv = tz.w[c] * ty.w[b];
-            let w1 = g.y * tz.w[c] * ty.d[b] + g.z * tz.d[c] * ty.w[b];
+            let wv = (*s).z.w[c] * (*s).y.w[b];
             acc += r0 * wv;
-            dacc += r1 * wv + r0 * w1;
+            if DEPTH {
+                let w1 = g.y * (*s).z.w[c] * (*s).y.d[b] + g.z * (*s).z.d[c] * (*s).y.w[b];
+                dacc += r1 * wv + r0 * w1;
+            }
         }
     }
     var r: Gathered;
-    if conj {
+    if (*s).conj {
         r.value = vec2<f32>(acc.x, -acc.y);
         r.deriv = vec2<f32>(-dacc.x, dacc.y);
     } else {
@@ -212,46 +256,37 @@ fn gather_with_derivative(u_in: vec3<f32>) -> Gathered {
     return r;
 }
 
-// The weighted contribution of a term with coefficient c at signed row ls
-// of column k, before the phases, from its interpolant a and derivative da
-// along the view (da unused without the depth cue); gs: the smoothing.
-fn combine(c: Coef, k: u32, ls: i32, gs: f32, a: vec2<f32>, da: vec2<f32>) -> vec2<f32> {
-    let lin = c.per_k * f32(k) + c.per_l * f32(ls);
-    if DEPTH {
-        let b = vec2<f32>(params.a0 * a.x - params.a1 * da.y, params.a0 * a.y + params.a1 * da.x);
-        return b * c.constant + (times_i(b * lin) + a * c.beta) * gs;
-    }
-    return a * c.constant + times_i(a * lin) * gs;
+// The contribution of texture i of the group (term group.first + i).
+fn term(i: u32, p: Point, g: Gathered) -> vec2<f32> {
+    return combine(coefs[group.first + i], p, g.value, g.deriv);
 }
 
-// The term's weighted contribution at signed row ls of column k, with the row phase.
-fn sample(col: Column, k: u32, ls: i32) -> vec2<f32> {
-    let row = rows[u32(ls + params.half_v)];
-    let u = col.u0 + f32(ls) * params.step;
-    let gs = col.gauss * row.gauss;
-    var v: vec2<f32>;
-    if DEPTH {
-        let g = gather_with_derivative(u);
-        v = combine(coefs[term.index], k, ls, gs, g.value, g.deriv);
-    } else {
-        v = combine(coefs[term.index], k, ls, gs, gather(u), vec2<f32>(0.0));
-    }
-    return cmul(v, row.phase);
-}
+// ---- PackedHalf: two terms per texture, the hardware trilinear filter ----
 
 // The packed texture, filtered at texel coordinate p (texel i's centre at
 // p = i): both terms' trilinear interpolants (re, im, re, im).
-fn filtered(p: vec3<f32>) -> vec4<f32> {
-    let size = vec3<f32>(textureDimensions(spectrum));
-    return textureSampleLevel(spectrum, trilinear, (p + 0.5) / size, 0.0);
+fn filtered(tex: texture_3d<f32>, p: vec3<f32>) -> vec4<f32> {
+    let size = vec3<f32>(textureDimensions(tex));
+    return textureSampleLevel(tex, trilinear, (p + 0.5) / size, 0.0);
 }
 
-// Both terms' interpolants at grid point u (Hermitian half as in gather).
-fn gather_pair(u_in: vec3<f32>) -> vec4<f32> {
-    let conj = u_in.x < 0.0;
-    let u = select(u_in, -u_in, conj);
-    let v = filtered(u + vec3<f32>(params.offset));
-    return select(v, v * vec4<f32>(1.0, -1.0, 1.0, -1.0), conj);
+// Grid point u in texel coordinates p (Hermitian half as in stencil), and
+// its cell's first texel q: the CPU's (first tap ceil(p) - 1, fraction in
+// (0, 1]), so on a cell boundary (an axis view's u.z = 0) the depth cue's
+// one-sided derivative is the CPU's too.
+struct Cell {
+    conj: bool,
+    p: vec3<f32>,
+    q: vec3<f32>,
+}
+
+fn cell(u_in: vec3<f32>) -> Cell {
+    var s: Cell;
+    s.conj = u_in.x < 0.0;
+    let u = select(u_in, -u_in, s.conj);
+    s.p = u + vec3<f32>(params.offset);
+    s.q = ceil(s.p) - 1.0;
+    return s;
 }
 
 struct GatheredPair {
@@ -259,54 +294,44 @@ struct GatheredPair {
     deriv: vec4<f32>,
 }
 
-// Both terms' interpolants and their derivatives along params.dgrid. The
-// trilinear interpolant's derivative along x is the difference of its values
-// on the x faces of u's cell (each bilinear in y, z: one filtered sample at
-// the face's texel centre), and likewise along y and z; the cell is the
-// CPU's (first tap ceil(p) - 1, fraction in (0, 1]), so on a cell boundary
-// (an axis view's u.z = 0) the one-sided derivative is the CPU's too.
-fn gather_pair_with_derivative(u_in: vec3<f32>) -> GatheredPair {
-    let conj = u_in.x < 0.0;
-    let u = select(u_in, -u_in, conj);
-    let g = params.dgrid;
-    let p = u + vec3<f32>(params.offset);
-    let q = ceil(p) - 1.0;
-    let x0 = filtered(vec3<f32>(q.x, p.y, p.z));
-    let x1 = filtered(vec3<f32>(q.x + 1.0, p.y, p.z));
-    let y0 = filtered(vec3<f32>(p.x, q.y, p.z));
-    let y1 = filtered(vec3<f32>(p.x, q.y + 1.0, p.z));
-    let z0 = filtered(vec3<f32>(p.x, p.y, q.z));
-    let z1 = filtered(vec3<f32>(p.x, p.y, q.z + 1.0));
+// Both terms' interpolants in tex and, with the depth cue, their
+// derivatives along params.dgrid: the trilinear interpolant's derivative
+// along x is the difference of its values on the x faces of the cell (each
+// bilinear in y, z: one filtered sample at the face's texel centre), and
+// likewise along y and z.
+fn gather_pair(tex: texture_3d<f32>, s: Cell) -> GatheredPair {
     var r: GatheredPair;
-    r.value = mix(x0, x1, p.x - q.x);
-    r.deriv = (x1 - x0) * g.x + (y1 - y0) * g.y + (z1 - z0) * g.z;
-    if conj {
+    let p = s.p;
+    let q = s.q;
+    if DEPTH {
+        let g = params.dgrid;
+        let x0 = filtered(tex, vec3<f32>(q.x, p.y, p.z));
+        let x1 = filtered(tex, vec3<f32>(q.x + 1.0, p.y, p.z));
+        let y0 = filtered(tex, vec3<f32>(p.x, q.y, p.z));
+        let y1 = filtered(tex, vec3<f32>(p.x, q.y + 1.0, p.z));
+        let z0 = filtered(tex, vec3<f32>(p.x, p.y, q.z));
+        let z1 = filtered(tex, vec3<f32>(p.x, p.y, q.z + 1.0));
+        r.value = mix(x0, x1, p.x - q.x);
+        r.deriv = (x1 - x0) * g.x + (y1 - y0) * g.y + (z1 - z0) * g.z;
+    } else {
+        r.value = filtered(tex, p);
+        r.deriv = vec4<f32>(0.0);
+    }
+    if s.conj {
         r.value *= vec4<f32>(1.0, -1.0, 1.0, -1.0);
         r.deriv *= vec4<f32>(-1.0, 1.0, -1.0, 1.0);
     }
     return r;
 }
 
-// Both terms' weighted contributions at signed row ls of column k, with the row phase.
-fn sample_pair(col: Column, k: u32, ls: i32) -> vec2<f32> {
-    let row = rows[u32(ls + params.half_v)];
-    let u = col.u0 + f32(ls) * params.step;
-    let gs = col.gauss * row.gauss;
-    var a: vec4<f32>;
-    var da = vec4<f32>(0.0);
-    if DEPTH {
-        let g = gather_pair_with_derivative(u);
-        a = g.value;
-        da = g.deriv;
-    } else {
-        a = gather_pair(u);
-    }
-    var v = combine(coefs[term.index], k, ls, gs, a.xy, da.xy);
-    if term.count > 1u {
-        v += combine(coefs[term.index + 1u], k, ls, gs, a.zw, da.zw);
-    }
-    return cmul(v, row.phase);
+// The contribution of texture i of the group (terms group.first + 2i and
+// the next; an odd last term's partner has a zero coefficient and texels).
+fn pair(i: u32, p: Point, g: GatheredPair) -> vec2<f32> {
+    let t = group.first + 2u * i;
+    return combine(coefs[t], p, g.value.xy, g.deriv.xy) + combine(coefs[t + 1u], p, g.value.zw, g.deriv.zw);
 }
+
+// ---- The bin: both gathers' frame ----
 
 // Bin (k, l) of the invocation, its signed row, and whether it is in the slice.
 struct Bin {
@@ -328,65 +353,153 @@ fn locate(gid: vec3<u32>) -> Bin {
     return b;
 }
 
+// Sample rows of bin b: its own, and at the image Nyquist row ls = -mv/2
+// also +mv/2 (the trapezoid rule: the mean of both sides).
+fn samples(b: Bin) -> u32 {
+    return select(1u, 2u, b.ls == -params.half_v);
+}
+
+fn sample_row(b: Bin, j: u32) -> i32 {
+    return select(b.ls, params.half_v, j == 1u);
+}
+
 fn in_box(col: Column, ls: i32) -> bool {
     return ls >= col.lo && ls <= col.hi;
 }
 
-// Applies the column phase and writes (first dispatch) or adds v.
-fn store(b: Bin, col: Column, v: vec2<f32>) {
+// Halves a Nyquist bin's two-sided sum, applies the column phase, and
+// writes (the group's first dispatch) or adds it.
+fn store(b: Bin, col: Column, sum: vec2<f32>) {
+    var v = sum;
+    if samples(b) == 2u {
+        v *= 0.5;
+    }
     let w = cmul(v, col.phase);
     let idx = b.k * params.mv + b.l;
-    if term.first != 0u {
+    if group.write != 0u {
         out[idx] = w;
     } else {
         out[idx] += w;
     }
 }
 
-// The two entry points differ only in sample / sample_pair (WGSL has no
-// function parameters of function type, and a shared body calling both
-// would make each entry point use the other's bindings).
-
-@compute @workgroup_size(8, 8, 1)
-fn slice_term(@builtin(global_invocation_id) gid: vec3<u32>) {
+// The bin of gid for the group's first NT textures among t0..t7 (one
+// term each): the stencil once per sample point, every texture on it.
+fn slice_terms(
+    gid: vec3<u32>,
+    t0: texture_3d<f32>,
+    t1: texture_3d<f32>,
+    t2: texture_3d<f32>,
+    t3: texture_3d<f32>,
+    t4: texture_3d<f32>,
+    t5: texture_3d<f32>,
+    t6: texture_3d<f32>,
+    t7: texture_3d<f32>,
+) {
     let b = locate(gid);
     if !b.inside {
         return;
     }
     let col = columns[b.k];
-    var v = vec2<f32>(0.0);
-    if in_box(col, b.ls) {
-        v = sample(col, b.k, b.ls);
-    }
-    if b.ls == -params.half_v {
-        // Image Nyquist row: the mean of both sides.
-        var vp = vec2<f32>(0.0);
-        if in_box(col, params.half_v) {
-            vp = sample(col, b.k, params.half_v);
+    var sum = vec2<f32>(0.0);
+    for (var j = 0u; j < samples(b); j += 1u) {
+        let ls = sample_row(b, j);
+        if in_box(col, ls) {
+            let row = rows[u32(ls + params.half_v)];
+            let p = Point(b.k, ls, col.gauss * row.gauss);
+            var s = stencil(col.u0 + f32(ls) * params.step);
+            var v = term(0u, p, gather(t0, &s));
+            if NT > 1u { v += term(1u, p, gather(t1, &s)); }
+            if NT > 2u { v += term(2u, p, gather(t2, &s)); }
+            if NT > 3u { v += term(3u, p, gather(t3, &s)); }
+            if NT > 4u { v += term(4u, p, gather(t4, &s)); }
+            if NT > 5u { v += term(5u, p, gather(t5, &s)); }
+            if NT > 6u { v += term(6u, p, gather(t6, &s)); }
+            if NT > 7u { v += term(7u, p, gather(t7, &s)); }
+            sum += cmul(v, row.phase);
         }
-        v = (v + vp) * 0.5;
     }
-    store(b, col, v);
+    store(b, col, sum);
+}
+
+// As slice_terms for packed textures (two terms each), on one cell.
+fn slice_pairs(
+    gid: vec3<u32>,
+    t0: texture_3d<f32>,
+    t1: texture_3d<f32>,
+    t2: texture_3d<f32>,
+    t3: texture_3d<f32>,
+    t4: texture_3d<f32>,
+    t5: texture_3d<f32>,
+    t6: texture_3d<f32>,
+    t7: texture_3d<f32>,
+) {
+    let b = locate(gid);
+    if !b.inside {
+        return;
+    }
+    let col = columns[b.k];
+    var sum = vec2<f32>(0.0);
+    for (var j = 0u; j < samples(b); j += 1u) {
+        let ls = sample_row(b, j);
+        if in_box(col, ls) {
+            let row = rows[u32(ls + params.half_v)];
+            let p = Point(b.k, ls, col.gauss * row.gauss);
+            let s = cell(col.u0 + f32(ls) * params.step);
+            var v = pair(0u, p, gather_pair(t0, s));
+            if NT > 1u { v += pair(1u, p, gather_pair(t1, s)); }
+            if NT > 2u { v += pair(2u, p, gather_pair(t2, s)); }
+            if NT > 3u { v += pair(3u, p, gather_pair(t3, s)); }
+            if NT > 4u { v += pair(4u, p, gather_pair(t4, s)); }
+            if NT > 5u { v += pair(5u, p, gather_pair(t5, s)); }
+            if NT > 6u { v += pair(6u, p, gather_pair(t6, s)); }
+            if NT > 7u { v += pair(7u, p, gather_pair(t7, s)); }
+            sum += cmul(v, row.phase);
+        }
+    }
+    store(b, col, sum);
+}
+
+// Entry points by group size: each binds (and so needs the layout to hold)
+// only the textures it passes; the unused parameters repeat tex0 and are
+// never read (NT is at most the group size).
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_terms_8(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_terms(gid, tex0, tex1, tex2, tex3, tex4, tex5, tex6, tex7);
 }
 
 @compute @workgroup_size(8, 8, 1)
-fn slice_pair(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let b = locate(gid);
-    if !b.inside {
-        return;
-    }
-    let col = columns[b.k];
-    var v = vec2<f32>(0.0);
-    if in_box(col, b.ls) {
-        v = sample_pair(col, b.k, b.ls);
-    }
-    if b.ls == -params.half_v {
-        // Image Nyquist row: the mean of both sides.
-        var vp = vec2<f32>(0.0);
-        if in_box(col, params.half_v) {
-            vp = sample_pair(col, b.k, params.half_v);
-        }
-        v = (v + vp) * 0.5;
-    }
-    store(b, col, v);
+fn slice_terms_4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_terms(gid, tex0, tex1, tex2, tex3, tex0, tex0, tex0, tex0);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_terms_2(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_terms(gid, tex0, tex1, tex0, tex0, tex0, tex0, tex0, tex0);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_terms_1(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_terms(gid, tex0, tex0, tex0, tex0, tex0, tex0, tex0, tex0);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_pairs_8(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_pairs(gid, tex0, tex1, tex2, tex3, tex4, tex5, tex6, tex7);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_pairs_4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_pairs(gid, tex0, tex1, tex2, tex3, tex0, tex0, tex0, tex0);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_pairs_2(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_pairs(gid, tex0, tex1, tex0, tex0, tex0, tex0, tex0, tex0);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn slice_pairs_1(@builtin(global_invocation_id) gid: vec3<u32>) {
+    slice_pairs(gid, tex0, tex0, tex0, tex0, tex0, tex0, tex0, tex0);
 }

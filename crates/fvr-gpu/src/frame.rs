@@ -55,16 +55,15 @@ pub(crate) struct Coef {
     pub beta: f32,
 }
 
-/// `Term` of `shaders/slice.wgsl` (a uniform per dispatch, 16 bytes): the
-/// (first) term's index, whether this dispatch writes rather than adds, and
-/// how many terms its texture holds (1; or 1 or 2 for a packed texture).
+/// `Group` of `shaders/slice.wgsl` (a uniform per dispatch, 16 bytes): the
+/// term in the first channels of the group's first texture, and whether
+/// this dispatch writes the slice rather than adds to it (the first does).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
-pub(crate) struct TermUniform {
-    pub index: u32,
+pub(crate) struct GroupUniform {
     pub first: u32,
-    pub count: u32,
-    pub _pad: u32,
+    pub write: u32,
+    pub _pad: [u32; 2],
 }
 
 /// One frame's slice constants, kept between frames (no allocation per frame).
@@ -83,13 +82,16 @@ fn c32(c: Complex<f64>) -> [f32; 2] {
 }
 
 impl SliceFrame {
-    pub(crate) fn new(grid: &FrameGrid, terms: usize) -> Self {
+    /// Tables for `grid` with `slots` term coefficients: the term count, or
+    /// for packed textures the channel pairs (an odd last term's partner
+    /// keeps a zero coefficient, so the shader needs no count).
+    pub(crate) fn new(grid: &FrameGrid, slots: usize) -> Self {
         let ku = grid.mu / 2 + 1;
         Self {
             params: Params::default(),
             columns: vec![Column::default(); ku],
             rows: vec![Row::default(); grid.mv + 1],
-            coefs: vec![Coef::default(); terms],
+            coefs: vec![Coef::default(); slots],
             depth: false,
         }
     }

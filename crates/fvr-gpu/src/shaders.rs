@@ -2,8 +2,10 @@
 //! top-level `shaders/` directory, compiled into the crate.
 
 /// The slice pass: one invocation per slice bin `(k, l)`, one dispatch per
-/// term texture (`slice_term` for `rg32float`, `slice_pair` for two terms
-/// in `rgba16float` through the hardware filter).
+/// group of up to 8 term textures, the stencil and tap weights computed once
+/// per bin for the whole group (`slice_terms_*` for `rg32float`,
+/// `slice_pairs_*` for two terms per `rgba16float` texture through the
+/// hardware filter).
 pub const SLICE: &str = include_str!("../../../shaders/slice.wgsl");
 
 /// Batched 1D FFTs (mixed-radix Stockham in workgroup memory; four-step in

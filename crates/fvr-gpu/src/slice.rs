@@ -1,6 +1,16 @@
 //! The slice pass: pipelines, frame buffers and bind groups built once per
 //! (spectrum, image geometry); per frame a few small buffer writes and one
-//! dispatch per texture (per term, or per pair of terms when packed).
+//! dispatch per group of up to eight term textures ([`GROUP_SIZES`]).
+//!
+//! Each invocation (one slice bin) computes the stencil and the kernel's tap
+//! weights once per sample point and gathers every texture of its group on
+//! them, as the CPU gather does for all terms; the first group's dispatch
+//! writes the bin, the others add to it. With one dispatch per texture the
+//! weights (a Chebyshev series of degree up to ~20 per tap and axis, twice
+//! with the depth cue) and the bin's read-modify-write were repeated per
+//! term: on lavapipe (64^3 to 256x256, es4) grouping made depth-cued slices
+//! of 2 to 16 terms 2.7 to 3.3 times faster and plain ones 1.2 to 1.4 times
+//! (their cost is the texel loads, one per term and tap either way).
 
 use fvr_core::renderer::{Emission, FrameGrid};
 use fvr_core::{ImageGeometry, View};
@@ -8,31 +18,61 @@ use num_complex::Complex;
 
 use crate::context::GpuContext;
 use crate::error::GpuError;
-use crate::frame::{Coef, Column, Params, Row, SliceFrame, TermUniform};
+use crate::frame::{Coef, Column, GroupUniform, Params, Row, SliceFrame};
 use crate::shaders;
 use crate::spectrum::{GpuSpectrum, SpectrumFormat, SpectrumInfo};
 
 /// Invocations per workgroup along `l` and `k` (`@workgroup_size(8, 8)` in `slice.wgsl`).
 const GROUP: u32 = 8;
 
+/// Textures per bind group (dispatch) that `slice.wgsl` has entry points
+/// for (`slice_terms_8`, ...), largest first: the slicer takes the largest
+/// within the device's `max_sampled_textures_per_shader_stage` (WebGPU
+/// guarantees 16, so 8 unless a device was created with lower limits).
+/// Eight covers SH order 2 (7 terms) in one dispatch and SH order 4 or
+/// relightable GCHS (16, 18) in two or three (one or two packed).
+const GROUP_SIZES: [usize; 4] = [8, 4, 2, 1];
+
+/// Binding of the first texture in the group layout (0: the group's
+/// uniform, 1: the sampler of the packed layout).
+const FIRST_TEXTURE_BINDING: u32 = 2;
+
+/// The plain and depth-cued pipelines for one group texture count (the
+/// shader's `NT`).
+#[derive(Debug)]
+struct Pipelines {
+    textures: usize,
+    plain: wgpu::ComputePipeline,
+    cued: wgpu::ComputePipeline,
+}
+
+/// One dispatch: its bind group and the index of its [`Pipelines`].
+#[derive(Debug)]
+struct TextureGroup {
+    bind_group: wgpu::BindGroup,
+    pipelines: usize,
+}
+
 /// Slices a [`GpuSpectrum`] for views at one image geometry, into a
 /// storage buffer of complex f32 `[k][l]` (`k in [0, mu/2]`, `l` the FFT
 /// index of the signed row), the same buffer the CPU renderer fills before
 /// its inverse FFT.
 ///
-/// The gather follows the spectrum's [`SpectrumFormat`]: `slice_term` of
-/// `shaders/slice.wgsl` (the kernel's stencil, texel by texel) for
-/// `Complex32`, `slice_pair` (the hardware trilinear filter, two terms per
-/// fetch) for `PackedHalf`; everything else about the frame is the same.
+/// The gather follows the spectrum's [`SpectrumFormat`]: `slice_terms_*`
+/// of `shaders/slice.wgsl` (the kernel's stencil, texel by texel) for
+/// `Complex32`, `slice_pairs_*` (the hardware trilinear filter, two terms
+/// per fetch) for `PackedHalf`; everything else about the frame is the same.
+/// The textures are bound in groups of up to eight, one dispatch per group.
 #[derive(Debug)]
 pub struct GpuSlicer {
     info: SpectrumInfo,
     grid: FrameGrid,
-    plain: wgpu::ComputePipeline,
-    cued: wgpu::ComputePipeline,
+    /// One entry per distinct group texture count (at most two: full groups
+    /// and a shorter last one).
+    pipelines: Vec<Pipelines>,
     frame_group: wgpu::BindGroup,
-    /// One per texture (dispatch), in term order.
-    term_groups: Vec<wgpu::BindGroup>,
+    /// One per dispatch, in term order; the first writes the slice.
+    texture_groups: Vec<TextureGroup>,
     params: wgpu::Buffer,
     columns: wgpu::Buffer,
     rows: wgpu::Buffer,
@@ -102,9 +142,11 @@ fn uniform_entry(binding: u32, size: u64) -> wgpu::BindGroupLayoutEntry {
 }
 
 impl GpuSlicer {
-    /// Builds the pipelines (specialised for the spectrum's kernel) and the
-    /// frame buffers for `image`, after checking every buffer and the
-    /// dispatch size against the device's limits.
+    /// Builds the pipelines (specialised for the spectrum's kernel and each
+    /// group size used) and the frame buffers for `image`, after checking
+    /// every buffer and the dispatch size against the device's limits; the
+    /// texture groups are as large as `max_sampled_textures_per_shader_stage`
+    /// allows, up to eight.
     pub fn new(ctx: &GpuContext, spectrum: &GpuSpectrum, image: ImageGeometry) -> Result<Self, GpuError> {
         let info = spectrum.info.clone();
         let grid = FrameGrid::new(image, info.bounding_radius);
@@ -122,6 +164,18 @@ impl GpuSlicer {
                 limit: limits.max_compute_workgroups_per_dimension as u64,
             });
         }
+        let textures_per_stage = limits.max_sampled_textures_per_shader_stage as usize;
+        let Some(group_size) = GROUP_SIZES.into_iter().find(|&g| g <= textures_per_stage) else {
+            return Err(GpuError::ExceedsLimit {
+                what: "the slice pass's term texture".to_string(),
+                need: 1,
+                limit_name: "max_sampled_textures_per_shader_stage",
+                limit: textures_per_stage as u64,
+            });
+        };
+        let per_texture = info.format.terms_per_texture();
+        // Coefficient slots: a packed odd last term's partner gets a zero one.
+        let slots = spectrum.views.len() * per_texture;
         let device = &ctx.device;
         ctx.scoped("building the slice pass", || {
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -140,27 +194,23 @@ impl GpuSlicer {
                 ],
             });
             let packed = info.format == SpectrumFormat::PackedHalf;
-            let term_uniform = uniform_entry(1, std::mem::size_of::<TermUniform>() as u64);
-            let term_layout = if packed {
-                device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                    label: Some("fvr slice term layout (packed f16, filtered)"),
-                    entries: &[
-                        texture_entry(0, true),
-                        term_uniform,
-                        wgpu::BindGroupLayoutEntry {
-                            binding: 2,
-                            visibility: wgpu::ShaderStages::COMPUTE,
-                            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-                            count: None,
-                        },
-                    ],
-                })
-            } else {
-                device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                    label: Some("fvr slice term layout"),
-                    entries: &[texture_entry(0, false), term_uniform],
-                })
-            };
+            let mut group_entries = vec![uniform_entry(0, std::mem::size_of::<GroupUniform>() as u64)];
+            if packed {
+                group_entries.push(wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                });
+            }
+            group_entries.extend((0..group_size as u32).map(|i| texture_entry(FIRST_TEXTURE_BINDING + i, packed)));
+            let group_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(&format!(
+                    "fvr slice texture group layout ({group_size} textures{})",
+                    if packed { ", packed f16, filtered" } else { "" }
+                )),
+                entries: &group_entries,
+            });
             // The hardware trilinear filter; clamp to edge never matters
             // (the halo covers every in-box stencil), it only pins the
             // behaviour at the border.
@@ -178,35 +228,38 @@ impl GpuSlicer {
             });
             let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("fvr slice pipeline layout"),
-                bind_group_layouts: &[Some(&frame_layout), Some(&term_layout)],
+                bind_group_layouts: &[Some(&frame_layout), Some(&group_layout)],
                 immediate_size: 0,
             });
             let width = info.kernel.width() as f64;
             let degree = info.degree as f64;
-            let entry = if packed { "slice_pair" } else { "slice_term" };
-            let pipeline = |label: &str, depth: f64| {
+            let (entry, kind) = if packed {
+                (format!("slice_pairs_{group_size}"), "packed f16, ")
+            } else {
+                (format!("slice_terms_{group_size}"), "")
+            };
+            let pipeline = |textures: usize, depth: bool| {
+                let label = format!(
+                    "fvr slice pipeline ({kind}{textures} texture{}{})",
+                    if textures == 1 { "" } else { "s" },
+                    if depth { ", depth cue" } else { "" }
+                );
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(label),
+                    label: Some(&label),
                     layout: Some(&layout),
                     module: &module,
-                    entry_point: Some(entry),
+                    entry_point: Some(&entry),
                     compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: &[("W", width), ("DEG", degree), ("DEPTH", depth)],
+                        constants: &[
+                            ("W", width),
+                            ("DEG", degree),
+                            ("DEPTH", f64::from(u8::from(depth))),
+                            ("NT", textures as f64),
+                        ],
                         zero_initialize_workgroup_memory: false,
                     },
                     cache: None,
                 })
-            };
-            let (plain, cued) = if packed {
-                (
-                    pipeline("fvr slice pipeline (packed f16)", 0.0),
-                    pipeline("fvr slice pipeline (packed f16, depth cue)", 1.0),
-                )
-            } else {
-                (
-                    pipeline("fvr slice pipeline", 0.0),
-                    pipeline("fvr slice pipeline (depth cue)", 1.0),
-                )
             };
             let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
                 device.create_buffer(&wgpu::BufferDescriptor {
@@ -234,7 +287,7 @@ impl GpuSlicer {
             );
             let coefs = buffer(
                 "fvr slice term coefficients",
-                (nt * std::mem::size_of::<Coef>()) as u64,
+                (slots * std::mem::size_of::<Coef>()) as u64,
                 U::STORAGE | U::COPY_DST,
             );
             let out = buffer("fvr slice", out_bytes, U::STORAGE | U::COPY_SRC | U::COPY_DST);
@@ -268,14 +321,14 @@ impl GpuSlicer {
                     },
                 ],
             });
-            let per_texture = info.format.terms_per_texture();
-            let term_groups = spectrum
+            let mut pipelines: Vec<Pipelines> = Vec::new();
+            let texture_groups = spectrum
                 .views
-                .iter()
+                .chunks(group_size)
                 .enumerate()
-                .map(|(j, view)| {
-                    let t = j * per_texture;
-                    let count = per_texture.min(nt - t);
+                .map(|(g, views)| {
+                    let t = g * group_size * per_texture;
+                    let count = (views.len() * per_texture).min(nt - t);
                     let name = if count == 1 {
                         format!("term {t}")
                     } else {
@@ -283,47 +336,61 @@ impl GpuSlicer {
                     };
                     let uniform = buffer(
                         &format!("fvr slice {name} uniform"),
-                        std::mem::size_of::<TermUniform>() as u64,
+                        std::mem::size_of::<GroupUniform>() as u64,
                         U::UNIFORM | U::COPY_DST,
                     );
-                    let value = TermUniform {
-                        index: t as u32,
-                        first: u32::from(j == 0),
-                        count: count as u32,
-                        _pad: 0,
+                    let value = GroupUniform {
+                        first: t as u32,
+                        write: u32::from(g == 0),
+                        _pad: [0; 2],
                     };
                     ctx.queue.write_buffer(&uniform, 0, bytemuck::bytes_of(&value));
-                    let mut entries = vec![
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: wgpu::BindingResource::TextureView(view),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: uniform.as_entire_binding(),
-                        },
-                    ];
+                    let mut entries = vec![wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: uniform.as_entire_binding(),
+                    }];
                     if let Some(sampler) = &sampler {
                         entries.push(wgpu::BindGroupEntry {
-                            binding: 2,
+                            binding: 1,
                             resource: wgpu::BindingResource::Sampler(sampler),
                         });
                     }
-                    device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    // A short last group fills the layout's remaining slots
+                    // with its first texture: bound, never read (its
+                    // pipeline's NT stops before them).
+                    entries.extend((0..group_size).map(|i| wgpu::BindGroupEntry {
+                        binding: FIRST_TEXTURE_BINDING + i as u32,
+                        resource: wgpu::BindingResource::TextureView(views.get(i).unwrap_or(&views[0])),
+                    }));
+                    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
                         label: Some(&format!("fvr slice {name} bind group")),
-                        layout: &term_layout,
+                        layout: &group_layout,
                         entries: &entries,
-                    })
+                    });
+                    let index = match pipelines.iter().position(|p| p.textures == views.len()) {
+                        Some(index) => index,
+                        None => {
+                            pipelines.push(Pipelines {
+                                textures: views.len(),
+                                plain: pipeline(views.len(), false),
+                                cued: pipeline(views.len(), true),
+                            });
+                            pipelines.len() - 1
+                        }
+                    };
+                    TextureGroup {
+                        bind_group,
+                        pipelines: index,
+                    }
                 })
                 .collect();
             Self {
-                frame: SliceFrame::new(&grid, nt),
+                frame: SliceFrame::new(&grid, slots),
                 info,
                 grid,
-                plain,
-                cued,
+                pipelines,
                 frame_group,
-                term_groups,
+                texture_groups,
                 params,
                 columns,
                 rows,
@@ -355,7 +422,7 @@ impl GpuSlicer {
         Ok(())
     }
 
-    /// Records the slice dispatches (one per texture) of the last
+    /// Records the slice dispatches (one per texture group) of the last
     /// [`GpuSlicer::prepare`] into `encoder`, as one compute pass that
     /// writes `timestamps` (when given) at its start and end.
     pub fn encode(&self, encoder: &mut wgpu::CommandEncoder, timestamps: Option<wgpu::ComputePassTimestampWrites<'_>>) {
@@ -364,10 +431,11 @@ impl GpuSlicer {
             label: Some("fvr slice pass"),
             timestamp_writes: timestamps,
         });
-        pass.set_pipeline(if self.frame.depth { &self.cued } else { &self.plain });
         pass.set_bind_group(0, &self.frame_group, &[]);
-        for group in &self.term_groups {
-            pass.set_bind_group(1, group, &[]);
+        for group in &self.texture_groups {
+            let p = &self.pipelines[group.pipelines];
+            pass.set_pipeline(if self.frame.depth { &p.cued } else { &p.plain });
+            pass.set_bind_group(1, &group.bind_group, &[]);
             pass.dispatch_workgroups((mv as u32).div_ceil(GROUP), (ku as u32).div_ceil(GROUP), 1);
         }
     }

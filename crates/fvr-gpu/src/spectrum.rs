@@ -42,9 +42,9 @@ pub enum SpectrumFormat {
     /// depth cue, whose kernel derivative is taken exactly from filtered
     /// samples on the faces of the cell) instead of eight loads per term.
     /// On lavapipe, where a filtered fetch costs about eight loads, plain
-    /// frames slice 1.4x (one term) to 2.7x (two or more) faster than
-    /// `Complex32` and depth-cued ones about as fast (0.55x for one term);
-    /// on GPUs with texture units the fetch counts are what counts.
+    /// frames slice 1.3x (one term) to 2.9x (16 terms) faster than
+    /// `Complex32`, depth-cued ones slower (0.54x for one term, 0.83x for
+    /// 16); on GPUs with texture units the fetch counts are what counts.
     ///
     /// Values are rounded to f16 (11 significant bits: relative error at most
     /// `2^-11 = 4.9e-4` per value) after each term is multiplied by a power

@@ -240,6 +240,17 @@ fn packed_slice_matches_the_f32_slice_and_the_cpu_image() {
                 frame(57, 57, [-0.6, -0.2, 0.7], 0.5, 0.0),
             ],
         },
+        // Nine textures: a group of eight and one of one, whose texture
+        // pairs the odd last term with zeros.
+        Case {
+            terms: 17,
+            dims: [32, 32, 32],
+            spacing: [1.0; 3],
+            frames: vec![
+                frame(64, 64, [0.8, -0.45, -0.35], 1.0, 0.25),
+                frame(57, 57, [-0.6, -0.2, 0.7], 0.5, 0.0),
+            ],
+        },
     ];
     let mut failures = Vec::new();
     for case in &cases {

@@ -37,7 +37,33 @@ fn volumes(dims: [usize; 3], spacing: [f64; 3], terms: usize) -> Vec<Volume> {
             .collect();
         out.push(Volume::from_vec(dims, spacing, values).expect("volume"));
     }
+    // More: the density times a different plane wave each.
+    let [nx, ny, nz] = dims;
+    for t in 2..terms {
+        let (a, b, c) = (t as f32, (t % 3) as f32, (t % 2) as f32);
+        let values: Vec<f32> = f
+            .as_slice()
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let (x, y, z) = ((i % nx) as f32, ((i / nx) % ny) as f32, (i / (nx * ny)) as f32);
+                let phase = std::f32::consts::TAU * (a * x / nx as f32 + b * y / ny as f32 + c * z / nz as f32);
+                v * (1.0 + 0.5 * phase.cos())
+            })
+            .collect();
+        out.push(Volume::from_vec(dims, spacing, values).expect("volume"));
+    }
     out
+}
+
+/// Weights for `n` terms: varied constants and gradients.
+fn many_weights(n: usize) -> Vec<TermWeight> {
+    (0..n)
+        .map(|t| TermWeight {
+            constant: [0.7, 1.3, 0.3, -0.2, 0.5, 0.15, -0.4][t % 7],
+            gradient: DVec3::new(0.3, -0.2, 0.5) * (1.0 / (1 + t) as f64) * if t % 2 == 0 { 1.0 } else { -0.5 },
+        })
+        .collect()
 }
 
 /// The CPU slice `[k][l]` from `evaluate_with_derivative`, as the renderer forms it.
@@ -232,13 +258,68 @@ fn gpu_slice_matches_cpu_slice() {
         },
     ];
     let mut failures = Vec::new();
-    for case in &cases {
+    for case in cases.iter().chain(&group_cases()) {
         let rmse = run_case(&ctx, case);
         if rmse.is_nan() || rmse >= SLICE_BOUND {
             failures.push(format!("{}: {rmse:.2e}", case.name));
         }
     }
     assert!(failures.is_empty(), "over the bound {SLICE_BOUND:e}: {failures:?}");
+}
+
+/// More terms than one texture group holds (eight): groups of 8 and 3, so
+/// a dispatch that adds to the slice and pipelines for two group sizes.
+fn group_cases() -> Vec<Case> {
+    vec![
+        Case {
+            name: "es4, 11 terms, gradients, smoothing, depth cue",
+            dims: [32, 30, 28],
+            spacing: [1.0, 1.1, 0.9],
+            kernel: Kernel::exp_semicircle(4, 2.0),
+            sigma: 2.0,
+            image: (60, 64),
+            view: DVec3::new(0.8, -0.45, -0.35),
+            weights: many_weights(11),
+            smoothing: 1.0,
+            cue: 0.3,
+        },
+        Case {
+            name: "trilinear, 9 terms, gradients",
+            dims: [32, 32, 32],
+            spacing: [1.0; 3],
+            kernel: Kernel::Trilinear,
+            sigma: 2.0,
+            image: (64, 64),
+            view: DVec3::new(-0.6, -0.2, 0.7),
+            weights: many_weights(9),
+            smoothing: 0.5,
+            cue: 0.0,
+        },
+    ]
+}
+
+/// A device whose `max_sampled_textures_per_shader_stage` is below eight
+/// gets smaller texture groups (the `slice_terms_4/2/1` entry points) and
+/// the same slice.
+#[test]
+fn lowered_texture_limit_gives_smaller_groups() {
+    let Some(ctx) = test_context() else { return };
+    for limit in [5, 3, 1] {
+        let options = GpuOptions {
+            prefer_software: true,
+            limits: Some(fvr_gpu::wgpu::Limits {
+                max_sampled_textures_per_shader_stage: limit,
+                ..ctx.limits()
+            }),
+            ..Default::default()
+        };
+        let small = GpuContext::new(&options).expect("device with lowered limits");
+        assert_eq!(small.limits().max_sampled_textures_per_shader_stage, limit);
+        println!("max_sampled_textures_per_shader_stage = {limit}:");
+        let case = &group_cases()[0];
+        let rmse = run_case(&small, case);
+        assert!(rmse < SLICE_BOUND, "{}: {rmse:e}", case.name);
+    }
 }
 
 #[test]
@@ -389,4 +470,79 @@ fn gpu_slice_gives_the_cpu_renderers_image() {
         assert!(rmse < SLICE_BOUND, "{rmse:e}");
         assert!(rmse_fft < SLICE_BOUND, "{rmse_fft:e}");
     }
+}
+
+/// Wall time of `GpuSlicer::slice` (prepare, dispatches, wait) for 1, 2, 7
+/// and 16 terms, 64^3 -> 256x256, per kernel, layout and depth cue: the
+/// median of 7 frames after two warm-up ones (lavapipe compiles pipelines on
+/// first use). Not a check: run it by name with `--ignored --nocapture`.
+#[test]
+#[ignore = "timing table, run by hand"]
+fn slice_timing() {
+    use fvr_gpu::SpectrumFormat;
+    let Some(ctx) = test_context() else { return };
+    let dims = [64; 3];
+    let (_, f) = phantom::build(PhantomKind::Blobs, dims, [1.0; 3]);
+    let term = |t: usize| -> Volume {
+        let values = f
+            .as_slice()
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v * (1.0 + 0.1 * t as f32 * ((i % 64) as f32 / 64.0)))
+            .collect();
+        Volume::from_vec(dims, [1.0; 3], values).expect("volume")
+    };
+    let vols: Vec<Volume> = (0..16).map(term).collect();
+    println!("| kernel | layout | depth cue | terms | slice ms (median of 7) |");
+    println!("|---|---|---|---|---|");
+    for kernel in [Kernel::Trilinear, Kernel::exp_semicircle(4, 2.0)] {
+        for terms in [1, 2, 7, 16] {
+            let refs: Vec<&Volume> = vols[..terms].iter().collect();
+            let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+            let weights: Vec<TermWeight> = (0..terms)
+                .map(|t| TermWeight {
+                    constant: 1.0 / (1 + t) as f64,
+                    gradient: DVec3::new(0.2, -0.1, 0.3) * (t % 2) as f64,
+                })
+                .collect();
+            let mut formats = vec![SpectrumFormat::Complex32];
+            if kernel == Kernel::Trilinear {
+                formats.push(SpectrumFormat::PackedHalf);
+            }
+            for format in formats {
+                let gpu = GpuSpectrum::upload_with(&ctx, &spec, format).expect("upload");
+                let image = ImageGeometry::covering(256, 256, spec.bounding_radius()).expect("geometry");
+                let mut slicer = GpuSlicer::new(&ctx, &gpu, image).expect("slicer");
+                let view = View::looking(DVec3::new(0.5, -1.0, -0.45)).expect("view");
+                for cue in [0.0, 0.25] {
+                    let emission = Emission {
+                        weights: &weights,
+                        gradient_smoothing: 1.0,
+                        depth_cue: cue,
+                    };
+                    for _ in 0..2 {
+                        slicer.slice(&ctx, &view, &emission).expect("warm-up");
+                    }
+                    let mut times: Vec<f64> = (0..7)
+                        .map(|_| {
+                            let t0 = std::time::Instant::now();
+                            slicer.slice(&ctx, &view, &emission).expect("slice");
+                            t0.elapsed().as_secs_f64() * 1e3
+                        })
+                        .collect();
+                    times.sort_by(f64::total_cmp);
+                    let grid = slicer.frame_grid();
+                    println!(
+                        "| {} | {format:?} | {} | {terms} | {:.2} | (slice {}x{})",
+                        kernel.describe(),
+                        if cue > 0.0 { "on" } else { "off" },
+                        times[3],
+                        grid.mu / 2 + 1,
+                        grid.mv
+                    );
+                }
+            }
+        }
+    }
+    println!("on {}", ctx.describe());
 }
