@@ -8,6 +8,7 @@
 //!   kernel, memory, per-frame work) without loading the volume.
 //! * `fvr info FILE` describes a volume file and what rendering it costs.
 //! * `fvr paper --out DIR` reproduces the paper's figures 3 to 7 and frame-rate table.
+//! * `fvr view [PATH]` opens the interactive viewer (`fvr_viewer`).
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -29,6 +30,7 @@ mod plan;
 mod render;
 mod setup;
 mod source;
+mod view;
 
 /// Writes a line to stdout, ignoring a closed pipe (`fvr info x | head` must not panic).
 macro_rules! say {
@@ -60,6 +62,9 @@ enum Command {
     /// Reproduce the paper's figures 3 to 7 (spheres and brain, each shading
     /// model without and with depth cue) and its frame-rate table into DIR.
     Paper(Box<paper::PaperArgs>),
+    /// Open the interactive viewer on a volume (the bundled head by default):
+    /// drag to rotate, right-drag to move the light, scroll to zoom.
+    View(Box<view::ViewCmdArgs>),
 }
 
 /// How the projection is computed.
@@ -330,6 +335,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => plan::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Paper(args) => paper::run(&args),
+        Command::View(args) => view::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -158,6 +158,48 @@ impl GpuContext {
         Self::from_adapter(instance, chosen, options.limits.clone())
     }
 
+    /// Wraps a device someone else created (a GUI toolkit's, such as
+    /// eframe's `egui_wgpu::RenderState`), so the frame passes share it and
+    /// render into textures the toolkit draws without a copy. Errors wgpu
+    /// raises outside this crate's scopes are captured here too (wgpu's
+    /// default handler would panic), and reported by the next wait.
+    ///
+    /// The device's own limits and features apply: request the adapter's
+    /// limits when creating it (wgpu's defaults allow 3D textures of 2048
+    /// texels a side and 128 MiB storage bindings), and `TIMESTAMP_QUERY`
+    /// for per-pass timings.
+    pub fn from_shared(instance: Instance, adapter: Adapter, device: wgpu::Device, queue: wgpu::Queue) -> Self {
+        let info = adapter.get_info();
+        let captured = Self::capture_errors(&device);
+        Self {
+            instance,
+            adapter,
+            device,
+            queue,
+            info,
+            captured,
+        }
+    }
+
+    /// Routes the device's uncaptured errors and its loss into a sink the
+    /// waits read.
+    fn capture_errors(device: &wgpu::Device) -> Arc<Mutex<Captured>> {
+        let captured = Arc::new(Mutex::new(Captured::default()));
+        let sink = Arc::clone(&captured);
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut c) = sink.lock() {
+                c.uncaptured.push(e.to_string());
+            }
+        }));
+        let sink = Arc::clone(&captured);
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut c) = sink.lock() {
+                c.lost = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        captured
+    }
+
     /// Creates the device of `adapter` with `limits`, or the adapter's own.
     pub fn from_adapter(instance: Instance, adapter: Adapter, limits: Option<wgpu::Limits>) -> Result<Self, GpuError> {
         let info = adapter.get_info();
@@ -174,19 +216,7 @@ impl GpuContext {
                 adapter: describe_info(&info),
                 source,
             })?;
-        let captured = Arc::new(Mutex::new(Captured::default()));
-        let sink = Arc::clone(&captured);
-        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-            if let Ok(mut c) = sink.lock() {
-                c.uncaptured.push(e.to_string());
-            }
-        }));
-        let sink = Arc::clone(&captured);
-        device.set_device_lost_callback(move |reason, message| {
-            if let Ok(mut c) = sink.lock() {
-                c.lost = Some(format!("{reason:?}: {message}"));
-            }
-        });
+        let captured = Self::capture_errors(&device);
         Ok(Self {
             instance,
             adapter,

@@ -7,20 +7,62 @@
 //! adapters, so one workgroup holds `n <= 2048`):
 //!
 //! * a line that fits one workgroup runs in one pass in workgroup memory
-//!   (mixed-radix Stockham, one workgroup per line);
+//!   (mixed-radix Stockham); short lines share a workgroup, up to 1024
+//!   points, interleaved (point `i` of line `s` at `i G + s`), so that the
+//!   64 invocations have work and, for lines interleaved in memory (the
+//!   frame's `u` layout), adjacent invocations read adjacent values;
 //! * a longer line runs Bailey's four-step algorithm in two passes through a
-//!   global scratch buffer, `n = n1 n2` with both factors fitting (the most
-//!   balanced such split): strided FFTs of length `n1`, the twiddle
+//!   global scratch buffer, `n = n1 n2` with both factors fitting (the split
+//!   with the fewest Stockham stages, then the most balanced: 2160 =
+//!   36 x 60): strided FFTs of length `n1`, the twiddle
 //!   `exp(s 2 pi i j2 k1 / n)` applied on their store, FFTs of length `n2`
 //!   whose store writes the transposed, final order back in place. Each
 //!   workgroup of these passes takes several adjacent subsequences (up to
 //!   1024 points), so its memory accesses run over adjacent values. With
 //!   32 KiB per workgroup this reaches `n = 2048^2`;
-//! * a complex-to-real line too long for one workgroup is packed: the real
-//!   output of even length `n` is computed as `z[m] = x[2m] + i x[2m+1]`, a
-//!   complex transform of length `n/2` whose input is built from the half
-//!   spectrum on load. That halves the work and keeps lines up to twice the
-//!   workgroup limit (e.g. 2160 or 4096 for 2048^2 images) in one pass.
+//! * a complex-to-real line (even `n`) is packed: the real output is
+//!   computed as `z[m] = x[2m] + i x[2m+1]`, a complex transform of length
+//!   `n/2` whose input is built from the half spectrum on load (each
+//!   invocation reads `X[k]` and `X[n/2 - k]` once and builds both values of
+//!   the packed line they give). Half the length, half the workgroup memory:
+//!   one pass up to twice the workgroup limit (e.g. 2160 or 4096 for 2048^2
+//!   images). This replaced a full complex transform of the Hermitian
+//!   extension: twice as fast on lavapipe.
+//!
+//! The Stockham kernel, and why (the reasons hold on GPUs as on lavapipe,
+//! where each was measured; the wall times are in the tests' timing test):
+//!
+//! * stages of radix 15 (3 x 5), 9 (3 x 3), 8 (2 x 4), 5, 4, 3 and 2 with the
+//!   fewest stages (1080 = 15 x 9 x 8, 540 = 15 x 9 x 4, 2048 =
+//!   8 x 8 x 8 x 4): every stage is a round trip of all points through
+//!   workgroup memory, twiddle loads and a barrier, while the butterflies
+//!   stay in registers. Radix 9 made 1080 x 1080 frames 25 % faster, 15
+//!   another 8 %; radix 4 (over 2 x 2) 1.5x at 1024;
+//! * each radix's butterfly is straight-line code (no indexed private
+//!   arrays, which a GPU puts in scratch memory), and the stage counts are
+//!   override constants looped over with constant trip counts: a pipeline
+//!   holds only the butterflies its length uses and never branches on the
+//!   radix (the radix picked at run time in one loop was 1.6x slower);
+//! * the first stage multiplies by no twiddles (they are all 1) and reads
+//!   its inputs straight from global memory, the last stage writes straight
+//!   to global memory: two round trips through workgroup memory fewer (20 %
+//!   at 1080 x 1080). Those stages walk along the lines where global memory
+//!   is contiguous along them (contiguous lines, scratch rows, real output
+//!   rows), so accesses stay coalesced. (Not the packed complex-to-real
+//!   load, which pairs `X[k]` with `X[n/2 - k]`: building each packed value
+//!   from two reads in the first stage was slower.)
+//! * twiddles come from a table computed in f64 (rounded once to f32), not
+//!   from `sin`/`cos` or products of twiddles, which GPUs compute less
+//!   accurately; the branches that skip work at run time (a twiddle-free
+//!   first stage chosen by `ns == 1`) measured slower than the work, so
+//!   every such choice is a constant at its call and compiled away;
+//! * in workgroup memory, a stage's reads are conflict-free (adjacent
+//!   invocations, adjacent words), its writes too once `G ns` (the run of
+//!   adjacent outputs) reaches the bank count: only the early stages of
+//!   long lines have Stockham's usual strided writes;
+//! * 64 invocations per workgroup: more (one per 8 or 16 points) measured
+//!   slower on lavapipe; 1024 points per workgroup (16 KiB) let a GPU core
+//!   hold several workgroups.
 //!
 //! Everything (pipelines, twiddle table, bind groups, the scratch buffer) is
 //! built once by [`GpuFft::new`] and [`GpuFft::bind`]; the encode methods
@@ -60,15 +102,65 @@ pub fn is_5_smooth(n: usize) -> bool {
     r == 1
 }
 
-/// The most balanced split `n = n1 n2` with `n1 <= n2 <= max` and `n1 > 1`
-/// (balanced: the fewest stages in the longer pass, the most workgroups in
-/// each), or `None` when there is none.
+/// The split `n = n1 n2` with `n1 <= n2 <= max` and `n1 > 1` with the
+/// fewest Stockham stages in all (each a round trip through workgroup
+/// memory and a barrier), then the most balanced (the most workgroups in
+/// each pass), or `None` when there is none.
 fn split(n: usize, max: usize) -> Option<(usize, usize)> {
+    let stages = |m: usize| radices(m).iter().sum::<usize>();
     (2..=n)
         .take_while(|&d| d * d <= n)
         .filter(|&d| n.is_multiple_of(d) && n / d <= max)
-        .last()
+        .min_by_key(|&d| (stages(d) + stages(n / d), n / d))
         .map(|d| (d, n / d))
+}
+
+/// The radices of the shader's Stockham stages, in the order it runs them.
+const RADICES: [usize; 7] = [15, 5, 9, 3, 8, 4, 2];
+
+/// The Stockham stages of length `n = 2^a 3^b 5^c`: how many of each of
+/// [`RADICES`]. The fewest stages (each one a round trip through
+/// workgroup memory and a barrier): `3^b` as 9s, a leftover 3 with a 5 as
+/// one 15, `2^a` as 8s ending in one 4, two 4s (rather than 8 x 2) or, for
+/// `a = 1`, one 2.
+fn radices(n: usize) -> [usize; 7] {
+    let mut r = n;
+    let mut count = |p: usize| {
+        let mut c = 0;
+        while r.is_multiple_of(p) {
+            r /= p;
+            c += 1;
+        }
+        c
+    };
+    let (c5, c3, a) = (count(5), count(3), count(2));
+    let (c8, c4, c2) = match (a, a % 3) {
+        (1, _) => (0, 0, 1),
+        (_, 0) => (a / 3, 0, 0),
+        (_, 2) => (a / 3, 1, 0),
+        _ => (a / 3 - 1, 2, 0),
+    };
+    let c15 = usize::from(c3 % 2 == 1 && c5 > 0);
+    [c15, c5 - c15, c3 / 2, c3 % 2 - c15, c8, c4, c2]
+}
+
+/// The Stockham stages of a pipeline of length `len`: the radix of the
+/// first (1, a copy, for `len = 1`) and of the last (0 when the first is
+/// the only one), which run on their own (the first without twiddles and
+/// reading global memory, the last writing it), and how many of each of
+/// [`RADICES`] run in between.
+fn stockham(len: usize) -> (usize, usize, [usize; 7]) {
+    fn take(counts: &mut [usize; 7], at: Option<usize>) -> Option<usize> {
+        let i = at?;
+        counts[i] -= 1;
+        Some(RADICES[i])
+    }
+    let mut counts = radices(len);
+    let at = counts.iter().position(|&c| c > 0);
+    let first = take(&mut counts, at).unwrap_or(1);
+    let at = counts.iter().rposition(|&c| c > 0);
+    let last = take(&mut counts, at).unwrap_or(0);
+    (first, last, counts)
 }
 
 /// How a batch of lines sits in a buffer of complex values: line `b`,
@@ -96,11 +188,13 @@ pub struct FftBinding {
     _scratch: Option<wgpu::Buffer>,
 }
 
-/// One dispatch of a plan: the pipeline, and its workgroups per line.
+/// One dispatch of a plan: the pipeline, and its workgroups: `per_line`
+/// per line, or one per `lines` lines.
 #[derive(Debug)]
 struct Pass {
     pipeline: wgpu::ComputePipeline,
     per_line: usize,
+    lines: usize,
 }
 
 /// How one kind of transform (complex, or complex-to-real) runs.
@@ -115,7 +209,8 @@ struct Plan {
 
 /// Unnormalised batched FFTs of one length `n = 2^a 3^b 5^c`:
 /// `out[m] = sum_j x[j] exp(s 2 pi i j m / n)` with `s = +1` for the
-/// inverse. One pass in workgroup memory when `16 n` bytes fit the device's
+/// inverse. One pass in workgroup memory when `16 n` bytes (`8 n` for the
+/// packed complex-to-real transform) fit the device's
 /// `max_compute_workgroup_storage_size`, two passes through a scratch buffer
 /// (four-step) otherwise; see the module docs.
 #[derive(Debug)]
@@ -147,10 +242,20 @@ fn max_binding(limits: &wgpu::Limits) -> u64 {
     limits.max_storage_buffer_binding_size.min(limits.max_buffer_size)
 }
 
-/// Points a workgroup of a two-pass FFT aims at (16 KiB of workgroup
-/// memory): enough subsequences per workgroup for coalesced loads and
-/// stores and few workgroups, small enough for several workgroups per core.
+/// Points a workgroup aims at (16 KiB of workgroup memory): enough lines
+/// or subsequences per workgroup for coalesced loads and stores, busy
+/// invocations and few workgroups, small enough for several workgroups per
+/// core. (2048 points, all of 32 KiB, measured 10 to 17 % faster on
+/// lavapipe for the frame's lengths, but at 64 invocations it halves the
+/// workgroups and warps a GPU core holds to hide the latency of the
+/// barriers and workgroup-memory traffic, so it is not used.)
 const GROUP_POINTS: usize = 1024;
+
+/// Invocations per workgroup (`THREADS` of `fft.wgsl`). More per workgroup
+/// (one per 8 or 16 points) measured slower on lavapipe; 64 is one AMD
+/// wavefront or two NVIDIA warps, and with 1024 points (16 KiB) per
+/// workgroup a GPU core holds several workgroups.
+const WORKGROUP_SIZE: u32 = 64;
 
 /// Subsequences of length `len` per workgroup of a two-pass FFT: the
 /// largest divisor of `count` (so a workgroup stays inside one line) with
@@ -174,15 +279,19 @@ fn grid(count: usize, limit: u32) -> Option<(u32, u32)> {
     (y <= limit).then_some((x as u32, y as u32))
 }
 
-/// A pipeline's entry point and override constants.
+/// A pipeline's entry point and override constants, and its workgroups:
+/// `per_line` per line, or one per `lines` lines.
 struct Stage {
     entry: &'static str,
+    /// `KIND` of `fft.wgsl`, which entry point.
+    kind: u32,
     len: usize,
     other: usize,
-    /// Subsequences per workgroup (1 for one pass).
+    /// Lines (one pass) or subsequences (two passes) per workgroup.
     group: usize,
     packed: bool,
     per_line: usize,
+    lines: usize,
 }
 
 impl GpuFft {
@@ -206,6 +315,22 @@ impl GpuFft {
                 limit: limits.max_storage_buffers_per_shader_stage as u64,
             });
         }
+        for (limit_name, limit) in [
+            (
+                "max_compute_invocations_per_workgroup",
+                limits.max_compute_invocations_per_workgroup,
+            ),
+            ("max_compute_workgroup_size_x", limits.max_compute_workgroup_size_x),
+        ] {
+            if limit < WORKGROUP_SIZE {
+                return Err(GpuError::ExceedsLimit {
+                    what: "the FFT's workgroups".into(),
+                    need: WORKGROUP_SIZE as u64,
+                    limit_name,
+                    limit: limit as u64,
+                });
+            }
+        }
         let storage = limits.max_compute_workgroup_storage_size as u64;
         let max = (storage / 16) as usize;
         let too_long = |what: String, need: usize| GpuError::ExceedsLimit {
@@ -214,13 +339,20 @@ impl GpuFft {
             limit_name: "max_compute_workgroup_storage_size",
             limit: storage,
         };
-        let single = |entry| Stage {
-            entry,
-            len: n,
-            other: 1,
-            group: 1,
-            packed: false,
-            per_line: 1,
+        let points = max.min(GROUP_POINTS);
+        let single = |entry, kind, len: usize| {
+            // Short lines: several per workgroup.
+            let g = (points / len).max(1);
+            Stage {
+                entry,
+                kind,
+                len,
+                other: 1,
+                group: g,
+                packed: kind == 1,
+                per_line: 1,
+                lines: g,
+            }
         };
         let four_step = |h: usize, packed: bool| -> Result<Vec<Stage>, GpuError> {
             let (n1, n2) = split(h, max).ok_or_else(|| {
@@ -231,31 +363,34 @@ impl GpuFft {
                     need,
                 )
             })?;
-            let points = max.min(GROUP_POINTS);
             let (g1, g2) = (group(n1, n2, points), group(n2, n1, points));
             Ok(vec![
                 Stage {
-                    entry: "four_step_1",
+                    entry: "four_step",
+                    kind: 2,
                     len: n1,
                     other: n2,
                     group: g1,
                     packed,
                     per_line: n2 / g1,
+                    lines: 1,
                 },
                 Stage {
-                    entry: "four_step_2",
+                    entry: "four_step",
+                    kind: 3,
                     len: n2,
                     other: n1,
                     group: g2,
                     packed,
                     per_line: n1 / g2,
+                    lines: 1,
                 },
             ])
         };
         let complex = if !complex {
             None
         } else if n <= max {
-            Some(vec![single("fft_lines")])
+            Some(vec![single("fft_lines", 0, n)])
         } else {
             Some(four_step(n, false)?)
         };
@@ -265,17 +400,8 @@ impl GpuFft {
             return Err(GpuError::Unsupported(format!(
                 "a complex-to-real FFT of odd length {n}"
             )));
-        } else if n <= max {
-            Some(vec![single("c2r_lines")])
         } else if n / 2 <= max {
-            Some(vec![Stage {
-                entry: "c2r_packed",
-                len: n / 2,
-                other: 1,
-                group: 1,
-                packed: true,
-                per_line: 1,
-            }])
+            Some(vec![single("c2r_packed", 1, n / 2)])
         } else {
             Some(four_step(n / 2, true)?)
         };
@@ -341,6 +467,7 @@ impl GpuFft {
                 immediate_size: 0,
             });
             let pipeline = |s: &Stage| {
+                let (first, last, counts) = stockham(s.len);
                 let constants = [
                     ("N", s.len as f64),
                     ("SIGN", sign),
@@ -349,9 +476,22 @@ impl GpuFft {
                     ("G", s.group as f64),
                     ("PACKED", f64::from(u8::from(s.packed))),
                     ("BUF", (2 * s.len * s.group) as f64),
+                    ("KIND", f64::from(s.kind)),
+                    ("FIRST", first as f64),
+                    ("LAST", last as f64),
+                    ("C15", counts[0] as f64),
+                    ("C5", counts[1] as f64),
+                    ("C9", counts[2] as f64),
+                    ("C3", counts[3] as f64),
+                    ("C8", counts[4] as f64),
+                    ("C4", counts[5] as f64),
+                    ("C2", counts[6] as f64),
                 ];
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(&format!("fvr fft {n} {dir} {} (length {})", s.entry, s.len)),
+                    label: Some(&format!(
+                        "fvr fft {n} {dir} {} (KIND {}, length {})",
+                        s.entry, s.kind, s.len
+                    )),
                     layout: Some(&pipeline_layout),
                     module: &module,
                     entry_point: Some(s.entry),
@@ -384,6 +524,7 @@ impl GpuFft {
                     .map(|s| Pass {
                         pipeline: pipeline(s),
                         per_line: s.per_line,
+                        lines: s.lines,
                     })
                     .collect();
                 Plan {
@@ -526,7 +667,7 @@ impl GpuFft {
         let per_dim = limits.max_compute_workgroups_per_dimension;
         let mut grids = Vec::with_capacity(plan.passes.len());
         for pass in &plan.passes {
-            let count = lines.batch * pass.per_line;
+            let count = lines.batch.div_ceil(pass.lines) * pass.per_line;
             let g = grid(count, per_dim).ok_or_else(|| GpuError::ExceedsLimit {
                 what: format!("{label}: a grid of {count} FFT workgroups in rows of {per_dim}"),
                 need: count.div_ceil(per_dim.max(1) as usize) as u64,
@@ -778,15 +919,44 @@ mod tests {
     use super::*;
 
     #[test]
-    fn splits_are_balanced_and_fit() {
+    fn splits_have_few_stages_and_fit() {
         assert_eq!(split(4096, 2048), Some((64, 64)));
-        assert_eq!(split(2160, 2048), Some((45, 48)));
+        // 36 = 4 x 9 and 60 = 15 x 4 (four stages) rather than 45 x 48 (five).
+        assert_eq!(split(2160, 2048), Some((36, 60)));
+        assert_eq!(split(2250, 2048), Some((30, 75)));
         assert_eq!(split(6000, 2048), Some((75, 80)));
         assert_eq!(split(300, 256), Some((15, 20)));
         assert_eq!(split(3072, 1000), Some((48, 64)));
         assert_eq!(split(2 * 1024, 512), Some((32, 64)));
+        assert_eq!(split(512, 256), Some((8, 64)));
         assert_eq!(split(5, 8), None);
         assert_eq!(split(1 << 20, 512), None);
+    }
+
+    #[test]
+    fn stages_are_few_and_multiply_to_the_length() {
+        // 1080 = 15 x 9 x 8, 2048 = 8 x 8 x 8 x 4, 16 = 4 x 4, 270 = 15 x 9 x 2.
+        assert_eq!(stockham(1080), (15, 8, [0, 0, 1, 0, 0, 0, 0]));
+        assert_eq!(stockham(2048), (8, 4, [0, 0, 0, 0, 2, 0, 0]));
+        assert_eq!(stockham(16), (4, 4, [0; 7]));
+        assert_eq!(stockham(270), (15, 2, [0, 0, 1, 0, 0, 0, 0]));
+        assert_eq!(stockham(5), (5, 0, [0; 7]));
+        assert_eq!(stockham(1), (1, 0, [0; 7]));
+        for n in (1..5000).filter(|&n| is_5_smooth(n)) {
+            let (first, last, counts) = stockham(n);
+            let product = RADICES
+                .iter()
+                .zip(counts)
+                .map(|(&r, c)| r.pow(c as u32))
+                .product::<usize>();
+            assert_eq!(first * last.max(1) * product, n, "n = {n}");
+            // At most one 3 (else a 9), 2 or 15; at most two 4s.
+            let all = radices(n);
+            assert!(
+                all[0] <= 1 && all[3] <= 1 && all[5] <= 2 && all[6] <= 1,
+                "n = {n}: {all:?}"
+            );
+        }
     }
 
     #[test]

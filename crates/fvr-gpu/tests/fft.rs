@@ -10,6 +10,10 @@
 //! * max error, relative to the reference's RMS value, below 3e-6 for the
 //!   long lengths (measured: below 1e-6, four to six times the RMSE).
 //!
+//! `frame_fft_timings` (ignored; run with `--ignored --nocapture`) prints
+//! the frame FFT's wall times at the frame grids of 256- to 2048-pixel
+//! images.
+//!
 //! The multi-pass paths are also exercised at small sizes on a device
 //! created with lower limits (4 KiB of workgroup memory, so one pass holds
 //! 256 points; 64 or 256 workgroups per dimension, so dispatches need 2D
@@ -239,7 +243,7 @@ fn batched_fft_matches_rustfft() {
     let Some(ctx) = test_context() else { return };
     let batch = 7;
     let mut worst = 0.0f64;
-    for n in [64usize, 96, 100, 128, 120, 250] {
+    for n in [64usize, 96, 100, 128, 120, 250, 270, 1080] {
         for inverse in [true, false] {
             let fft = GpuFft::new(&ctx, n, inverse).expect("fft");
             assert_eq!(fft.describe(), "one pass");
@@ -319,12 +323,12 @@ fn multi_pass_at_lowered_limits() {
     let Some(ctx) = limited_context(4096, 64) else { return };
     let batch = 7;
     for (n, complex_path, c2r_path) in [
-        (256usize, "one pass", "one pass"),
+        (256usize, "one pass", "one pass, packed to length 128"),
         (300, "two passes, 15 x 20", "one pass, packed to length 150"),
-        (512, "two passes, 16 x 32", "one pass, packed to length 256"),
-        (600, "two passes, 24 x 25", "two passes, 15 x 20 (packed)"),
+        (512, "two passes, 8 x 64", "one pass, packed to length 256"),
+        (600, "two passes, 15 x 40", "two passes, 15 x 20 (packed)"),
         (1000, "two passes, 25 x 40", "two passes, 20 x 25 (packed)"),
-        (4050, "two passes, 54 x 75", "two passes, 45 x 45 (packed)"),
+        (4050, "two passes, 30 x 135", "two passes, 15 x 135 (packed)"),
     ] {
         for inverse in [true, false] {
             let fft = GpuFft::new(&ctx, n, inverse).expect("fft");
@@ -427,4 +431,93 @@ fn unsupported_lengths_are_refused() {
         .expect_err("grid");
     println!("{err}");
     assert!(matches!(err, GpuError::ExceedsLimit { .. }));
+}
+
+/// Median, min and max wall time in ms of `runs` runs of `encode` (encode,
+/// submit, wait) after a warm-up, with `data` restored to `values` (untimed)
+/// before each run.
+fn time_runs(
+    ctx: &GpuContext,
+    runs: usize,
+    data: &wgpu::Buffer,
+    values: &[Complex<f32>],
+    encode: impl Fn(&mut wgpu::CommandEncoder),
+) -> [f64; 3] {
+    let flat: Vec<[f32; 2]> = values.iter().map(|c| [c.re, c.im]).collect();
+    let mut times = Vec::with_capacity(runs);
+    for run in 0..=runs {
+        ctx.queue.write_buffer(data, 0, bytemuck::cast_slice(&flat));
+        let index = ctx.queue.submit([]);
+        ctx.wait(Some(index), "timing upload").expect("uploaded");
+        let start = std::time::Instant::now();
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        encode(&mut encoder);
+        let index = ctx.queue.submit([encoder.finish()]);
+        ctx.wait(Some(index), "timing").expect("ran");
+        if run > 0 {
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    [times[runs / 2], times[0], times[runs - 1]]
+}
+
+/// Wall time of the frame's inverse 2D FFT (encode, submit, wait; median of
+/// several runs after a warm-up) at the frame grids of 256- to 2048-pixel
+/// images, and of its v and u passes alone. Prints, asserts nothing
+/// (software adapters are slow and noisy); `FVR_FFT_RUNS` sets the runs.
+#[test]
+#[ignore = "timing only: cargo test -p fvr-gpu --test fft -- --ignored --nocapture"]
+fn frame_fft_timings() {
+    let Some(ctx) = test_context() else { return };
+    let runs: usize = std::env::var("FVR_FFT_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(7);
+    let ms = |[median, min, max]: [f64; 3]| format!("{median:7.2} ms ({min:.2} to {max:.2})");
+    for side in [270usize, 540, 1080, 2160] {
+        let grid = FrameGrid {
+            image: ImageGeometry::new(side.min(64), side.min(64), 1.0).expect("geometry"),
+            mu: side,
+            mv: side,
+        };
+        let ku = side / 2 + 1;
+        let slice = complex_noise(ku * side, side as u64);
+        let buffer = upload(&ctx, &slice);
+        let frame = GpuFrameFft::new(&ctx, grid, &buffer).expect("frame fft");
+        let both = time_runs(&ctx, runs, &buffer, &slice, |encoder| frame.encode(encoder, None));
+        let fft = GpuFft::new(&ctx, side, true).expect("fft");
+        let v_lines = Lines {
+            batch: ku,
+            batch_stride: side,
+            elem_stride: 1,
+        };
+        let bind_v = fft.bind(&ctx, "timing v", v_lines, &buffer, None).expect("bind v");
+        let real = real_buffer(&ctx, side * side);
+        let u_lines = Lines {
+            batch: side,
+            batch_stride: 1,
+            elem_stride: side,
+        };
+        let bind_u = fft
+            .bind(&ctx, "timing u", u_lines, &buffer, Some(&real))
+            .expect("bind u");
+        let pass = |encoder: &mut wgpu::CommandEncoder, c2r: bool| {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            if c2r {
+                fft.encode_c2r(&mut pass, &bind_u);
+            } else {
+                fft.encode_lines(&mut pass, &bind_v);
+            }
+        };
+        let v = time_runs(&ctx, runs, &buffer, &slice, |encoder| pass(encoder, false));
+        let u = time_runs(&ctx, runs, &buffer, &slice, |encoder| pass(encoder, true));
+        println!(
+            "frame {side:4}x{side:<4}: {} | v {} | u {} [{}]",
+            ms(both),
+            ms(v),
+            ms(u),
+            frame.describe()
+        );
+    }
 }

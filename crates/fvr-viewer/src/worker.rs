@@ -1,0 +1,323 @@
+//! Preprocessing off the UI thread: loading a volume, building its term
+//! volumes and their spectrum (seconds for the brain), and uploading the
+//! spectrum to the GPU, while the UI keeps drawing the previous image.
+//!
+//! One job runs at a time; a job submitted while another runs waits as the
+//! single pending one (a newer submission replaces it), so dragging a
+//! slider that needs new term volumes never piles up full-size spectra in
+//! memory. Results carry the generation they were submitted with, and the
+//! app drops any but the newest.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use fvr_core::io::{self, LoadOptions};
+use fvr_core::phantom::{self, PhantomKind};
+use fvr_core::plan::{PlanRequest, RenderPlan};
+use fvr_core::shading::{Scene, Term, TermSet};
+use fvr_core::spectrum::{SpectralVolume, Stage};
+use fvr_core::Volume;
+use fvr_gpu::{check_spectrum_fits, GpuContext, GpuSpectrum};
+
+/// The bundled Colin27 T1 head, found through the source tree at run time
+/// (as the CLI finds it).
+pub const BUNDLED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/colin27_t1.nii.gz");
+
+/// Where a volume comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VolumeSource {
+    /// The bundled head, `assets/colin27_t1.nii.gz`.
+    Bundled,
+    /// A volume file (NIfTI, NumPy; see `fvr_core::io`).
+    File(PathBuf),
+    /// An analytic phantom sampled on a cube of `size` voxels a side.
+    Phantom {
+        /// Which phantom.
+        kind: PhantomKind,
+        /// Voxels per side.
+        size: usize,
+    },
+}
+
+impl VolumeSource {
+    /// One line naming the source.
+    pub fn describe(&self) -> String {
+        match self {
+            VolumeSource::Bundled => "assets/colin27_t1.nii.gz (bundled)".to_string(),
+            VolumeSource::File(p) => p.display().to_string(),
+            VolumeSource::Phantom { kind, size } => format!("phantom {kind} {size}^3"),
+        }
+    }
+
+    /// Loads the file or samples the phantom; returns the loader's warnings.
+    /// Errors name the file and what is wrong with it.
+    pub fn load(&self) -> Result<(Volume, Vec<String>), String> {
+        let path = match self {
+            VolumeSource::Phantom { kind, size } => {
+                if !(2..=512).contains(size) {
+                    return Err(format!("phantom size {size}: must be between 2 and 512 voxels a side"));
+                }
+                let (_, v) = phantom::build(*kind, [*size; 3], [1.0; 3]);
+                return Ok((v, Vec::new()));
+            }
+            VolumeSource::Bundled => PathBuf::from(BUNDLED),
+            VolumeSource::File(p) => p.clone(),
+        };
+        if *self == VolumeSource::Bundled && !path.exists() {
+            return Err(format!(
+                "the bundled dataset {} is missing (it lives in the source tree under assets/); open a file instead",
+                path.display()
+            ));
+        }
+        // The loader's errors start with the path.
+        let (v, info) = io::load_volume_with_info(&path, &LoadOptions::default()).map_err(|e| e.to_string())?;
+        Ok((v, info.warnings))
+    }
+}
+
+/// The volume a job works on: one to load, or the one already loaded.
+#[derive(Debug, Clone)]
+pub(crate) enum JobVolume {
+    /// Load (or sample) this first.
+    Load(VolumeSource),
+    /// Already in memory (a rebuild for new shading or kernel settings).
+    Loaded(Arc<Volume>, VolumeSource),
+}
+
+/// Everything a preprocessing job needs.
+pub(crate) struct Job {
+    pub generation: u64,
+    pub volume: JobVolume,
+    /// The scene the term volumes are built for; with `smoothing_auto` its
+    /// smoothing is replaced by the smallest voxel spacing of the volume.
+    pub scene: Scene,
+    pub smoothing_auto: bool,
+    pub relightable: bool,
+    pub request: PlanRequest,
+    /// Upload the spectrum here (and fit the plan to its limits).
+    pub gpu: Option<Arc<GpuContext>>,
+}
+
+/// A finished job: the volume, its term set, plan, spectrum and upload.
+pub(crate) struct Prepared {
+    pub generation: u64,
+    pub volume: Arc<Volume>,
+    pub source: VolumeSource,
+    /// Whether the volume was loaded by this job (the view resets).
+    pub new_volume: bool,
+    pub terms: TermSet,
+    /// The scene the terms were built for (its smoothing resolved).
+    pub scene: Scene,
+    pub plan: RenderPlan,
+    pub spectrum: Arc<SpectralVolume<f32>>,
+    /// The GPU upload, or why there is none (`None` when no GPU was asked).
+    pub gpu_spectrum: Option<Result<GpuSpectrum, String>>,
+    /// Loader warnings and plan notes, for the status line.
+    pub notes: Vec<String>,
+    pub elapsed: Duration,
+}
+
+/// A failed job: which, and why (naming the file or setting).
+pub(crate) struct Failed {
+    pub generation: u64,
+    pub message: String,
+}
+
+/// What the UI shows while a job runs.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Progress {
+    pub fraction: f32,
+    pub stage: String,
+}
+
+/// Runs jobs on a background thread, one at a time.
+pub(crate) struct Worker {
+    tx: Sender<Result<Prepared, Failed>>,
+    rx: Receiver<Result<Prepared, Failed>>,
+    progress: Arc<Mutex<Progress>>,
+    running: bool,
+    pending: Option<Job>,
+    repaint: egui::Context,
+}
+
+impl Worker {
+    pub fn new(repaint: egui::Context) -> Self {
+        let (tx, rx) = mpsc::channel();
+        Self {
+            tx,
+            rx,
+            progress: Arc::default(),
+            running: false,
+            pending: None,
+            repaint,
+        }
+    }
+
+    /// Whether a job runs or waits.
+    pub fn busy(&self) -> bool {
+        self.running || self.pending.is_some()
+    }
+
+    /// The running job's progress.
+    pub fn progress(&self) -> Progress {
+        self.progress.lock().map(|p| p.clone()).unwrap_or_default()
+    }
+
+    /// Starts `job`, or queues it behind the running one (replacing any
+    /// job queued before).
+    pub fn submit(&mut self, job: Job) {
+        if self.running {
+            self.pending = Some(job);
+        } else {
+            self.start(job);
+        }
+    }
+
+    fn start(&mut self, job: Job) {
+        self.running = true;
+        if let Ok(mut p) = self.progress.lock() {
+            *p = Progress {
+                fraction: 0.0,
+                stage: "starting".into(),
+            };
+        }
+        let tx = self.tx.clone();
+        let progress = Arc::clone(&self.progress);
+        let repaint = self.repaint.clone();
+        let generation = job.generation;
+        let spawned = std::thread::Builder::new()
+            .name("fvr-viewer preprocess".into())
+            .spawn(move || {
+                let report = |fraction: f64, stage: &str| {
+                    if let Ok(mut p) = progress.lock() {
+                        p.fraction = fraction.clamp(0.0, 1.0) as f32;
+                        if p.stage != stage {
+                            p.stage.clear();
+                            p.stage.push_str(stage);
+                        }
+                    }
+                    repaint.request_repaint();
+                };
+                let result = run(job, report).map_err(|message| Failed { generation, message });
+                let _ = tx.send(result);
+                repaint.request_repaint();
+            });
+        if let Err(e) = spawned {
+            let _ = self.tx.send(Err(Failed {
+                generation,
+                message: format!("cannot start the preprocessing thread: {e}"),
+            }));
+        }
+    }
+
+    /// A finished job, if one is waiting; starts the queued job then.
+    pub fn poll(&mut self) -> Option<Result<Prepared, Failed>> {
+        let done = self.rx.try_recv().ok()?;
+        self.running = false;
+        if let Some(job) = self.pending.take() {
+            self.start(job);
+        }
+        Some(done)
+    }
+}
+
+fn stage_name(s: Stage) -> &'static str {
+    match s {
+        Stage::RowsX => "FFT along x",
+        Stage::ColumnsY => "FFT along y",
+        Stage::ColumnsZ => "FFT along z",
+        Stage::Layout => "layout",
+    }
+}
+
+/// The job itself: load, plan (fitted to the GPU's 3D texture size when
+/// the oversampling is free, as `fvr render` does), term volumes, FFT,
+/// upload. Progress: loading 0-5 %, term volumes 5-40 %, FFT 40-95 %,
+/// upload 95-100 %.
+fn run(job: Job, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
+    let t = Instant::now();
+    let mut notes = Vec::new();
+    let (volume, source, new_volume) = match job.volume {
+        JobVolume::Loaded(v, s) => (v, s, false),
+        JobVolume::Load(source) => {
+            report(0.0, &format!("loading {}", source.describe()));
+            let (v, warnings) = source.load()?;
+            notes.extend(warnings);
+            (Arc::new(v), source, true)
+        }
+    };
+    let mut scene = job.scene;
+    if job.smoothing_auto {
+        let s = volume.spacing();
+        scene.smoothing = s[0].min(s[1]).min(s[2]);
+    }
+    let terms = TermSet::plan(&scene, job.relightable).map_err(|e| format!("shading: {e}"))?;
+    let n = terms.terms().len();
+    let mut plan = RenderPlan::choose(volume.dims(), n, &job.request).map_err(|e| format!("plan: {e}"))?;
+    if let Some(gpu) = &job.gpu {
+        let limits = gpu.limits();
+        let fits = |p: &RenderPlan| check_spectrum_fits(&limits, &p.shape, p.kernel.width());
+        if let Err(too_big) = fits(&plan) {
+            if job.request.oversampling.is_none() {
+                let cheaper = [1.5, 1.25].into_iter().filter(|&s| s < plan.sigma).find_map(|sigma| {
+                    let req = PlanRequest {
+                        oversampling: Some(sigma),
+                        ..job.request
+                    };
+                    RenderPlan::choose(volume.dims(), n, &req)
+                        .ok()
+                        .filter(|p| fits(p).is_ok())
+                });
+                if let Some(p) = cheaper {
+                    notes.push(format!(
+                        "{too_big}: planned oversampling {} for the GPU (predicted error {:.2e})",
+                        p.sigma, p.predicted_error
+                    ));
+                    plan = p;
+                }
+            }
+        }
+    }
+
+    let built: Vec<Volume>;
+    let plain = terms.terms() == [Term::Density];
+    let refs: Vec<&Volume> = if plain {
+        vec![&*volume]
+    } else {
+        report(0.05, "shading terms");
+        built = terms
+            .build_volumes(&volume, |f| report(0.05 + 0.35 * f, "shading terms"))
+            .map_err(|e| format!("cannot build the shading term volumes: {e}"))?;
+        built.iter().collect()
+    };
+    let spectrum = SpectralVolume::<f32>::build(&refs, plan.kernel, plan.sigma, |p| {
+        let stage = if p.terms > 1 {
+            format!("{} (term {}/{})", stage_name(p.stage), p.term + 1, p.terms)
+        } else {
+            stage_name(p.stage).to_string()
+        };
+        report(0.4 + 0.55 * p.fraction, &stage);
+    })
+    .map_err(|e| format!("preprocessing failed: {e}"))?;
+    drop(refs);
+    let gpu_spectrum = job.gpu.as_ref().map(|gpu| {
+        report(0.95, "uploading to the GPU");
+        GpuSpectrum::upload(gpu, &spectrum).map_err(|e| e.to_string())
+    });
+    report(1.0, "done");
+    Ok(Prepared {
+        generation: job.generation,
+        volume,
+        source,
+        new_volume,
+        terms,
+        scene,
+        plan,
+        spectrum: Arc::new(spectrum),
+        gpu_spectrum,
+        notes,
+        elapsed: t.elapsed(),
+    })
+}
