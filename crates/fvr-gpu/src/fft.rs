@@ -76,6 +76,7 @@ use num_complex::Complex;
 
 use crate::context::GpuContext;
 use crate::error::GpuError;
+use crate::layout::storage_entry;
 use crate::shaders;
 
 /// `FftParams` of `fft.wgsl`.
@@ -222,19 +223,6 @@ pub struct GpuFft {
     twiddles: wgpu::Buffer,
     /// Bound where a pass has no real output or no scratch.
     unused: wgpu::Buffer,
-}
-
-fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
 }
 
 /// The largest storage buffer one binding may hold, in bytes.
@@ -455,10 +443,10 @@ impl GpuFft {
                         },
                         count: None,
                     },
-                    storage(1, true),
-                    storage(2, false),
-                    storage(3, false),
-                    storage(4, false),
+                    storage_entry(1, true),
+                    storage_entry(2, false),
+                    storage_entry(3, false),
+                    storage_entry(4, false),
                 ],
             });
             let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {

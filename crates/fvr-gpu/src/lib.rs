@@ -41,6 +41,7 @@ mod context;
 mod error;
 mod fft;
 mod frame;
+mod layout;
 mod renderer;
 pub mod shaders;
 mod slice;

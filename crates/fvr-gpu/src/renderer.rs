@@ -12,6 +12,7 @@ use fvr_core::{Image, ImageGeometry, View};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::fft::GpuFrameFft;
+use crate::layout::{storage_entry, uniform_entry};
 use crate::shaders;
 use crate::slice::GpuSlicer;
 use crate::spectrum::{GpuSpectrum, SpectrumInfo};
@@ -111,19 +112,6 @@ pub struct GpuRenderer {
     tone_mapped: bool,
 }
 
-fn buffer_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
 fn entry(binding: u32, resource: wgpu::BindingResource<'_>) -> wgpu::BindGroupEntry<'_> {
     wgpu::BindGroupEntry { binding, resource }
 }
@@ -157,7 +145,6 @@ impl GpuRenderer {
         let timer = PassTimer::new(ctx, PASSES.len() as u32)?;
         let device = &ctx.device;
         let built = ctx.scoped("building the finish and tone-map passes", || {
-            use wgpu::BufferBindingType as B;
             use wgpu::BufferUsages as U;
             let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
                 device.create_buffer(&wgpu::BufferDescriptor {
@@ -190,9 +177,9 @@ impl GpuRenderer {
             let finish_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("fvr finish layout"),
                 entries: &[
-                    buffer_entry(0, B::Uniform),
-                    buffer_entry(1, B::Storage { read_only: true }),
-                    buffer_entry(2, B::Storage { read_only: false }),
+                    uniform_entry(0, std::mem::size_of::<FinishParams>() as u64),
+                    storage_entry(1, true),
+                    storage_entry(2, false),
                 ],
             });
             let finish = pipeline("finish", shaders::FINISH, "finish", &finish_layout);
@@ -215,9 +202,9 @@ impl GpuRenderer {
             let tone_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("fvr tone map layout"),
                 entries: &[
-                    buffer_entry(0, B::Uniform),
-                    buffer_entry(1, B::Storage { read_only: true }),
-                    buffer_entry(2, B::Storage { read_only: true }),
+                    uniform_entry(0, std::mem::size_of::<ToneParams>() as u64),
+                    storage_entry(1, true),
+                    storage_entry(2, true),
                     wgpu::BindGroupLayoutEntry {
                         binding: 3,
                         visibility: wgpu::ShaderStages::COMPUTE,

@@ -19,6 +19,7 @@ use num_complex::Complex;
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::frame::{Coef, Column, GroupUniform, Params, Row, SliceFrame};
+use crate::layout::{storage_entry, uniform_entry};
 use crate::shaders;
 use crate::spectrum::{GpuSpectrum, SpectrumFormat, SpectrumInfo};
 
@@ -102,19 +103,6 @@ fn check_size(ctx: &GpuContext, what: &str, bytes: u64, storage: bool) -> Result
     Ok(())
 }
 
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
 fn texture_entry(binding: u32, filterable: bool) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
@@ -123,19 +111,6 @@ fn texture_entry(binding: u32, filterable: bool) -> wgpu::BindGroupLayoutEntry {
             sample_type: wgpu::TextureSampleType::Float { filterable },
             view_dimension: wgpu::TextureViewDimension::D3,
             multisampled: false,
-        },
-        count: None,
-    }
-}
-
-fn uniform_entry(binding: u32, size: u64) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: wgpu::BufferSize::new(size),
         },
         count: None,
     }
