@@ -14,14 +14,14 @@ use fvr_core::{DVec3, ImageGeometry, View};
 use crate::source::Source;
 use crate::{PlanArgs, SceneArgs, SetupArgs, ViewArgs};
 
-/// Rays travel this way by default: from the front-left-above of the head, downwards.
-pub const DEFAULT_VIEW: [f64; 3] = [0.5, -1.0, -0.45];
+/// Rays travel this way by default (`fvr_core::defaults`, shared with the viewer).
+pub const DEFAULT_VIEW: [f64; 3] = fvr_core::defaults::VIEW_DIRECTION;
 
 /// Default ambient weight `ka` (the paper's).
-pub const DEFAULT_AMBIENT: f64 = 0.3;
+pub const DEFAULT_AMBIENT: f64 = fvr_core::defaults::AMBIENT;
 
 /// Default diffuse weight `kd`.
-pub const DEFAULT_DIFFUSE: f64 = 1.0;
+pub const DEFAULT_DIFFUSE: f64 = fvr_core::defaults::DIFFUSE;
 
 /// A note on stderr.
 pub fn note(msg: &str) {
@@ -144,7 +144,7 @@ pub fn make_view(args: &ViewArgs) -> Result<View> {
         None => "the default view".to_string(),
     };
     let result = match (args.view, args.up) {
-        (None, None) => View::new(dir, DVec3::Z),
+        (None, None) => View::new(dir, DVec3::from_array(fvr_core::defaults::VIEW_UP)),
         (_, Some(up)) => View::new(dir, DVec3::from_array(up)),
         (Some(_), None) => View::looking(dir),
     };
@@ -174,10 +174,10 @@ pub fn make_geometry(args: &ViewArgs, radius: f64) -> Result<ImageGeometry> {
     })
 }
 
-/// The default light: from the upper left of the view, towards the viewer,
-/// `normalize(-right + up - view)`, intensity 1.
+/// The default light (`fvr_core::defaults::light`): from the upper left
+/// of the view, towards the viewer, intensity 1.
 pub fn default_light(view: &View) -> Light {
-    Light::new(-view.right() + view.up() - view.direction(), 1.0).expect("an orthonormal frame gives a non-zero sum")
+    fvr_core::defaults::light(view)
 }
 
 /// The scene from the shading flags; `spacing` gives the default smoothing.
@@ -337,27 +337,9 @@ impl FrameWork {
     }
 }
 
-/// The slice samples of a frame: the bins `(k, l)`, `k in [0, mu/2]`,
-/// `l in [-mv/2, mv/2]` (the image Nyquist row sampled on both sides),
-/// whose frequency `k du right + l dv up` lies in the volume's Nyquist box
-/// `|w_a| <= 1 / (2 s_a)` (the renderer's in-box rule, per column).
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn default_light_is_upper_left_towards_the_viewer() {
-        let view = View::new(DVec3::new(0.5, -1.0, -0.45), DVec3::Z).unwrap();
-        let l = default_light(&view);
-        assert!((l.direction.length() - 1.0).abs() < 1e-12);
-        assert!(l.direction.dot(view.right()) < 0.0, "left");
-        assert!(l.direction.dot(view.up()) > 0.0, "up");
-        assert!(
-            l.direction.dot(view.direction()) < 0.0,
-            "towards the viewer: front faces lit"
-        );
-        assert_eq!(l.intensity, 1.0);
-    }
 
     #[test]
     fn slice_samples_fill_the_nyquist_box_along_an_axis() {

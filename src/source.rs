@@ -9,9 +9,6 @@ use fvr_core::Volume;
 
 use crate::{InputArgs, RawArgs};
 
-/// The bundled dataset, found through the source tree at run time.
-pub const BUNDLED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/colin27_t1.nii.gz");
-
 /// The loader options the raw flags and `--spacing` ask for.
 pub fn load_options(raw: &RawArgs) -> LoadOptions {
     LoadOptions {
@@ -68,7 +65,7 @@ impl Source {
         let (path, flag) = match &args.input {
             Some(p) => (p.clone(), "--input"),
             None => {
-                let p = PathBuf::from(BUNDLED);
+                let p = fvr_core::defaults::bundled_volume();
                 if !p.exists() {
                     bail!(
                         "the bundled dataset {} is missing (it lives in the source tree under assets/); \
@@ -156,7 +153,7 @@ pub fn fmt_spacing(s: [f64; 3]) -> String {
 /// The bundled file as `assets/colin27_t1.nii.gz` (relative to the source
 /// tree), anything else as given.
 pub fn display_path(p: &Path) -> String {
-    if p == Path::new(BUNDLED) {
+    if p == fvr_core::defaults::bundled_volume() {
         "assets/colin27_t1.nii.gz (bundled)".to_string()
     } else {
         p.display().to_string()

@@ -41,6 +41,11 @@ pub(crate) struct ViewCmdArgs {
     /// Frames to render before --screenshot.
     #[arg(long, value_name = "N", default_value_t = 10, requires = "screenshot", value_parser = clap::value_parser!(u32).range(1..=100_000))]
     pub(crate) frames: u32,
+    /// With --screenshot: turn the view every frame as a left-drag does (the
+    /// drag preview applies), so the frame rate printed is the one while
+    /// dragging; the last frame refines at full resolution.
+    #[arg(long, requires = "screenshot")]
+    pub(crate) drag: bool,
     /// Window size in points: WxH.
     #[arg(long, value_name = "WxH", value_parser = crate::parse::image_size, default_value = "1100x720")]
     pub(crate) window: (usize, usize),
@@ -66,6 +71,7 @@ pub(crate) fn run(args: &ViewCmdArgs) -> Result<()> {
         render_scale: args.render_scale,
         screenshot: args.screenshot.clone(),
         frames: args.frames,
+        drag: args.drag,
         window_size: [args.window.0 as f32, args.window.1 as f32],
     };
     fvr_viewer::run(options).context("fvr view")

@@ -900,6 +900,19 @@ impl GpuFrameFft {
     pub fn frame_grid(&self) -> FrameGrid {
         self.grid
     }
+
+    /// Takes `grid`'s image geometry; its FFT sizes must be this one's.
+    ///
+    /// # Panics
+    /// When `grid.mu` or `grid.mv` differ (the passes are built for them).
+    pub(crate) fn set_grid(&mut self, grid: FrameGrid) {
+        assert_eq!(
+            (grid.mu, grid.mv),
+            (self.grid.mu, self.grid.mv),
+            "the FFT passes are built for one grid size"
+        );
+        self.grid = grid;
+    }
 }
 
 #[cfg(test)]

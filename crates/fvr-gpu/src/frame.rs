@@ -4,7 +4,7 @@
 //! in f64 and rounded to f32 for upload, so both paths slice the same frame.
 
 use bytemuck::{Pod, Zeroable};
-use fvr_core::renderer::{Emission, FrameGrid, RenderError, SliceConstants, SpectrumFacts};
+use fvr_core::renderer::{Emission, FrameGrid, RenderError, SliceConstants};
 use fvr_core::View;
 use num_complex::Complex;
 
@@ -107,13 +107,7 @@ impl SliceFrame {
         let nt = info.shape.terms;
         emission.validate(nt)?;
         let weights = emission.weights;
-        let facts = SpectrumFacts {
-            grid: info.shape.grid,
-            spacing: info.spacing,
-            center_shift: info.center_shift,
-            bounding_radius: info.bounding_radius,
-            scale_ref: info.terms.iter().fold(0.0f64, |m, t| m.max(t.scale)),
-        };
+        let facts = info.facts();
         let sc = SliceConstants::new(&facts, grid, view, emission);
         let (mv, ku, half_v) = (grid.mv, grid.mu / 2 + 1, sc.half_v);
         for (t, (w, c)) in weights.iter().zip(self.coefs.iter_mut()).enumerate() {

@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use bytemuck::{Pod, Zeroable};
-use fvr_core::renderer::{Emission, FrameGrid, SliceConstants, SpectrumFacts};
+use fvr_core::renderer::{Emission, FrameGrid, SliceConstants};
 use fvr_core::tonemap::{Colormap, ToneMap, LUT_SIZE};
 use fvr_core::{Image, ImageGeometry, View};
 
@@ -295,6 +295,21 @@ impl GpuRenderer {
         self.slicer.frame_grid().image
     }
 
+    /// Moves to `image` in place when only the pixel size changes and the
+    /// frame grid keeps its FFT sizes (most zoom steps): every pass takes
+    /// the pixel size from the per-frame constants, so nothing is rebuilt.
+    /// Returns whether it did; on `false` (another image size or FFT
+    /// grid) nothing changed and [`GpuRenderer::new`] builds the passes
+    /// for `image`. The next [`GpuRenderer::prepare`] applies it.
+    pub fn set_geometry(&mut self, image: ImageGeometry) -> bool {
+        let now = self.geometry();
+        if (image.width, image.height) != (now.width, now.height) || !self.slicer.set_geometry(image) {
+            return false;
+        }
+        self.fft.set_grid(self.slicer.frame_grid());
+        true
+    }
+
     /// The frame's FFT grid (the CPU renderer's for the same geometry).
     pub fn frame_grid(&self) -> FrameGrid {
         self.slicer.frame_grid()
@@ -335,13 +350,7 @@ impl GpuRenderer {
         self.slicer.prepare(ctx, view, emission)?;
         let grid = self.slicer.frame_grid();
         let info = &self.info;
-        let facts = SpectrumFacts {
-            grid: info.shape.grid,
-            spacing: info.spacing,
-            center_shift: info.center_shift,
-            bounding_radius: info.bounding_radius,
-            scale_ref: info.terms.iter().fold(0.0f64, |m, t| m.max(t.scale)),
-        };
+        let facts = info.facts();
         let sc = SliceConstants::new(&facts, &grid, view, emission);
         let img = grid.image;
         let voxel_volume: f64 = info.spacing.iter().product();

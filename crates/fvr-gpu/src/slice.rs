@@ -380,6 +380,20 @@ impl GpuSlicer {
         self.grid
     }
 
+    /// Moves to `image` without rebuilding when its frame grid has the
+    /// same FFT sizes as now (a zoom that changes the pixel size alone:
+    /// the pixel size enters through the per-frame constants only).
+    /// Returns whether it did; on `false` nothing changed and a new slicer
+    /// is needed.
+    pub fn set_geometry(&mut self, image: ImageGeometry) -> bool {
+        let grid = FrameGrid::new(image, self.info.bounding_radius);
+        if (grid.mu, grid.mv) != (self.grid.mu, self.grid.mv) {
+            return false;
+        }
+        self.grid = grid;
+        true
+    }
+
     /// The slice buffer: `(mu/2 + 1) * mv` complex f32 (`vec2<f32>`), `[k][l]`.
     pub fn slice_buffer(&self) -> &wgpu::Buffer {
         &self.out

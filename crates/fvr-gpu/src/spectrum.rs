@@ -95,6 +95,20 @@ pub(crate) struct SpectrumInfo {
     pub storage_scales: Vec<f64>,
 }
 
+impl SpectrumInfo {
+    /// The spectrum facts the CPU renderer's per-frame constants take
+    /// ([`fvr_core::renderer::SliceConstants`]).
+    pub fn facts(&self) -> fvr_core::renderer::SpectrumFacts {
+        fvr_core::renderer::SpectrumFacts {
+            grid: self.shape.grid,
+            spacing: self.spacing,
+            center_shift: self.center_shift,
+            bounding_radius: self.bounding_radius,
+            scale_ref: self.terms.iter().fold(0.0f64, |m, t| m.max(t.scale)),
+        }
+    }
+}
+
 /// Checks that a spectrum of `shape` fits a device with `limits`: each
 /// term's texture side against `max_texture_dimension_3d`, the kernel width
 /// and term count against what the shaders handle. Call it with

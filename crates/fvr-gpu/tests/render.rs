@@ -225,3 +225,61 @@ fn timestamps_time_every_pass() {
         }
     }
 }
+
+/// A zoom that keeps the FFT grid moves the renderer in place
+/// ([`GpuRenderer::set_geometry`]) and then renders what a renderer built
+/// for the new geometry renders (the same passes: the pixel size enters
+/// through the per-frame constants); one that changes the grid, or the
+/// image size, is refused and changes nothing.
+#[test]
+fn zoom_in_place_matches_a_new_renderer() {
+    let Some(ctx) = test_context() else { return };
+    let vol = volume([24, 24, 24], [1.0; 3]);
+    let spec = SpectralVolume::<f32>::build(&[&vol], Kernel::exp_semicircle(4, 2.0), 2.0, |_| {}).expect("spectrum");
+    let gpu_spec = GpuSpectrum::upload(&ctx, &spec).expect("upload");
+    let view = View::looking(DVec3::new(0.3, -0.8, -0.5)).expect("view");
+    let emission_weights = [TermWeight::constant(1.0)];
+    let emission = fvr_core::renderer::Emission::new(&emission_weights);
+    let base = ImageGeometry::covering(40, 36, spec.bounding_radius()).expect("geometry");
+    let mut renderer = GpuRenderer::new(&ctx, &gpu_spec, base).expect("renderer");
+    let grid = renderer.frame_grid();
+    // The largest zoom out of a few steps that keeps the grid.
+    let zoomed = [1.01, 1.02, 1.04, 1.08]
+        .into_iter()
+        .rev()
+        .map(|f| ImageGeometry::new(base.width, base.height, base.pixel_size * f).expect("geometry"))
+        .find(|g| {
+            let new = fvr_core::renderer::FrameGrid::new(*g, spec.bounding_radius());
+            (new.mu, new.mv) == (grid.mu, grid.mv)
+        })
+        .expect("a small zoom keeps the grid");
+    assert!(renderer.set_geometry(zoomed), "same grid: in place");
+    assert_eq!(renderer.geometry(), zoomed);
+    renderer.render(&ctx, &view, &emission, None).expect("frame");
+    let mut moved = Image::new(zoomed.width, zoomed.height);
+    renderer.read_image(&ctx, &mut moved).expect("readback");
+    let mut fresh_renderer = GpuRenderer::new(&ctx, &gpu_spec, zoomed).expect("renderer");
+    fresh_renderer.render(&ctx, &view, &emission, None).expect("frame");
+    let mut fresh = Image::new(zoomed.width, zoomed.height);
+    fresh_renderer.read_image(&ctx, &mut fresh).expect("readback");
+    let rmse = fvr_core::image::relative_rmse(moved.data(), fresh.data());
+    println!(
+        "zoom x{:.2} in place vs a new renderer: relative RMSE {rmse:.1e} (bound 1e-7)",
+        zoomed.pixel_size / base.pixel_size
+    );
+    assert!(rmse < 1e-7, "{rmse:e}");
+    // The CPU frame at the zoomed geometry agrees too (so the zoom is real).
+    let mut cpu_renderer = Renderer::new(Arc::new(spec), zoomed);
+    let mut cpu = cpu_renderer.new_image();
+    cpu_renderer
+        .render_emission(&view, &emission, &mut cpu)
+        .expect("cpu frame");
+    let rmse_cpu = fvr_core::image::relative_rmse(moved.data(), cpu.data());
+    assert!(rmse_cpu < FRAME_BOUND, "{rmse_cpu:e}");
+
+    let far = ImageGeometry::new(base.width, base.height, base.pixel_size * 0.5).expect("geometry");
+    assert!(!renderer.set_geometry(far), "zoomed in 2x: a larger grid");
+    let resized = ImageGeometry::new(base.width + 2, base.height, zoomed.pixel_size).expect("geometry");
+    assert!(!renderer.set_geometry(resized), "another image size");
+    assert_eq!(renderer.geometry(), zoomed, "a refusal changes nothing");
+}

@@ -15,15 +15,16 @@
 //! depends on) differs from the last one drawn, so an idle viewer costs
 //! nothing; egui repaints on input, so a drag renders every frame.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use egui::{Align2, Color32, FontId, PointerButton, Pos2, Rect, Sense, Stroke, TextureId, Vec2};
-use fvr_core::io::percentile_window;
+use fvr_core::io::{percentile_window, save_image, ImageFormat, SaveOptions};
 use fvr_core::kernel::KernelChoice;
 use fvr_core::plan::{PlanRequest, Precision, RenderPlan};
 use fvr_core::renderer::TermWeight;
+use fvr_core::sh::ShLighting;
 use fvr_core::shading::{Light, Scene, ShadingModel, Term, TermSet};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::tonemap::{Colormap, ToneMap};
@@ -31,13 +32,28 @@ use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 use fvr_gpu::{GpuContext, GpuSpectrum};
 
 use crate::arcball::{disc_point, Orientation};
+use crate::environment::EnvLoader;
 use crate::frames::{CpuFrames, FrameInput, Frames, GpuFrames, NativeTexture, PassTimes};
 use crate::worker::{Job, JobVolume, Prepared, VolumeSource, Worker};
 use crate::{Backend, ViewerError, ViewerOptions};
 
-/// Rays travel this way at the start (`fvr render`'s default view: the head
-/// from front-left-above).
-pub const DEFAULT_VIEW: [f64; 3] = [0.5, -1.0, -0.45];
+/// Lights a scene may have (each one more set of weights per frame).
+pub const MAX_LIGHTS: usize = 8;
+
+/// Below this frame rate during a drag, [`DragPreview::Auto`] renders the
+/// rest of the drag (and the next ones, until the spectrum changes) at
+/// [`AUTO_PREVIEW_SCALE`].
+const AUTO_PREVIEW_FPS: f64 = 30.0;
+
+/// The preview resolution of [`DragPreview::Auto`], relative to the render scale.
+const AUTO_PREVIEW_SCALE: f32 = 0.5;
+
+/// Full-resolution frames of a drag before [`DragPreview::Auto`] judges its rate.
+const AUTO_PREVIEW_FRAMES: u32 = 4;
+
+/// Screenshot runs with [`ViewerOptions::drag`]: the view turns by this
+/// arc of the arcball disc per frame (about 3 degrees).
+const ORBIT_STEP: f64 = 0.05;
 
 /// Percentiles of the auto window (`fvr render`'s PNG default).
 const AUTO_PERCENTILES: (f64, f64) = (0.5, 99.5);
@@ -81,10 +97,15 @@ pub struct Settings {
     pub depth_cue: f64,
     /// Gradient smoothing in world units; `None`: the smallest voxel spacing.
     pub smoothing: Option<f64>,
-    /// Unit direction towards the light, world coordinates.
-    pub light: DVec3,
-    /// The light's intensity.
-    pub intensity: f64,
+    /// The directional lights (one at least, [`MAX_LIGHTS`] at most).
+    pub lights: Vec<LightSetting>,
+    /// The light a right-drag moves (an index into `lights`).
+    pub selected_light: usize,
+    /// An equirectangular EXR environment map lighting SH shading
+    /// (projected onto the SH bands, order 4), added to the lights.
+    pub environment: Option<PathBuf>,
+    /// The environment map's weight.
+    pub environment_strength: f64,
     /// A fixed kernel, or `None` for the narrowest meeting `tolerance`.
     pub kernel: Option<KernelChoice>,
     /// Target predicted error when the kernel is not fixed.
@@ -99,6 +120,31 @@ pub struct Settings {
     pub backend: Backend,
     /// Rendered pixels per screen pixel, `(0, 1]` (lower is faster).
     pub render_scale: f32,
+    /// The resolution of frames rendered while a drag or zoom is moving.
+    pub drag_preview: DragPreview,
+}
+
+/// One directional light.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LightSetting {
+    /// Unit direction towards the light, world coordinates.
+    pub direction: DVec3,
+    /// Its intensity (0 turns it off).
+    pub intensity: f64,
+}
+
+/// How frames are rendered while the mouse drags the view or a light: a
+/// lower resolution keeps up with the mouse, and the frame after the drag
+/// refines at full resolution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DragPreview {
+    /// Full resolution until a drag runs below 30 frames per second, then
+    /// half of it while dragging (until the spectrum changes).
+    Auto,
+    /// Always full resolution.
+    Off,
+    /// This fraction of the render scale, `(0, 1)`, while dragging.
+    Scale(f32),
 }
 
 impl Settings {
@@ -110,8 +156,10 @@ impl Settings {
             diffuse: 1.0,
             depth_cue: 0.25,
             smoothing: None,
-            light: default_light(view),
-            intensity: 1.0,
+            lights: vec![default_light(view)],
+            selected_light: 0,
+            environment: None,
+            environment_strength: 1.0,
             kernel: None,
             tolerance: fvr_core::plan::DEFAULT_TOLERANCE,
             window: None,
@@ -119,7 +167,21 @@ impl Settings {
             colormap: Colormap::Grey,
             backend: options.backend,
             render_scale: options.render_scale.clamp(0.05, 1.0),
+            drag_preview: DragPreview::Auto,
         }
+    }
+
+    /// The light a drag moves.
+    fn selected(&self) -> &LightSetting {
+        &self.lights[self.selected_light.min(self.lights.len() - 1)]
+    }
+
+    /// The scene's lights, for `Scene::lights`.
+    fn scene_lights(&self) -> impl Iterator<Item = Light> + '_ {
+        self.lights.iter().map(|l| Light {
+            direction: l.direction,
+            intensity: l.intensity,
+        })
     }
 
     /// Whether the model's shading is baked into a term volume for fixed
@@ -135,7 +197,12 @@ impl Settings {
             model: self.model,
             relightable: self.model == ShadingModel::Gchs && self.relightable,
             smoothing: if shaded { self.smoothing } else { None },
-            baked_light: self.baked().then_some((self.light.to_array(), self.intensity)),
+            baked_lights: self.baked().then(|| {
+                self.lights
+                    .iter()
+                    .map(|l| (l.direction.to_array(), l.intensity))
+                    .collect()
+            }),
             kernel: self.kernel,
             tolerance: self.kernel.is_none().then_some(self.tolerance),
         }
@@ -157,10 +224,7 @@ impl Settings {
             ambient: self.ambient,
             diffuse: self.diffuse,
             smoothing,
-            lights: vec![Light {
-                direction: self.light,
-                intensity: self.intensity,
-            }],
+            lights: self.scene_lights().collect(),
             environment: None,
             depth_cue: self.depth_cue,
         }
@@ -168,8 +232,12 @@ impl Settings {
 }
 
 /// The light of `fvr render`: from the upper left of the view, towards the viewer.
-fn default_light(view: &View) -> DVec3 {
-    (-view.right() + view.up() - view.direction()).normalize()
+fn default_light(view: &View) -> LightSetting {
+    let l = fvr_core::defaults::light(view);
+    LightSetting {
+        direction: l.direction,
+        intensity: l.intensity,
+    }
 }
 
 /// What the term volumes and their spectrum were (or are to be) built for.
@@ -178,7 +246,7 @@ struct BuildKey {
     model: ShadingModel,
     relightable: bool,
     smoothing: Option<f64>,
-    baked_light: Option<([f64; 3], f64)>,
+    baked_lights: Option<Vec<([f64; 3], f64)>>,
     kernel: Option<KernelChoice>,
     tolerance: Option<f64>,
 }
@@ -191,8 +259,11 @@ struct FrameKey {
     gpu: bool,
     orientation: [f64; 4],
     geometry: ImageGeometry,
-    light: [f64; 3],
-    intensity: f64,
+    /// Direction and intensity of each light (the first `light_count`).
+    lights: [[f64; 4]; MAX_LIGHTS],
+    light_count: usize,
+    /// The environment map in use (its load count) and its strength.
+    environment: Option<(u64, f64)>,
     ambient: f64,
     diffuse: f64,
     depth_cue: f64,
@@ -272,6 +343,10 @@ struct Stats {
     /// eframe's CPU time of the previous frame (UI, tessellation, painting).
     frame_cpu: Option<f32>,
     rendered: u64,
+    /// The last frame was a drag preview at this fraction of the render scale.
+    preview: Option<f32>,
+    /// The last frame's geometry.
+    shown: ImageGeometry,
 }
 
 /// `fvr view --screenshot`: render some frames, save the window, close.
@@ -284,6 +359,16 @@ struct Screenshot {
     first: Option<Instant>,
     render_total: Duration,
     overhead_total: Duration,
+    /// Turn the view every frame as a left-drag does (the frame rate while dragging).
+    drag: bool,
+    /// With `drag`: the drag has ended and the refined frame is due.
+    released: bool,
+    /// With `drag`: the first and last drag frame, the drag's frames and
+    /// those at the drag preview's resolution.
+    drag_first: Option<Instant>,
+    drag_last: Option<Instant>,
+    drag_frames: u32,
+    preview_frames: u32,
 }
 
 /// What a screenshot run reports back to [`crate::run`].
@@ -298,6 +383,14 @@ pub struct ViewerApp {
     /// 1: the volume's bounding sphere fits the image's smaller side.
     zoom: f64,
     light_dragging: bool,
+    /// A drag on the image (view or light) is moving, or the wheel zooms.
+    dragging: bool,
+    /// Frames rendered in the current drag at full resolution.
+    drag_frames: u32,
+    /// A screenshot run's drag (`ViewerOptions::drag`) is moving.
+    synthetic_drag: bool,
+    /// [`DragPreview::Auto`] found full-resolution drags too slow.
+    auto_preview: bool,
 
     render_state: Option<egui_wgpu::RenderState>,
     gpu: Option<Arc<GpuContext>>,
@@ -321,8 +414,21 @@ pub struct ViewerApp {
     readback: Image,
     auto_window: bool,
 
+    env: EnvLoader,
+    /// The environment map in use: its file, projection and load count.
+    env_loaded: Option<(PathBuf, ShLighting, u64)>,
+    /// The file last asked for (loaded, loading or failed).
+    env_requested: Option<PathBuf>,
+    env_loads: u64,
+    /// The frame scene's environment is this load at this strength.
+    env_applied: Option<(u64, f64)>,
+    env_field: String,
+    export_field: String,
+
     stats: Stats,
     error: Option<String>,
+    /// The last completed action (an export), for the side panel.
+    message: Option<String>,
     notes: Vec<String>,
     file_field: String,
     shot: Option<Screenshot>,
@@ -354,7 +460,7 @@ impl ViewerApp {
         options: ViewerOptions,
         outcome: Outcome,
     ) -> Self {
-        let view = View::new(DVec3::from_array(DEFAULT_VIEW), DVec3::Z).expect("the default view is valid");
+        let view = fvr_core::defaults::view();
         let orientation = Orientation::from_view(&view);
         let gpu = render_state.as_ref().map(|rs| {
             Arc::new(GpuContext::from_shared(
@@ -374,6 +480,12 @@ impl ViewerApp {
             first: None,
             render_total: Duration::ZERO,
             overhead_total: Duration::ZERO,
+            drag: options.drag,
+            released: false,
+            drag_first: None,
+            drag_last: None,
+            drag_frames: 0,
+            preview_frames: 0,
         });
         let mut app = Self {
             frame_scene: settings.scene(1.0),
@@ -382,6 +494,10 @@ impl ViewerApp {
             home: orientation,
             zoom: 1.0,
             light_dragging: false,
+            dragging: false,
+            drag_frames: 0,
+            synthetic_drag: false,
+            auto_preview: false,
             render_state,
             gpu,
             native: NativeTexture::default(),
@@ -406,8 +522,22 @@ impl ViewerApp {
                 overhead: Duration::ZERO,
                 frame_cpu: None,
                 rendered: 0,
+                preview: None,
+                shown: ImageGeometry {
+                    width: 1,
+                    height: 1,
+                    pixel_size: 1.0,
+                },
             },
+            env: EnvLoader::default(),
+            env_loaded: None,
+            env_requested: None,
+            env_loads: 0,
+            env_applied: None,
+            env_field: String::new(),
+            export_field: "fvr-view.png".to_string(),
             error: None,
+            message: None,
             notes: Vec::new(),
             file_field: match &options.source {
                 VolumeSource::File(p) => p.display().to_string(),
@@ -437,8 +567,15 @@ impl ViewerApp {
         &mut self.settings
     }
 
-    /// Whether a volume is loading or term volumes are being built.
+    /// Whether a volume is loading, term volumes or frame passes are being
+    /// built, or an environment map is being read.
     pub fn busy(&self) -> bool {
+        self.worker.busy() || self.env.busy() || self.frames.as_ref().is_some_and(Frames::building)
+    }
+
+    /// Whether a volume is loading or term volumes are being built (a
+    /// background job of the preprocessing).
+    pub fn preprocessing(&self) -> bool {
         self.worker.busy()
     }
 
@@ -454,14 +591,88 @@ impl ViewerApp {
 
     /// The current view.
     pub fn view(&self) -> View {
-        self.orientation.view().unwrap_or_else(|_| {
-            View::new(DVec3::from_array(DEFAULT_VIEW), DVec3::Z).expect("the default view is valid")
-        })
+        self.orientation.view().unwrap_or_else(|_| fvr_core::defaults::view())
     }
 
-    /// The light direction (world, towards the light).
+    /// The selected light's direction (world, towards the light): the one a
+    /// right-drag moves.
     pub fn light_direction(&self) -> DVec3 {
-        self.settings.light
+        self.settings.selected().direction
+    }
+
+    /// The environment map lighting SH frames now, if one is loaded.
+    pub fn environment(&self) -> Option<&Path> {
+        self.env_loaded.as_ref().map(|(p, _, _)| p.as_path())
+    }
+
+    /// The last completed action's message (an export).
+    pub fn message(&self) -> Option<&str> {
+        self.message.as_deref()
+    }
+
+    /// The size of the last frame rendered, and whether it was a drag
+    /// preview (a fraction of the render scale).
+    pub fn last_frame(&self) -> Option<(ImageGeometry, Option<f32>)> {
+        self.last_key.map(|_| (self.stats.shown, self.stats.preview))
+    }
+
+    /// GPU frame passes built for the spectrum on screen (`None` on the CPU).
+    pub fn gpu_pass_builds(&self) -> Option<u32> {
+        match &self.frames {
+            Some(Frames::Gpu(f)) => Some(f.builds()),
+            _ => None,
+        }
+    }
+
+    /// Saves the frame on screen: `.png` as shown (window, gamma,
+    /// colormap), `.exr` and `.npy` the projection's values (`f32`, world
+    /// units). Returns what was written; errors name the file.
+    pub fn export(&mut self, path: &Path) -> Result<String, String> {
+        let result = self.export_inner(path);
+        match &result {
+            Ok(m) => {
+                self.message = Some(m.clone());
+                self.error = None;
+            }
+            Err(e) => self.error = Some(e.clone()),
+        }
+        result
+    }
+
+    fn export_inner(&mut self, path: &Path) -> Result<String, String> {
+        let format = ImageFormat::from_path(path).ok_or_else(|| {
+            format!(
+                "cannot export to {}: the file name must end in .png (what is on screen), .exr or .npy (the projection's values)",
+                path.display()
+            )
+        })?;
+        let gpu = self.gpu.clone();
+        let frames = self
+            .frames
+            .as_mut()
+            .ok_or_else(|| format!("cannot export to {}: no frame has been rendered yet", path.display()))?;
+        let mut image = Image::new(1, 1);
+        frames
+            .read_image(gpu.as_deref(), &mut image)
+            .map_err(|e| format!("cannot export to {}: cannot read the frame back: {e}", path.display()))?;
+        let opts = SaveOptions {
+            window: self.settings.window,
+            gamma: self.settings.gamma,
+            colormap: self.settings.colormap,
+            ..SaveOptions::default()
+        };
+        let saved = save_image(&image, path, &opts).map_err(|e| format!("cannot export: {e}"))?;
+        let what = match format {
+            ImageFormat::Png => "the colours on screen",
+            ImageFormat::Exr | ImageFormat::Npy => "the projection's f32 values",
+        };
+        Ok(format!(
+            "wrote {} ({}x{}, {what}, {} bytes)",
+            saved.path.display(),
+            image.width(),
+            image.height(),
+            saved.bytes
+        ))
     }
 
     /// The last error (a file that cannot be read, a failed rebuild).
@@ -564,6 +775,8 @@ impl ViewerApp {
         }
         // A new spectrum has a new value range: window it once.
         self.auto_window = true;
+        // And its own frame rate: judge drags afresh.
+        self.auto_preview = false;
         self.frames = None;
         self.weights.clear();
         self.weights.resize(p.terms.terms().len(), TermWeight::constant(0.0));
@@ -620,10 +833,24 @@ impl ViewerApp {
         self.last_key = None;
     }
 
-    /// The image geometry for a display rect of `rect` points.
-    fn geometry(&self, rect: Rect, pixels_per_point: f32) -> Option<ImageGeometry> {
+    /// The fraction of the render scale frames take now: below 1 while a
+    /// drag moves and the drag preview asks for it.
+    fn preview_scale(&self) -> Option<f32> {
+        if !self.dragging {
+            return None;
+        }
+        match self.settings.drag_preview {
+            DragPreview::Off => None,
+            DragPreview::Auto => self.auto_preview.then_some(AUTO_PREVIEW_SCALE),
+            DragPreview::Scale(f) => (f > 0.0 && f < 1.0).then_some(f),
+        }
+    }
+
+    /// The image geometry for a display rect of `rect` points, at the
+    /// render scale times `preview` (the same view, fewer pixels).
+    fn geometry(&self, rect: Rect, pixels_per_point: f32, preview: Option<f32>) -> Option<ImageGeometry> {
         let b = self.built.as_ref()?;
-        let scale = pixels_per_point * self.settings.render_scale;
+        let scale = pixels_per_point * self.settings.render_scale * preview.unwrap_or(1.0);
         let w = ((rect.width() * scale).round() as usize).clamp(8, 4096);
         let h = ((rect.height() * scale).round() as usize).clamp(8, 4096);
         let p = 2.0 * b.spectrum.bounding_radius() / w.min(h) as f64 / self.zoom;
@@ -660,15 +887,25 @@ impl ViewerApp {
         fs.ambient = s.ambient;
         fs.diffuse = s.diffuse;
         fs.depth_cue = s.depth_cue;
-        fs.environment = None;
         fs.lights.clear();
         if b.terms.terms().contains(&Term::Baked) {
             fs.lights.extend_from_slice(&b.scene.lights);
         } else {
-            fs.lights.push(Light {
-                direction: s.light,
-                intensity: s.intensity,
+            fs.lights.extend(s.scene_lights());
+        }
+        // The environment lights SH frames only; its scaled projection is
+        // rebuilt when the map or its strength changes, not per frame.
+        let env = match (&self.env_loaded, fs.model) {
+            (Some((_, sh, n)), ShadingModel::Sh { .. }) => Some((*n, s.environment_strength, sh)),
+            _ => None,
+        };
+        let key = env.map(|(n, k, _)| (n, k));
+        if key != self.env_applied {
+            fs.environment = env.and_then(|(_, k, sh)| {
+                let c = sh.coefficients().iter().map(|c| c * k).collect();
+                ShLighting::from_coefficients(sh.order(), c).ok()
             });
+            self.env_applied = key;
         }
     }
 
@@ -687,7 +924,8 @@ impl ViewerApp {
     }
 
     fn render_step(&mut self, ctx: &egui::Context, rect: Rect, force: bool) {
-        let Some(geometry) = self.geometry(rect, ctx.pixels_per_point()) else {
+        let preview = self.preview_scale();
+        let Some(geometry) = self.geometry(rect, ctx.pixels_per_point(), preview) else {
             return;
         };
         self.ensure_frames(geometry);
@@ -699,13 +937,23 @@ impl ViewerApp {
             return;
         };
         let s = &self.settings;
+        let mut lights = [[0.0; 4]; MAX_LIGHTS];
+        for (k, l) in lights.iter_mut().zip(&s.lights) {
+            let d = l.direction;
+            *k = [d.x, d.y, d.z, l.intensity];
+        }
+        let environment = match (&self.env_loaded, b.scene.model) {
+            (Some((_, _, n)), ShadingModel::Sh { .. }) => Some((*n, s.environment_strength)),
+            _ => None,
+        };
         let key = FrameKey {
             generation: b.generation,
             gpu: frames.is_gpu(),
             orientation: self.orientation.quaternion().to_array(),
             geometry,
-            light: s.light.to_array(),
-            intensity: s.intensity,
+            lights,
+            light_count: s.lights.len().min(MAX_LIGHTS),
+            environment,
             ambient: s.ambient,
             diffuse: s.diffuse,
             depth_cue: s.depth_cue,
@@ -713,7 +961,7 @@ impl ViewerApp {
             gamma: s.gamma,
             colormap: s.colormap,
         };
-        if !force && self.last_key == Some(key) {
+        if !force && self.last_key == Some(key) && !frames.build_finished() {
             return;
         }
         self.update_frame_scene();
@@ -732,7 +980,7 @@ impl ViewerApp {
         };
         let tone = &self.tone.as_ref().expect("built by tone_map").0;
         let gpu = match (&self.gpu, &self.render_state) {
-            (Some(g), Some(rs)) => Some((&**g, rs)),
+            (Some(g), Some(rs)) => Some((g, rs)),
             _ => None,
         };
         let frames = self.frames.as_mut().expect("ensured above");
@@ -746,9 +994,28 @@ impl ViewerApp {
             Ok(r) => {
                 self.texture = Some(r.texture);
                 self.last_key = Some(key);
-                self.stats.clock.tick(Instant::now());
+                let now = Instant::now();
+                self.stats.clock.tick(now);
                 self.stats.render_cpu = r.render_cpu;
                 self.stats.rendered += 1;
+                // What was drawn: a preview only once its passes exist.
+                let preview = preview.filter(|_| r.geometry == geometry);
+                self.stats.preview = preview;
+                self.stats.shown = r.geometry;
+                let judging = self.settings.drag_preview == DragPreview::Auto && !self.auto_preview;
+                if self.dragging && preview.is_none() && judging {
+                    self.drag_frames += 1;
+                    // The first frames of a drag may build passes; a later
+                    // one is timed to its end (one wait per drag): too slow
+                    // at full resolution, and drags preview from now on.
+                    if self.drag_frames == AUTO_PREVIEW_FRAMES {
+                        let t = Instant::now();
+                        if frames.wait(self.gpu.as_deref()).is_ok() {
+                            let cost = r.render_cpu + t.elapsed();
+                            self.auto_preview = cost.as_secs_f64() > 1.0 / AUTO_PREVIEW_FPS;
+                        }
+                    }
+                }
                 if let Some(t) = frames.timings(self.gpu.as_deref(), false) {
                     self.stats.passes = t;
                 }
@@ -802,6 +1069,29 @@ impl ViewerApp {
                 Err(_) => {}
             }
         }
+        if let Some((path, result)) = self.env.poll() {
+            match result {
+                Ok(sh) if self.settings.environment.as_ref() == Some(&path) => {
+                    self.env_loads += 1;
+                    self.env_loaded = Some((path, sh, self.env_loads));
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    self.env_loaded = None;
+                    self.error = Some(format!("cannot use the environment map: {e}"));
+                }
+            }
+        }
+        if self.settings.environment != self.env_requested {
+            self.env_requested = self.settings.environment.clone();
+            match &self.settings.environment {
+                Some(path) => self.env.start(path, ctx),
+                None => {
+                    self.env = EnvLoader::default();
+                    self.env_loaded = None;
+                }
+            }
+        }
         let key = self.settings.build_key();
         if self.built.is_some() && !self.light_dragging && self.requested.as_ref() != Some(&key) {
             if let Some(b) = &self.built {
@@ -809,7 +1099,7 @@ impl ViewerApp {
                 self.submit(volume);
             }
         }
-        if self.worker.busy() {
+        if self.busy() {
             ctx.request_repaint_after(Duration::from_millis(100));
         }
         // An empty list collects without allocating.
@@ -827,11 +1117,17 @@ impl ViewerApp {
         }
     }
 
+    /// The view and zoom of a newly opened volume (the lights stay: the
+    /// side panel resets them).
     fn reset_view(&mut self) {
         self.orientation = self.home;
         self.zoom = 1.0;
-        let view = self.view();
-        self.settings.light = default_light(&view);
+    }
+
+    /// One light, the default one of the default view.
+    fn reset_lights(&mut self) {
+        self.settings.lights = vec![default_light(&fvr_core::defaults::view())];
+        self.settings.selected_light = 0;
     }
 
     /// Left-drag rotates, right- or shift-drag moves the light, scroll
@@ -845,6 +1141,12 @@ impl ViewerApp {
         let light_drag =
             response.dragged_by(PointerButton::Secondary) || (shift && response.dragged_by(PointerButton::Primary));
         self.light_dragging = light_drag;
+        let scrolling = response.contains_pointer() && ui.input(|i| i.smooth_scroll_delta.y != 0.0);
+        let moving = response.dragged() || scrolling || self.synthetic_drag;
+        if moving != self.dragging {
+            self.drag_frames = 0;
+        }
+        self.dragging = moving;
         if response.dragged() {
             if let Some(pos) = response.interact_pointer_pos() {
                 let prev = pos - response.drag_delta();
@@ -853,7 +1155,9 @@ impl ViewerApp {
                 let from = disc_point([prev.x, prev.y], [c.x, c.y], radius);
                 let to = disc_point([pos.x, pos.y], [c.x, c.y], radius);
                 if light_drag {
-                    self.settings.light = self.orientation.drag_light(self.settings.light, from, to);
+                    let i = self.settings.selected_light.min(self.settings.lights.len() - 1);
+                    let l = &mut self.settings.lights[i];
+                    l.direction = self.orientation.drag_light(l.direction, from, to);
                 } else if response.dragged_by(PointerButton::Primary) {
                     self.orientation.drag(from, to);
                 }
@@ -867,22 +1171,34 @@ impl ViewerApp {
         }
     }
 
-    /// The light as a small gizmo at the image's top-right corner: the
-    /// direction's projection on the image, a filled end when the light
-    /// is on the viewer's side.
+    /// The lights as a small gizmo at the image's top-right corner: each
+    /// direction's projection on the image, a filled end when the light is
+    /// on the viewer's side; the selected light (the one a right-drag
+    /// moves) bright, the others dim.
     fn light_gizmo(&self, painter: &egui::Painter, rect: Rect) {
         let r = 26.0;
         let c = Pos2::new(rect.right() - r - 12.0, rect.top() + r + 12.0);
-        let l = self.orientation.to_camera(self.settings.light);
-        let tip = c + Vec2::new(l.x as f32, -l.y as f32) * r;
-        let colour = Color32::from_rgb(255, 210, 60);
         painter.circle_filled(c, r + 4.0, Color32::from_black_alpha(110));
         painter.circle_stroke(c, r, Stroke::new(1.0, Color32::from_gray(160)));
-        painter.line_segment([c, tip], Stroke::new(2.0, colour));
-        if l.z >= 0.0 {
-            painter.circle_filled(tip, 4.5, colour);
-        } else {
-            painter.circle_stroke(tip, 4.5, Stroke::new(1.5, colour));
+        let selected = self.settings.selected_light.min(self.settings.lights.len() - 1);
+        // The selected light last: drawn on top.
+        let order = (0..self.settings.lights.len())
+            .filter(|&i| i != selected)
+            .chain(std::iter::once(selected));
+        for i in order {
+            let l = self.orientation.to_camera(self.settings.lights[i].direction);
+            let tip = c + Vec2::new(l.x as f32, -l.y as f32) * r;
+            let colour = if i == selected {
+                Color32::from_rgb(255, 210, 60)
+            } else {
+                Color32::from_rgb(150, 130, 70)
+            };
+            painter.line_segment([c, tip], Stroke::new(2.0, colour));
+            if l.z >= 0.0 {
+                painter.circle_filled(tip, 4.5, colour);
+            } else {
+                painter.circle_stroke(tip, 4.5, Stroke::new(1.5, colour));
+            }
         }
         painter.text(
             Pos2::new(c.x, c.y + r + 6.0),
@@ -948,10 +1264,6 @@ impl ViewerApp {
                 .logarithmic(true)
                 .text("diffuse kd"),
         );
-        ui.add_enabled(
-            shaded,
-            egui::Slider::new(&mut s.intensity, 0.0..=4.0).text("light intensity"),
-        );
         ui.add(egui::Slider::new(&mut s.depth_cue, 0.0..=1.0).text("depth cue"));
         let mut smoothing = s
             .smoothing
@@ -971,7 +1283,10 @@ impl ViewerApp {
             }
         });
         ui.separator();
+        self.lights_ui(ui, shaded);
+        ui.separator();
 
+        let s = &mut self.settings;
         let kernel_name = s.kernel.map_or("by tolerance".to_string(), |k| k.to_string());
         egui::ComboBox::from_label("kernel")
             .selected_text(kernel_name)
@@ -1041,6 +1356,25 @@ impl ViewerApp {
                     ui.selectable_value(&mut s.render_scale, r, format!("{:.0}%", 100.0 * r));
                 }
             });
+        let preview_name = |p: DragPreview| match p {
+            DragPreview::Auto => "auto (50% below 30 fps)".to_string(),
+            DragPreview::Off => "off (full resolution)".to_string(),
+            DragPreview::Scale(f) => format!("{:.0}%", 100.0 * f),
+        };
+        egui::ComboBox::from_label("while dragging")
+            .selected_text(preview_name(s.drag_preview))
+            .show_ui(ui, |ui| {
+                for p in [
+                    DragPreview::Auto,
+                    DragPreview::Off,
+                    DragPreview::Scale(0.5),
+                    DragPreview::Scale(0.25),
+                ] {
+                    ui.selectable_value(&mut s.drag_preview, p, preview_name(p));
+                }
+            })
+            .response
+            .on_hover_text("the resolution of frames while the mouse drags; the frame after the drag refines");
         if ui
             .button("Reset view")
             .on_hover_text("or double-click the image")
@@ -1052,15 +1386,132 @@ impl ViewerApp {
             self.auto_window_now();
         }
         ui.separator();
+        self.export_ui(ui);
+        ui.separator();
         ui.small("left-drag: rotate · right- or shift-drag: light · scroll: zoom · double-click: reset");
         for n in &self.notes {
             ui.small(n);
         }
     }
 
+    /// The lights (select the one a right-drag moves, intensities, add,
+    /// remove, reset) and the environment map.
+    fn lights_ui(&mut self, ui: &mut egui::Ui, shaded: bool) {
+        let s = &mut self.settings;
+        let mut reset = false;
+        ui.add_enabled_ui(shaded, |ui| {
+            ui.label("lights (right-drag moves the selected one)");
+            let mut remove = None;
+            let n = s.lights.len();
+            for (i, l) in s.lights.iter_mut().enumerate() {
+                ui.horizontal(|ui| {
+                    // Narrow enough for the panel's default width with the "x".
+                    ui.spacing_mut().slider_width = 90.0;
+                    ui.radio_value(&mut s.selected_light, i, format!("{}", i + 1));
+                    ui.add(egui::Slider::new(&mut l.intensity, 0.0..=4.0).text("intensity"));
+                    if n > 1 && ui.small_button("x").on_hover_text("remove this light").clicked() {
+                        remove = Some(i);
+                    }
+                });
+            }
+            if let Some(i) = remove {
+                s.lights.remove(i);
+                s.selected_light = s.selected_light.min(s.lights.len() - 1);
+            }
+            ui.horizontal(|ui| {
+                if s.lights.len() < MAX_LIGHTS && ui.button("Add light").clicked() {
+                    // Opposite the selected one, dimmer: a fill light.
+                    let from = *s.selected();
+                    s.lights.push(LightSetting {
+                        direction: -from.direction,
+                        intensity: 0.5 * from.intensity,
+                    });
+                    s.selected_light = s.lights.len() - 1;
+                }
+                reset = ui.button("Reset lights").clicked();
+            });
+        });
+        if reset {
+            self.reset_lights();
+        }
+        let s = &mut self.settings;
+        let sh = matches!(s.model, ShadingModel::Sh { .. });
+        ui.horizontal(|ui| {
+            ui.add(
+                egui::TextEdit::singleline(&mut self.env_field)
+                    .hint_text("environment map (.exr)")
+                    .desired_width(150.0),
+            );
+            if ui.button("Load").clicked() && !self.env_field.trim().is_empty() {
+                s.environment = Some(PathBuf::from(self.env_field.trim()));
+            }
+            if s.environment.is_some() && ui.small_button("x").on_hover_text("no environment map").clicked() {
+                s.environment = None;
+            }
+        });
+        if s.environment.is_some() {
+            ui.add_enabled(
+                sh,
+                egui::Slider::new(&mut s.environment_strength, 0.0..=4.0).text("environment"),
+            );
+            let state = if self.env.busy() {
+                "reading the environment map..."
+            } else if self.env_loaded.is_none() {
+                "no environment map in use"
+            } else if sh {
+                "the environment map lights the SH bands"
+            } else {
+                "the environment map lights SH shading only"
+            };
+            ui.small(state);
+        }
+    }
+
+    /// Saving the frame on screen.
+    fn export_ui(&mut self, ui: &mut egui::Ui) {
+        let mut save = None;
+        ui.horizontal(|ui| {
+            ui.add(
+                egui::TextEdit::singleline(&mut self.export_field)
+                    .hint_text("out.png, .exr or .npy")
+                    .desired_width(150.0),
+            );
+            if ui
+                .button("Export")
+                .on_hover_text(".png: the colours on screen; .exr, .npy: the projection's f32 values")
+                .clicked()
+                && !self.export_field.trim().is_empty()
+            {
+                save = Some(PathBuf::from(self.export_field.trim()));
+            }
+        });
+        if let Some(path) = save {
+            // The outcome shows as the message or the error.
+            let _ = self.export(&path);
+        }
+        if let Some(m) = &self.message {
+            ui.small(m);
+        }
+    }
+
     fn status(&self, ui: &mut egui::Ui) {
+        let line = self.status_text();
+        // One line, cut at the window's edge: a status bar whose height
+        // changed with its text would resize the image (new passes).
+        ui.add(egui::Label::new(egui::RichText::new(line).small()).truncate());
+    }
+
+    /// The status bar's text: frame rate, drag preview, per-pass times,
+    /// backend and adapter, term set, kernel, spectral memory, predicted error.
+    pub fn status_text(&self) -> String {
         let now = Instant::now();
         let mut line = format!("{:.0} fps", self.stats.clock.fps(now));
+        if let Some(f) = self.stats.preview {
+            line.push_str(&format!(
+                " | dragging: {:.0}% resolution preview, refines when the mouse stops",
+                100.0 * f
+            ));
+        }
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         match self.stats.passes {
             PassTimes::None => {}
@@ -1114,7 +1565,29 @@ impl ViewerApp {
                 b.elapsed.as_secs_f64(),
             ));
         }
-        ui.label(egui::RichText::new(line).small());
+        if self.frames.as_ref().is_some_and(Frames::building) {
+            line.push_str(" | building the frame passes for the new image size");
+        }
+        line
+    }
+
+    /// `fvr view --screenshot --drag`: every frame until the last turns the
+    /// view as a left-drag does (so the drag preview applies); then the
+    /// drag ends and the refined frame is the one saved.
+    fn screenshot_drag(&mut self) {
+        let ready = !self.worker.busy() && self.built.is_some() && self.has_image();
+        let Some(shot) = &mut self.shot else { return };
+        if !shot.drag || shot.released || !ready {
+            return;
+        }
+        if shot.rendered + 1 >= shot.frames {
+            shot.released = true;
+            self.synthetic_drag = false;
+            return;
+        }
+        self.synthetic_drag = true;
+        self.orientation
+            .drag(glam::DVec2::ZERO, glam::DVec2::new(ORBIT_STEP, 0.0));
     }
 
     /// `fvr view --screenshot`: counts frames, asks for the screenshot,
@@ -1124,6 +1597,8 @@ impl ViewerApp {
             .error
             .clone()
             .filter(|_| self.built.is_none() || self.loading.is_none() && !self.has_image());
+        let preview = self.stats.preview;
+        let backend = self.backend_in_use().unwrap_or("no backend");
         let Some(shot) = &mut self.shot else { return };
         ctx.request_repaint();
         if let Some(e) = failed {
@@ -1140,6 +1615,14 @@ impl ViewerApp {
             if shot.first.is_some() {
                 shot.render_total += render;
                 shot.overhead_total += overhead;
+            }
+            if shot.drag && !shot.released && shot.first.is_some() {
+                shot.drag_first.get_or_insert(now);
+                shot.drag_last = Some(now);
+                shot.drag_frames += 1;
+                if preview.is_some() {
+                    shot.preview_frames += 1;
+                }
             }
             shot.first.get_or_insert(now);
             shot.rendered += 1;
@@ -1159,9 +1642,18 @@ impl ViewerApp {
         if let Some(image) = image {
             let elapsed = shot.first.map_or(Duration::ZERO, |t| t.elapsed());
             let n = shot.rendered.max(2) - 1;
+            let drag = match (shot.drag_first, shot.drag_last) {
+                (Some(a), Some(b)) if shot.drag_frames > 1 && b > a => format!(
+                    "; dragging: {} frames at {:.1} fps ({} at the drag preview's resolution), then 1 refined",
+                    shot.drag_frames,
+                    f64::from(shot.drag_frames - 1) / b.duration_since(a).as_secs_f64(),
+                    shot.preview_frames,
+                ),
+                _ => String::new(),
+            };
             let result = save_png(&shot.path, &image).map(|()| {
                 format!(
-                    "fvr view: wrote {} ({}x{}): {} frames in {:.2} s, {:.1} fps; renderer {:.2} ms/frame (wall time of its CPU side), viewer {:.3} ms/frame (UI without the renderer)",
+                    "fvr view: wrote {} ({}x{}, {backend} frames): {} frames in {:.2} s, {:.1} fps{drag}; renderer {:.2} ms/frame (wall time of its CPU side), viewer {:.3} ms/frame (UI without the renderer)",
                     shot.path.display(),
                     image.size[0],
                     image.size[1],
@@ -1223,6 +1715,7 @@ impl ViewerApp {
         egui::CentralPanel::no_frame().show(ui, |ui| {
             let rect = ui.available_rect_before_wrap();
             self.image_rect = rect;
+            self.screenshot_drag();
             self.interact(ui, rect);
             let before = self.stats.rendered;
             render = self.render_if_needed(&ctx, rect, self.shot.is_some());

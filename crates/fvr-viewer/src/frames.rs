@@ -9,6 +9,8 @@
 //! * CPU: [`Renderer<f32>`] into an [`Image`], tone-mapped on the CPU with
 //!   the same [`ToneMap`] and uploaded as an egui texture.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, TryRecvError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -39,15 +41,38 @@ pub(crate) enum PassTimes {
     Gpu(GpuFrameTimings),
 }
 
+/// Renderers a [`GpuFrames`] keeps: the full-resolution one and the drag
+/// preview's, so starting and ending a drag switches passes instead of
+/// building them.
+const KEPT_RENDERERS: usize = 2;
+
 /// The GPU frame: eframe's device wrapped for fvr-gpu, the uploaded
-/// spectrum and a renderer for the current image geometry.
+/// spectrum and renderers for the geometries in use (the first is the
+/// current one, the others by last use).
+///
+/// Passes for a new image size take a while to build (pipelines are
+/// compiled: about 2 s on lavapipe), so once one renderer exists the
+/// others are built on a background thread while the current one keeps
+/// drawing at its own geometry (egui scales its texture to the rect).
 pub(crate) struct GpuFrames {
-    spectrum: GpuSpectrum,
-    renderer: Option<GpuRenderer>,
+    spectrum: Arc<GpuSpectrum>,
+    renderers: Vec<GpuRenderer>,
+    building: Option<Build>,
+    /// Passes built since the spectrum was installed (the status bar's
+    /// evidence that drags and zooms reuse them).
+    builds: u32,
     /// Renders since the timestamps were last read.
     since_timing: u32,
     /// The last frame's timestamps are unread.
     timing_due: bool,
+}
+
+/// A renderer being built on a background thread.
+struct Build {
+    geometry: ImageGeometry,
+    rx: Receiver<Result<GpuRenderer, String>>,
+    /// Set by the thread when it has sent its result.
+    done: Arc<AtomicBool>,
 }
 
 /// The CPU frame: renderer, image and the egui texture it is uploaded to.
@@ -94,11 +119,107 @@ impl NativeTexture {
 impl GpuFrames {
     pub fn new(spectrum: GpuSpectrum) -> Self {
         Self {
-            spectrum,
-            renderer: None,
+            spectrum: Arc::new(spectrum),
+            renderers: Vec::with_capacity(KEPT_RENDERERS + 1),
+            building: None,
+            builds: 0,
             since_timing: 0,
             timing_due: false,
         }
+    }
+
+    /// Passes built so far (one per new image size or FFT grid).
+    pub fn builds(&self) -> u32 {
+        self.builds
+    }
+
+    /// Whether passes are being built in the background.
+    pub fn building(&self) -> bool {
+        self.building.is_some()
+    }
+
+    /// Whether a background build has finished and waits to be taken (the
+    /// next frame should render, with it).
+    pub fn build_finished(&self) -> bool {
+        self.building.as_ref().is_some_and(|b| b.done.load(Ordering::Acquire))
+    }
+
+    /// Takes a finished background build into the kept renderers: first
+    /// when it is for `wanted`, else behind the current one. Returns
+    /// whether one was taken (or failed: the error).
+    fn take_build(&mut self, wanted: ImageGeometry) -> Result<bool, String> {
+        let Some(b) = &self.building else { return Ok(false) };
+        let built = match b.rx.try_recv() {
+            Ok(r) => r,
+            Err(TryRecvError::Empty) => return Ok(false),
+            Err(TryRecvError::Disconnected) => Err("the thread building the frame passes stopped".into()),
+        };
+        let geometry = b.geometry;
+        self.building = None;
+        let r = built?;
+        self.builds += 1;
+        let at = if geometry == wanted {
+            0
+        } else {
+            self.renderers.len().min(1)
+        };
+        self.renderers.insert(at, r);
+        self.renderers.truncate(KEPT_RENDERERS);
+        Ok(true)
+    }
+
+    /// Makes the renderer for `geometry` the current one: a kept renderer
+    /// of that geometry, one moved in place (a zoom that keeps its FFT
+    /// grid), a finished background build, or new passes: built here for
+    /// the first frame, else in the background while the current renderer
+    /// goes on at its own geometry. Returns whether the current renderer
+    /// changed (the display texture must be repointed).
+    fn select(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        geometry: ImageGeometry,
+        repaint: &egui::Context,
+    ) -> Result<bool, String> {
+        let before = self.renderers.first().map(|r| r.output_view().clone());
+        let changed = |frames: &Self| match (&before, frames.renderers.first()) {
+            (Some(a), Some(b)) => a != b.output_view(),
+            _ => true,
+        };
+        self.take_build(geometry)?;
+        if let Some(i) = self.renderers.iter().position(|r| r.geometry() == geometry) {
+            let r = self.renderers.remove(i);
+            self.renderers.insert(0, r);
+            return Ok(changed(self));
+        }
+        if let Some(i) = self.renderers.iter_mut().position(|r| r.set_geometry(geometry)) {
+            let r = self.renderers.remove(i);
+            self.renderers.insert(0, r);
+            return Ok(changed(self));
+        }
+        if self.renderers.is_empty() {
+            let r = GpuRenderer::new(ctx, &self.spectrum, geometry).map_err(|e| e.to_string())?;
+            self.builds += 1;
+            self.renderers.push(r);
+            return Ok(true);
+        }
+        if self.building.as_ref().is_none_or(|b| b.geometry != geometry) {
+            // A build for another geometry still running finishes unseen.
+            let (tx, rx) = mpsc::channel();
+            let done = Arc::new(AtomicBool::new(false));
+            let (ctx, spectrum, repaint) = (Arc::clone(ctx), Arc::clone(&self.spectrum), repaint.clone());
+            let flag = Arc::clone(&done);
+            std::thread::Builder::new()
+                .name("fvr-viewer frame passes".into())
+                .spawn(move || {
+                    let r = GpuRenderer::new(&ctx, &spectrum, geometry).map_err(|e| e.to_string());
+                    let _ = tx.send(r);
+                    flag.store(true, Ordering::Release);
+                    repaint.request_repaint();
+                })
+                .map_err(|e| format!("cannot start a thread to build the frame passes: {e}"))?;
+            self.building = Some(Build { geometry, rx, done });
+        }
+        Ok(changed(self))
     }
 
     /// The uploaded spectrum's bytes.
@@ -133,6 +254,9 @@ pub(crate) struct FrameInput<'a> {
 pub(crate) struct Rendered {
     pub texture: TextureId,
     pub render_cpu: Duration,
+    /// The geometry rendered: the one asked for, or while its passes are
+    /// built in the background, the current renderer's.
+    pub geometry: ImageGeometry,
 }
 
 impl Frames {
@@ -141,15 +265,27 @@ impl Frames {
         matches!(self, Frames::Gpu(_))
     }
 
+    /// Whether GPU passes for another geometry have been built in the
+    /// background and wait for the next frame.
+    pub fn build_finished(&self) -> bool {
+        matches!(self, Frames::Gpu(f) if f.build_finished())
+    }
+
+    /// Whether GPU passes are being built in the background.
+    pub fn building(&self) -> bool {
+        matches!(self, Frames::Gpu(f) if f.building())
+    }
+
     /// Renders `input`'s view of its emission at its geometry through its tone map.
     ///
-    /// A new geometry rebuilds the GPU renderer (its passes are built per
-    /// geometry) and repoints the egui texture; the CPU renderer
-    /// reallocates its buffers. Otherwise nothing is allocated on the GPU
-    /// path; the CPU path allocates the pixels egui takes ownership of.
+    /// A new geometry selects the GPU renderer for it (kept, moved in place
+    /// or built: see [`GpuFrames::select`]) and repoints the egui texture;
+    /// the CPU renderer reallocates its buffers. Otherwise nothing is
+    /// allocated on the GPU path; the CPU path allocates the pixels egui
+    /// takes ownership of.
     pub fn render(
         &mut self,
-        gpu: Option<(&GpuContext, &egui_wgpu::RenderState)>,
+        gpu: Option<(&Arc<GpuContext>, &egui_wgpu::RenderState)>,
         native: &mut NativeTexture,
         egui_ctx: &egui::Context,
         input: FrameInput<'_>,
@@ -165,16 +301,11 @@ impl Frames {
                 let Some((ctx, render_state)) = gpu else {
                     return Err("GPU frames without a GPU device".into());
                 };
-                let rebuild = f.renderer.as_ref().is_none_or(|r| r.geometry() != geometry);
-                if rebuild {
-                    // Drop the old passes before building the new ones (GPU memory).
-                    f.renderer = None;
-                    let r = GpuRenderer::new(ctx, &f.spectrum, geometry).map_err(|e| e.to_string())?;
-                    native.point_at(render_state, r.output_view());
-                    f.renderer = Some(r);
+                if f.select(ctx, geometry, egui_ctx)? {
+                    native.point_at(render_state, f.renderers[0].output_view());
                     f.timing_due = false;
                 }
-                let r = f.renderer.as_mut().expect("built above");
+                let r = &mut f.renderers[0];
                 let t = Instant::now();
                 r.render(ctx, view, emission, Some(tone)).map_err(|e| e.to_string())?;
                 f.since_timing += 1;
@@ -186,6 +317,7 @@ impl Frames {
                 Ok(Rendered {
                     texture: id,
                     render_cpu: t.elapsed(),
+                    geometry: r.geometry(),
                 })
             }
             Frames::Cpu(f) => {
@@ -213,8 +345,24 @@ impl Frames {
                     }
                 };
                 f.timings = timings;
-                Ok(Rendered { texture, render_cpu })
+                Ok(Rendered {
+                    texture,
+                    render_cpu,
+                    geometry,
+                })
             }
+        }
+    }
+
+    /// Waits until the last frame is done (on the GPU path; a CPU frame is
+    /// done when [`Frames::render`] returns).
+    pub fn wait(&self, gpu: Option<&GpuContext>) -> Result<(), String> {
+        match self {
+            Frames::Cpu(_) => Ok(()),
+            Frames::Gpu(f) => match (gpu, f.renderers.first()) {
+                (Some(ctx), Some(r)) => r.finish(ctx).map_err(|e| e.to_string()),
+                _ => Ok(()),
+            },
         }
     }
 
@@ -225,7 +373,7 @@ impl Frames {
         match self {
             Frames::Cpu(f) => Some(PassTimes::Cpu(f.timings)),
             Frames::Gpu(f) => {
-                let (ctx, r) = (gpu?, f.renderer.as_ref()?);
+                let (ctx, r) = (gpu?, f.renderers.first()?);
                 if !f.timing_due || !(idle || f.since_timing >= TIMING_EVERY) {
                     return None;
                 }
@@ -251,7 +399,7 @@ impl Frames {
                 Ok(())
             }
             Frames::Gpu(f) => {
-                let (Some(ctx), Some(r)) = (gpu, f.renderer.as_ref()) else {
+                let (Some(ctx), Some(r)) = (gpu, f.renderers.first()) else {
                     return Err("no GPU frame rendered yet".into());
                 };
                 let g = r.geometry();

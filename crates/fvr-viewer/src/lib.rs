@@ -38,11 +38,12 @@ use thiserror::Error;
 
 mod app;
 pub mod arcball;
+mod environment;
 mod frames;
 mod worker;
 
-pub use app::{Settings, ViewerApp, DEFAULT_VIEW};
-pub use worker::{VolumeSource, BUNDLED};
+pub use app::{DragPreview, LightSetting, Settings, ViewerApp, MAX_LIGHTS};
+pub use worker::VolumeSource;
 
 /// Where frames are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -74,6 +75,10 @@ pub struct ViewerOptions {
     pub screenshot: Option<PathBuf>,
     /// Frames to render before the screenshot (each one a full render).
     pub frames: u32,
+    /// With a screenshot: every frame but the last turns the view as a
+    /// left-drag does (the drag preview applies), so the reported frame
+    /// rate is the one while dragging; the last frame refines.
+    pub drag: bool,
     /// The window's inner size in points.
     pub window_size: [f32; 2],
 }
@@ -87,6 +92,7 @@ impl Default for ViewerOptions {
             render_scale: 1.0,
             screenshot: None,
             frames: 10,
+            drag: false,
             window_size: [1100.0, 720.0],
         }
     }
@@ -105,9 +111,9 @@ impl ViewerOptions {
 /// Why the viewer could not run (or, with a screenshot, finish).
 #[derive(Debug, Error)]
 pub enum ViewerError {
-    /// `frames` is 0.
-    #[error("--frames {0}: at least one frame must be rendered before the screenshot")]
-    BadFrames(u32),
+    /// `frames` is 0, or below 3 with `drag`.
+    #[error("--frames {0}: at least {1} frames must be rendered before the screenshot")]
+    BadFrames(u32, u32),
     /// The screenshot's file name does not end in `.png`.
     #[error("--screenshot {0}: the file name must end in .png")]
     ScreenshotFormat(PathBuf),
@@ -205,8 +211,9 @@ pub fn native_options(options: &ViewerOptions) -> eframe::NativeOptions {
 /// line with the frame rate, and closes.
 pub fn run(options: ViewerOptions) -> Result<(), ViewerError> {
     if let Some(path) = &options.screenshot {
-        if options.frames == 0 {
-            return Err(ViewerError::BadFrames(0));
+        let least = if options.drag { 3 } else { 1 };
+        if options.frames < least {
+            return Err(ViewerError::BadFrames(options.frames, least));
         }
         let png = path
             .extension()

@@ -21,10 +21,6 @@ use fvr_core::spectrum::{SpectralVolume, Stage};
 use fvr_core::Volume;
 use fvr_gpu::{check_spectrum_fits, GpuContext, GpuSpectrum};
 
-/// The bundled Colin27 T1 head, found through the source tree at run time
-/// (as the CLI finds it).
-pub const BUNDLED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/colin27_t1.nii.gz");
-
 /// Where a volume comes from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VolumeSource {
@@ -62,7 +58,7 @@ impl VolumeSource {
                 let (_, v) = phantom::build(*kind, [*size; 3], [1.0; 3]);
                 return Ok((v, Vec::new()));
             }
-            VolumeSource::Bundled => PathBuf::from(BUNDLED),
+            VolumeSource::Bundled => fvr_core::defaults::bundled_volume(),
             VolumeSource::File(p) => p.clone(),
         };
         if *self == VolumeSource::Bundled && !path.exists() {

@@ -240,3 +240,275 @@ fn without_wgpu_the_cpu_renders() {
     drag(&mut h, PointerButton::Primary, Vec2::new(0.0, 100.0));
     assert!((h.state().view().direction() - view).length() > 0.1);
 }
+
+/// The part of the harness's rendering inside `rect` (points, scaled by `ppp`).
+fn crop(image: &image::RgbaImage, rect: egui::Rect, ppp: f32) -> image::RgbaImage {
+    let (x0, y0) = ((rect.min.x * ppp).round() as u32, (rect.min.y * ppp).round() as u32);
+    let x1 = ((rect.max.x * ppp).round() as u32).min(image.width());
+    let y1 = ((rect.max.y * ppp).round() as u32).min(image.height());
+    image::imageops::crop_imm(image, x0, y0, x1 - x0, y1 - y0).to_image()
+}
+
+/// Snapshots of the default view on lavapipe: the image (with the light
+/// gizmo) and the side panel. The status bar is left out: it prints the
+/// measured frame times. `UPDATE_SNAPSHOTS=1` rewrites them.
+///
+/// Bounds: the GPU frame must match its snapshot pixel for pixel
+/// (threshold 0: lavapipe renders it the same every time); the panel
+/// within kittest's per-pixel threshold 0.6 and no failing pixel (between
+/// runs lavapipe anti-aliases a few glyph pixels one 8-bit level apart,
+/// which fails thresholds up to 0.4 on 4 pixels); the CPU renderer's frame of
+/// the same view, drawn by the same harness, must match the same snapshot
+/// within the smallest per-pixel threshold of the sweep (0.1) on at most
+/// 0.5 % of the pixels (its values differ from the GPU's by ~1e-7
+/// relative, which moves a pixel across an 8-bit level now and then).
+#[test]
+fn snapshot_of_the_default_view() {
+    let Some(mut h) = gpu_harness() else { return };
+    settle(&mut h);
+    let ppp = h.ctx.pixels_per_point();
+    let rect = h.state().image_rect();
+    let image = h.render().expect("the harness renders with wgpu");
+    let exact = egui_kittest::SnapshotOptions::new().threshold(0.0).max_failed_pixels(0);
+    let view = crop(&image, rect, ppp);
+    let panel = crop(
+        &image,
+        egui::Rect::from_min_max(egui::Pos2::ZERO, egui::pos2(rect.min.x, rect.max.y)),
+        ppp,
+    );
+    let mut results = egui_kittest::SnapshotResults::new();
+    results.add(egui_kittest::try_image_snapshot_options(
+        &view,
+        "default_view_image",
+        &exact,
+    ));
+    let glyphs = egui_kittest::SnapshotOptions::new().threshold(0.6).max_failed_pixels(0);
+    results.add(egui_kittest::try_image_snapshot_options(
+        &panel,
+        "default_view_panel",
+        &glyphs,
+    ));
+
+    // The CPU path, same view, same snapshot.
+    h.state_mut().settings_mut().backend = Backend::Cpu;
+    settle(&mut h);
+    assert_eq!(h.state().backend_in_use(), Some("CPU"));
+    let image = h.render().expect("render");
+    let cpu_view = crop(&image, rect, ppp);
+    let allowed = (cpu_view.width() * cpu_view.height()) as usize / 200;
+    let close = egui_kittest::SnapshotOptions::new()
+        .threshold(0.1)
+        .max_failed_pixels(allowed);
+    results.add(egui_kittest::try_image_snapshot_options(
+        &cpu_view,
+        "default_view_image",
+        &close,
+    ));
+    results.unwrap();
+}
+
+/// The frame on screen saved as PNG (its colours), EXR and NPY (its
+/// values, exactly); a bad name or folder is an error naming the file.
+#[test]
+fn export_writes_the_frame_and_refuses_bad_names() {
+    let Some(mut h) = gpu_harness() else { return };
+    settle(&mut h);
+    let values = h.state_mut().projection().expect("a frame");
+    let dir = std::env::temp_dir().join(format!("fvr-viewer-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let npy = dir.join("frame.npy");
+    let msg = h.state_mut().export(&npy).expect("npy export");
+    assert!(msg.contains("frame.npy"), "{msg}");
+    let read: ndarray::Array2<f32> = ndarray_npy::read_npy(&npy).expect("read the npy back");
+    assert_eq!(read.dim(), (values.height(), values.width()));
+    assert_eq!(read.as_slice().unwrap(), values.data(), "NPY holds the exact values");
+    let exr = dir.join("frame.exr");
+    h.state_mut().export(&exr).expect("exr export");
+    assert!(std::fs::metadata(&exr).unwrap().len() > (values.width() * values.height()) as u64);
+    let png = dir.join("frame.png");
+    h.state_mut().export(&png).expect("png export");
+    let shown = image::open(&png).expect("the png").to_rgb8();
+    assert_eq!(
+        (shown.width() as usize, shown.height() as usize),
+        (values.width(), values.height())
+    );
+    h.step();
+    assert!(
+        h.query_by_label_contains("wrote ").is_some(),
+        "the panel says what was written"
+    );
+
+    let bad = dir.join("frame.tiff");
+    let e = h.state_mut().export(&bad).unwrap_err();
+    assert!(e.contains("frame.tiff") && e.contains(".png"), "{e}");
+    let missing = dir.join("no such folder").join("frame.png");
+    let e = h.state_mut().export(&missing).unwrap_err();
+    assert!(e.contains("no such folder"), "{e}");
+    assert!(!missing.exists());
+    h.step();
+    assert!(h.state().has_image(), "still alive");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Several lights: SH frames are linear in the lights, so the frame of
+/// two lights is the sum of the frames of each minus the ambient-only
+/// frame. Bound: relative RMSE 1e-5 (f32 frames).
+#[test]
+fn two_lights_add_up() {
+    let Some(mut h) = gpu_harness() else { return };
+    settle(&mut h);
+    let frame = |h: &mut Harness<'_, ViewerApp>, intensities: [f64; 2]| {
+        let s = h.state_mut().settings_mut();
+        s.window = Some((0.0, 1.0)); // no auto window between frames
+        let first = s.lights[0];
+        s.lights = vec![
+            fvr_viewer::LightSetting {
+                intensity: intensities[0],
+                ..first
+            },
+            fvr_viewer::LightSetting {
+                direction: glam::DVec3::new(0.3, 0.9, -0.3).normalize(),
+                intensity: intensities[1],
+            },
+        ];
+        h.step();
+        assert!(!h.state().preprocessing(), "lights are per frame: no new term volumes");
+        settle(h);
+        h.state_mut().projection().expect("a frame")
+    };
+    let both = frame(&mut h, [1.0, 0.7]);
+    let a = frame(&mut h, [1.0, 0.0]);
+    let b = frame(&mut h, [0.0, 0.7]);
+    let ambient = frame(&mut h, [0.0, 0.0]);
+    let sum: Vec<f32> = a
+        .data()
+        .iter()
+        .zip(b.data())
+        .zip(ambient.data())
+        .map(|((a, b), c)| a + b - c)
+        .collect();
+    let rmse = fvr_core::image::relative_rmse(both.data(), &sum);
+    let moved = fvr_core::image::relative_rmse(both.data(), a.data());
+    println!("two lights vs the sum of each: relative RMSE {rmse:.1e} (bound 1e-5); the second light changes the frame by {moved:.1e}");
+    assert!(rmse < 1e-5, "{rmse:e}");
+    assert!(moved > 1e-3, "the second light must show: {moved:e}");
+    // The gizmo draws both and a right-drag moves the selected one only.
+    h.state_mut().settings_mut().selected_light = 1;
+    let (l0, l1) = (h.state().settings().lights[0], h.state().settings().lights[1]);
+    drag(&mut h, PointerButton::Secondary, Vec2::new(50.0, 30.0));
+    assert_eq!(h.state().settings().lights[0], l0);
+    assert!((h.state().settings().lights[1].direction - l1.direction).length() > 0.05);
+}
+
+/// An environment map lights SH frames: its frame is linear in its
+/// strength (bound: relative RMSE 1e-5); a file that is not an EXR is an
+/// error naming it, and the viewer goes on.
+#[test]
+fn an_environment_map_lights_sh_frames() {
+    let Some(mut h) = gpu_harness() else { return };
+    settle(&mut h);
+    let dir = std::env::temp_dir().join(format!("fvr-viewer-env-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A sky brighter overhead (+z) than below: luminance 1 + z.
+    let map = fvr_core::io::EnvMap::from_fn(64, 32, |d| 1.0 + d.z);
+    let img = fvr_core::Image::from_vec(map.width(), map.height(), map.luminance().to_vec());
+    let path = dir.join("sky.exr");
+    fvr_core::io::save_image(&img, &path, &Default::default()).expect("write the map");
+    {
+        let s = h.state_mut().settings_mut();
+        s.window = Some((0.0, 1.0));
+        s.environment = Some(path.clone());
+        s.environment_strength = 0.0;
+    }
+    settle(&mut h);
+    assert_eq!(h.state().environment(), Some(path.as_path()), "{:?}", h.state().error());
+    let at = |h: &mut Harness<'_, ViewerApp>, k: f64| {
+        h.state_mut().settings_mut().environment_strength = k;
+        for _ in 0..3 {
+            h.step();
+        }
+        h.state_mut().projection().expect("a frame")
+    };
+    let (f0, f1, f2) = (at(&mut h, 0.0), at(&mut h, 1.0), at(&mut h, 2.0));
+    let twice: Vec<f32> = f1.data().iter().zip(f0.data()).map(|(a, b)| 2.0 * a - b).collect();
+    let rmse = fvr_core::image::relative_rmse(f2.data(), &twice);
+    let moved = fvr_core::image::relative_rmse(f1.data(), f0.data());
+    println!("environment at strength 2 vs 2 x strength 1 - strength 0: relative RMSE {rmse:.1e} (bound 1e-5); the map changes the frame by {moved:.1e}");
+    assert!(rmse < 1e-5, "{rmse:e}");
+    assert!(moved > 1e-3, "the map must show: {moved:e}");
+
+    let bad = dir.join("not-a-map.exr");
+    std::fs::write(&bad, b"not an EXR").unwrap();
+    h.state_mut().settings_mut().environment = Some(bad.clone());
+    settle(&mut h);
+    let e = h.state().error().expect("an error").to_string();
+    assert!(e.contains("not-a-map.exr"), "{e}");
+    assert!(h.state().environment().is_none());
+    assert!(h.state().has_image());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// With a drag preview, frames while dragging are rendered at a fraction
+/// of the resolution (once their passes exist: they are built in the
+/// background), the frame after the drag refines at full resolution, and
+/// a second drag reuses both sets of passes.
+#[test]
+fn drags_preview_at_lower_resolution_and_refine() {
+    let Some(mut h) = gpu_harness() else { return };
+    settle(&mut h);
+    h.state_mut().settings_mut().drag_preview = fvr_viewer::DragPreview::Scale(0.5);
+    let (full, _) = h.state().last_frame().expect("a frame");
+    let c = h.state().image_rect().center();
+    let button = |pressed| Event::PointerButton {
+        pos: c,
+        button: PointerButton::Primary,
+        pressed,
+        modifiers: Modifiers::NONE,
+    };
+    let drag_until_preview = |h: &mut Harness<'_, ViewerApp>| {
+        h.event(Event::PointerMoved(c));
+        h.step();
+        h.event(button(true));
+        h.step();
+        let start = Instant::now();
+        let mut i = 0.0;
+        loop {
+            i += 1.0;
+            h.event(Event::PointerMoved(c + Vec2::new(3.0 * (i % 20.0), 0.0)));
+            h.step();
+            if let Some((g, Some(_))) = h.state().last_frame() {
+                break g;
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "no preview frame");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    let preview = drag_until_preview(&mut h);
+    assert!(
+        preview.width.abs_diff(full.width / 2) <= 1 && preview.height.abs_diff(full.height / 2) <= 1,
+        "{preview:?} vs {full:?}"
+    );
+    assert!(
+        (preview.pixel_size / full.pixel_size - 2.0).abs() < 0.02,
+        "the same view"
+    );
+    h.step(); // the status bar is drawn before the frame: it shows the last one
+    assert_eq!(h.state().last_frame().unwrap().1, Some(0.5), "still dragging");
+    let status = h.state().status_text();
+    assert!(
+        status.contains("50% resolution preview"),
+        "the status bar says so: {status}"
+    );
+    h.event(button(false));
+    h.step();
+    h.step();
+    let (refined, p) = h.state().last_frame().unwrap();
+    assert_eq!((refined, p), (full, None), "refined at full resolution");
+    let builds = h.state().gpu_pass_builds().expect("GPU frames");
+    assert_eq!(builds, 2, "full and preview passes");
+    let again = drag_until_preview(&mut h);
+    assert_eq!(again, preview);
+    h.event(button(false));
+    h.step();
+    assert_eq!(h.state().gpu_pass_builds(), Some(2), "a second drag builds nothing");
+}
