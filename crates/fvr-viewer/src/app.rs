@@ -990,6 +990,7 @@ impl ViewerApp {
             emission: &emission,
             tone,
         };
+        let started = Instant::now();
         match frames.render(gpu, &mut self.native, ctx, input) {
             Ok(r) => {
                 self.texture = Some(r.texture);
@@ -1009,9 +1010,10 @@ impl ViewerApp {
                     // one is timed to its end (one wait per drag): too slow
                     // at full resolution, and drags preview from now on.
                     if self.drag_frames == AUTO_PREVIEW_FRAMES {
-                        let t = Instant::now();
+                        // The whole frame: render, tone map and upload on the
+                        // CPU; record, submit and the GPU's work on the GPU.
                         if frames.wait(self.gpu.as_deref()).is_ok() {
-                            let cost = r.render_cpu + t.elapsed();
+                            let cost = started.elapsed();
                             self.auto_preview = cost.as_secs_f64() > 1.0 / AUTO_PREVIEW_FPS;
                         }
                     }
@@ -1599,6 +1601,7 @@ impl ViewerApp {
             .filter(|_| self.built.is_none() || self.loading.is_none() && !self.has_image());
         let preview = self.stats.preview;
         let backend = self.backend_in_use().unwrap_or("no backend");
+        let (image_rect, ppp) = (self.image_rect, ctx.pixels_per_point());
         let Some(shot) = &mut self.shot else { return };
         ctx.request_repaint();
         if let Some(e) = failed {
@@ -1651,9 +1654,16 @@ impl ViewerApp {
                 ),
                 _ => String::new(),
             };
-            let result = save_png(&shot.path, &image).map(|()| {
+            // A screenshot of a blank image area is a failure, not a picture.
+            let spread = luminance_spread(&image, image_rect, ppp);
+            let blank = (spread < MIN_SCREENSHOT_SPREAD).then(|| {
+                ViewerError::NoImage(format!(
+                    "the image area of the window is blank (luminance std {spread:.2} levels, below {MIN_SCREENSHOT_SPREAD})"
+                ))
+            });
+            let result = save_png(&shot.path, &image).and_then(|()| blank.map_or(Ok(()), Err)).map(|()| {
                 format!(
-                    "fvr view: wrote {} ({}x{}, {backend} frames): {} frames in {:.2} s, {:.1} fps{drag}; renderer {:.2} ms/frame (wall time of its CPU side), viewer {:.3} ms/frame (UI without the renderer)",
+                    "fvr view: wrote {} ({}x{}, {backend} frames, image area luminance std {spread:.1} levels): {} frames in {:.2} s, {:.1} fps{drag}; renderer {:.2} ms/frame (wall time of its CPU side), viewer {:.3} ms/frame (UI without the renderer)",
                     shot.path.display(),
                     image.size[0],
                     image.size[1],
@@ -1670,6 +1680,35 @@ impl ViewerApp {
             ctx.send_viewport_cmd(egui::ViewportCommand::Close);
         }
     }
+}
+
+/// A screenshot whose image area varies less than this (luminance std in
+/// 8-bit levels) shows no rendering.
+const MIN_SCREENSHOT_SPREAD: f64 = 2.0;
+
+/// Standard deviation of the luminance (8-bit levels) of `image`'s pixels
+/// inside `rect` (points, `ppp` pixels per point).
+fn luminance_spread(image: &egui::ColorImage, rect: Rect, ppp: f32) -> f64 {
+    let [w, h] = image.size;
+    let x0 = ((rect.min.x * ppp).max(0.0) as usize).min(w);
+    let x1 = ((rect.max.x * ppp).max(0.0) as usize).min(w);
+    let y0 = ((rect.min.y * ppp).max(0.0) as usize).min(h);
+    let y1 = ((rect.max.y * ppp).max(0.0) as usize).min(h);
+    let (mut n, mut sum, mut sum2) = (0.0f64, 0.0f64, 0.0f64);
+    for y in y0..y1 {
+        for p in &image.pixels[y * w + x0..y * w + x1] {
+            let [r, g, b, _] = p.to_srgba_unmultiplied();
+            let l = 0.2126 * f64::from(r) + 0.7152 * f64::from(g) + 0.0722 * f64::from(b);
+            n += 1.0;
+            sum += l;
+            sum2 += l * l;
+        }
+    }
+    if n < 2.0 {
+        return 0.0;
+    }
+    let mean = sum / n;
+    (sum2 / n - mean * mean).max(0.0).sqrt()
 }
 
 fn cpu_threads() -> usize {
@@ -1769,5 +1808,28 @@ impl ViewerApp {
             self.stats.overhead = overhead;
         }
         self.screenshot_step(&ctx, rendered, render, overhead);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_uniform_image_area_is_blank_and_a_ramp_is_not() {
+        let (w, h) = (40, 30);
+        let uniform = egui::ColorImage::new([w, h], vec![Color32::from_gray(90); w * h]);
+        let ramp_pixels = (0..w * h).map(|i| Color32::from_gray((i % w * 6) as u8)).collect();
+        let ramp = egui::ColorImage::new([w, h], ramp_pixels);
+        // The area: columns 10.. (points at 2 pixels per point), every row.
+        let rect = Rect::from_min_max(Pos2::new(5.0, 0.0), Pos2::new(20.0, 15.0));
+        assert!(luminance_spread(&uniform, rect, 2.0) < 1e-9);
+        // Grey levels 60..234 in steps of 6 across 30 columns: std 6 * sqrt((30^2 - 1)/12).
+        let want = 6.0 * ((30.0f64 * 30.0 - 1.0) / 12.0).sqrt();
+        let got = luminance_spread(&ramp, rect, 2.0);
+        assert!((got - want).abs() < 0.2, "{got} vs {want}");
+        assert!(got > MIN_SCREENSHOT_SPREAD);
+        // An empty area is blank, not a panic.
+        assert_eq!(luminance_spread(&ramp, Rect::NOTHING, 2.0), 0.0);
     }
 }
