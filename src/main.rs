@@ -23,6 +23,7 @@ use fvr_core::raycast::Interpolation;
 use fvr_core::shading::{Light, ShadingModel};
 use fvr_core::tonemap::Colormap;
 
+mod bench;
 mod info;
 mod paper;
 mod parse;
@@ -65,6 +66,10 @@ enum Command {
     /// Open the interactive viewer on a volume (the bundled head by default):
     /// drag to rotate, right-drag to move the light, scroll to zoom.
     View(Box<view::ViewCmdArgs>),
+    /// Measure speed against error on this machine: the paper's frame-rate
+    /// table, every kernel and oversampling against exact references, the
+    /// scaling with N against the ray caster, and memory.
+    Bench(Box<bench::BenchArgs>),
 }
 
 /// How the projection is computed.
@@ -336,6 +341,7 @@ fn main() -> ExitCode {
         Command::Info(args) => info::run(&args),
         Command::Paper(args) => paper::run(&args),
         Command::View(args) => view::run(&args),
+        Command::Bench(args) => bench::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -195,7 +195,7 @@ const FIGURES: [FigureSpec; 5] = [
 
 /// The paper's frame rates (Pentium 4 2.2 GHz): per model, the spheres
 /// without and with depth cue, then the brain without and with.
-const PAPER_FPS: [(ShadingModel, [f64; 2], [f64; 2]); 4] = [
+pub(crate) const PAPER_FPS: [(ShadingModel, [f64; 2], [f64; 2]); 4] = [
     (NONE, [116.0, 79.0], [27.0, 17.0]),
     (HEMI, [98.0, 64.0], [21.0, 14.0]),
     (GCHS, [98.0, 64.0], [21.0, 14.0]),

@@ -118,6 +118,42 @@ impl Volume {
         Self::from_vec(dims, spacing, values)
     }
 
+    /// The volume resampled onto `dims` samples covering the same box
+    /// (spacing `n_i s_i / dims_i`), by trilinear interpolation of the
+    /// samples, clamped at the border: a stand-in of another size for
+    /// benchmarks (the paper's 256^3 brain from the bundled head).
+    pub fn resampled(&self, dims: [usize; 3]) -> Result<Self, VolumeError> {
+        let old = self.dims();
+        let spacing = [0, 1, 2].map(|a| old[a] as f64 * self.spacing[a] / dims[a].max(1) as f64);
+        // Per axis and output index: the lower source index and its weight.
+        let taps = |a: usize| -> Vec<(usize, f32)> {
+            (0..dims[a])
+                .map(|i| {
+                    let x = (i as f64 - (dims[a] as f64 - 1.0) / 2.0) * spacing[a];
+                    let f = (x / self.spacing[a] + (old[a] as f64 - 1.0) / 2.0).clamp(0.0, (old[a] - 1) as f64);
+                    let lo = (f.floor() as usize).min(old[a].saturating_sub(2));
+                    (lo, (f - lo as f64) as f32)
+                })
+                .collect()
+        };
+        let (tx, ty, tz) = (taps(0), taps(1), taps(2));
+        let at = |i: usize, j: usize, k: usize| self.get(i.min(old[0] - 1), j.min(old[1] - 1), k.min(old[2] - 1));
+        let lerp = |a: f32, b: f32, w: f32| a + (b - a) * w;
+        let mut values = Vec::with_capacity(dims.iter().product());
+        for &(k, wz) in &tz {
+            for &(j, wy) in &ty {
+                for &(i, wx) in &tx {
+                    let plane = |k: usize| {
+                        let row = |j: usize| lerp(at(i, j, k), at(i + 1, j, k), wx);
+                        lerp(row(j), row(j + 1), wy)
+                    };
+                    values.push(lerp(plane(k), plane(k + 1), wz));
+                }
+            }
+        }
+        Self::from_vec(dims, spacing, values)
+    }
+
     /// `(nx, ny, nz)`.
     pub fn dims(&self) -> [usize; 3] {
         let (nz, ny, nx) = self.data.dim();
@@ -245,5 +281,42 @@ impl Volume {
     /// Largest absolute value, in f64.
     pub fn max_abs(&self) -> f64 {
         self.as_slice().iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resampling_keeps_the_box_and_linear_functions() {
+        let f = |x: f64, y: f64, z: f64| 0.5 * x - 0.25 * y + 0.125 * z + 3.0;
+        let v = Volume::from_fn([9, 7, 5], [1.0, 1.5, 2.0], f).unwrap();
+        let r = v.resampled([13, 11, 6]).unwrap();
+        assert_eq!(r.dims(), [13, 11, 6]);
+        for a in 0..3 {
+            assert!((r.half_extent()[a] - v.half_extent()[a]).abs() < 1e-12);
+        }
+        // Inside the hull of the old samples (|x| <= 4, |y| <= 4.5,
+        // |z| <= 4), trilinear interpolation of a linear function is exact
+        // but for f32 rounding.
+        let mut worst = 0.0f64;
+        let mut inside = 0;
+        for k in 0..6 {
+            for j in 0..11 {
+                for i in 0..13 {
+                    let [x, y, z] = r.world_position(i as f64, j as f64, k as f64);
+                    if x.abs() <= 4.0 && y.abs() <= 4.5 && z.abs() <= 4.0 {
+                        inside += 1;
+                        worst = worst.max((f64::from(r.get(i, j, k)) - f(x, y, z)).abs());
+                    }
+                }
+            }
+        }
+        assert!(inside > 300, "{inside}");
+        assert!(worst < 1e-5, "{worst}");
+        // The same size is the identity.
+        let same = v.resampled([9, 7, 5]).unwrap();
+        assert_eq!(same.as_slice(), v.as_slice());
     }
 }

@@ -1,0 +1,999 @@
+//! `fvr bench`: speed against error on this machine, in one process, on
+//! the same volumes and views.
+//!
+//! 1. The paper's frame-rate table (nested spheres 128^3, the bundled head
+//!    resampled to 256^3 as the paper's brain): every model without and
+//!    with the depth cue, next to the paper's Pentium 4 figures.
+//! 2. Speed against error: every kernel and oversampling factor, the frame
+//!    time and the error against the exact band-limited slice (direct DFT,
+//!    f64, small volume) and against the closed-form projection of the
+//!    Gaussian blobs the volume was sampled from; the ray caster as its own
+//!    point; the Pareto front marked (and drawn with `--plot`).
+//! 3. Scaling with N: preprocessing and frame time of FVR and the ray
+//!    caster, their fitted exponents and the ratio.
+//! 4. Memory: spectral bytes and peak resident memory per shading model.
+//!
+//! Times are medians of timed frames after one warm-up frame, wall clock,
+//! with rayon's threads (all cores unless `RAYON_NUM_THREADS` says
+//! otherwise). `--json` writes every figure with its unit and the machine.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use fvr_core::image::relative_rmse;
+use fvr_core::kernel::{Kernel, KernelChoice};
+use fvr_core::phantom::{Phantom, PhantomKind};
+use fvr_core::raycast::{Interpolation, RayCaster};
+use fvr_core::renderer::{Renderer, TermWeight};
+use fvr_core::shading::{Scene, ShadingModel, TermSet};
+use fvr_core::spectrum::SpectralVolume;
+use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
+use serde_json::{json, Value};
+
+use crate::render::labelled_progress_bar;
+use crate::say;
+
+/// Options of `fvr bench`.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct BenchArgs {
+    /// Smaller sizes and fewer frames: under a minute on 2 cores (the
+    /// brain stand-in at 128^3, scaling up to 256^3, 3 timed frames).
+    #[arg(long)]
+    pub(crate) quick: bool,
+    /// Write every figure, with units and the machine, to this JSON file.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) json: Option<PathBuf>,
+    /// Draw frame time against error (log-log, the Pareto front marked) to this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub(crate) plot: Option<PathBuf>,
+    /// The brain of the paper's table [default: the bundled
+    /// assets/colin27_t1.nii.gz, resampled to 256^3 (128^3 with --quick)].
+    #[arg(long, short, value_name = "PATH")]
+    pub(crate) input: Option<PathBuf>,
+    /// Also write the peer-comparison cases (blobs and Shepp-Logan 256^3 ->
+    /// 256^2, oblique view: volume, closed-form reference, fvr's figures)
+    /// into DIR for `benches/peers/peers.py`.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) peers_case: Option<PathBuf>,
+}
+
+/// The paper's frame rates, as `fvr paper` quotes them.
+const PAPER_FPS: [(ShadingModel, [f64; 2], [f64; 2]); 4] = crate::paper::PAPER_FPS;
+
+/// The paper's classic FVR kernel: trilinear at oversampling 2.
+const PAPER_SIGMA: f64 = 2.0;
+
+/// The depth-cue strength of the paper's cued rows.
+const PAPER_CUE: f64 = 0.5;
+
+/// The oblique view every section renders (as `fvr render`'s default).
+fn bench_view() -> View {
+    fvr_core::defaults::view()
+}
+
+/// Sizes and frame counts of one run.
+struct Sizes {
+    frames: usize,
+    brain: usize,
+    spheres: usize,
+    /// Speed-against-error: timing volume side (image twice that) and the
+    /// small volume of the exact-slice error (image twice that).
+    tradeoff: usize,
+    exact: usize,
+    scaling: Vec<usize>,
+}
+
+impl Sizes {
+    fn new(quick: bool) -> Self {
+        if quick {
+            Self {
+                frames: 15,
+                brain: 128,
+                spheres: 128,
+                tradeoff: 64,
+                exact: 20,
+                scaling: vec![64, 128, 256],
+            }
+        } else {
+            Self {
+                frames: 31,
+                brain: 256,
+                spheres: 128,
+                tradeoff: 256,
+                exact: 32,
+                scaling: vec![64, 128, 256, 512],
+            }
+        }
+    }
+}
+
+/// The median of `times`.
+fn median(mut times: Vec<Duration>) -> Duration {
+    times.sort();
+    let mid = times.len() / 2;
+    if times.is_empty() {
+        Duration::ZERO
+    } else if times.len() % 2 == 0 {
+        (times[mid - 1] + times[mid]) / 2
+    } else {
+        times[mid]
+    }
+}
+
+/// One warm-up call, then the median of `frames` timed calls.
+fn time_median(frames: usize, mut f: impl FnMut() -> Result<()>) -> Result<Duration> {
+    f()?;
+    let mut times = Vec::with_capacity(frames);
+    for _ in 0..frames.max(1) {
+        let t = Instant::now();
+        f()?;
+        times.push(t.elapsed());
+    }
+    Ok(median(times))
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// Peak resident memory of this process (`VmHWM`), bytes.
+fn peak_rss() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Resets the peak resident memory to the current one (Linux `clear_refs`
+/// 5), so a peak can be measured per stage; whether it could.
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// The machine: CPU model, logical cores, rayon threads, GPU adapter.
+fn machine() -> Value {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let adapter = fvr_gpu::GpuContext::new(&fvr_gpu::GpuOptions::default())
+        .map(|c| c.describe())
+        .unwrap_or_else(|e| format!("none ({e})"));
+    json!({
+        "cpu": cpu,
+        "logical_cores": cores,
+        "rayon_threads": rayon::current_num_threads(),
+        "gpu_adapter": adapter,
+        "os": std::env::consts::OS,
+        "arch": std::env::consts::ARCH,
+    })
+}
+
+/// A spectrum of `volumes` with `kernel` at `sigma` (f32).
+fn spectrum(volumes: &[&Volume], kernel: Kernel, sigma: f64) -> Result<Arc<SpectralVolume<f32>>> {
+    Ok(Arc::new(
+        SpectralVolume::<f32>::build(volumes, kernel, sigma, |_| {}).context("cannot build the spectrum")?,
+    ))
+}
+
+/// The seeded Gaussian-blob phantom on an n^3 grid of unit spacing (the
+/// criterion benches' volume).
+fn blobs(n: usize) -> (Phantom, Volume) {
+    let h = n as f64 / 2.0;
+    let p = Phantom::blobs([h, h, h], 12, 2002);
+    let v = p.sample([n, n, n], [1.0; 3], 1);
+    (p, v)
+}
+
+/// Relative RMSE and RMSE over the peak of `a` against `reference`.
+fn errors(a: &[f32], reference: &[f32]) -> (f64, f64) {
+    let n = reference.len().max(1) as f64;
+    let sq: f64 = a
+        .iter()
+        .zip(reference)
+        .map(|(&x, &y)| (f64::from(x) - f64::from(y)).powi(2))
+        .sum();
+    let peak = reference.iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
+    (
+        relative_rmse(a, reference),
+        (sq / n).sqrt() / peak.max(f64::MIN_POSITIVE),
+    )
+}
+
+// ---------------------------------------------------------------------------
+// 1. The paper's table
+
+struct PaperRow {
+    dataset: &'static str,
+    dims: [usize; 3],
+    image: usize,
+    model: ShadingModel,
+    cue: f64,
+    terms: usize,
+    frame: Duration,
+    paper_fps: f64,
+}
+
+struct MemoryRow {
+    dataset: &'static str,
+    model: ShadingModel,
+    terms: usize,
+    spectrum_bytes: u64,
+    peak_rss: Option<u64>,
+    preprocess: Duration,
+}
+
+/// The scene of the paper's rows: its light from the upper left of the view.
+fn paper_scene(model: ShadingModel, cue: f64, spacing: [f64; 3]) -> Scene {
+    let view = bench_view();
+    Scene {
+        model,
+        ambient: fvr_core::defaults::AMBIENT,
+        diffuse: fvr_core::defaults::DIFFUSE,
+        smoothing: spacing[0].min(spacing[1]).min(spacing[2]),
+        lights: vec![fvr_core::defaults::light(&view)],
+        environment: None,
+        depth_cue: cue,
+    }
+}
+
+fn paper_table(
+    sizes: &Sizes,
+    input: Option<&Path>,
+    rows: &mut Vec<PaperRow>,
+    memory: &mut Vec<MemoryRow>,
+) -> Result<()> {
+    let (_, spheres) = fvr_core::phantom::build(PhantomKind::Spheres, [sizes.spheres; 3], [1.0; 3]);
+    let head_path = input.map_or_else(fvr_core::defaults::bundled_volume, Path::to_path_buf);
+    let head = fvr_core::io::load_volume(&head_path, &Default::default())
+        .with_context(|| format!("cannot read the brain volume {}", head_path.display()))?;
+    let brain = head
+        .resampled([sizes.brain; 3])
+        .context("cannot resample the brain volume")?;
+    let view = bench_view();
+    for (name, volume, paper_index) in [("spheres", &spheres, 0), ("brain", &brain, 1)] {
+        // An N^3 volume to an N^2 image: the paper gives no image size.
+        let side = volume.dims()[0];
+        let geom = ImageGeometry::covering(side, side, volume.bounding_radius()).context("image geometry")?;
+        for (model, spheres_fps, brain_fps) in PAPER_FPS {
+            let paper = if paper_index == 0 { spheres_fps } else { brain_fps };
+            let base = paper_scene(model, 0.0, volume.spacing());
+            let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
+            let bar = labelled_progress_bar(&format!("{name} {model}"));
+            reset_peak_rss();
+            let t = Instant::now();
+            let built: Vec<Volume>;
+            let refs: Vec<&Volume> = if terms.terms() == [fvr_core::shading::Term::Density] {
+                vec![volume]
+            } else {
+                built = terms
+                    .build_volumes(volume, |f| crate::render::set_fraction(&bar, 0.4 * f))
+                    .context("cannot build the term volumes")?;
+                built.iter().collect()
+            };
+            let spec = Arc::new(
+                SpectralVolume::<f32>::build(&refs, Kernel::Trilinear, PAPER_SIGMA, |p| {
+                    crate::render::set_fraction(&bar, 0.4 + 0.6 * p.fraction)
+                })
+                .context("cannot build the spectrum")?,
+            );
+            let preprocess = t.elapsed();
+            bar.finish_and_clear();
+            memory.push(MemoryRow {
+                dataset: name,
+                model,
+                terms: terms.terms().len(),
+                spectrum_bytes: spec.bytes(),
+                peak_rss: peak_rss(),
+                preprocess,
+            });
+            drop(refs);
+            let mut renderer = Renderer::new(spec, geom);
+            let mut image = renderer.new_image();
+            for (i, cue) in [0.0, PAPER_CUE].into_iter().enumerate() {
+                let scene = paper_scene(model, cue, volume.spacing());
+                let mut w = vec![TermWeight::constant(0.0); terms.terms().len()];
+                terms.weights(&scene, &mut w).context("cannot weight the terms")?;
+                let emission = terms.emission(&scene, &w);
+                let frame = time_median(sizes.frames, || {
+                    renderer
+                        .render_emission(&view, &emission, &mut image)
+                        .map(|_| ())
+                        .context("rendering failed")
+                })?;
+                rows.push(PaperRow {
+                    dataset: name,
+                    dims: volume.dims(),
+                    image: side,
+                    model,
+                    cue,
+                    terms: terms.terms().len(),
+                    frame,
+                    paper_fps: paper[i],
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn model_name(m: ShadingModel) -> String {
+    match m {
+        ShadingModel::None => "none".into(),
+        ShadingModel::Hemispherical => "hemispherical".into(),
+        ShadingModel::Gchs => "GCHS".into(),
+        ShadingModel::Sh { order } => format!("SH order {order}"),
+        ShadingModel::Diffuse => "diffuse (exact)".into(),
+    }
+}
+
+fn paper_markdown(rows: &[PaperRow]) -> String {
+    let mut s = String::from(
+        "| dataset | image | shading | depth cue | term volumes | paper fps (Pentium 4) | ours fps | ours / paper |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let fps = 1.0 / r.frame.as_secs_f64().max(1e-9);
+        let [nx, ny, nz] = r.dims;
+        let _ = writeln!(
+            s,
+            "| {} {nx}x{ny}x{nz} | {}^2 | {} | {} | {} | {} | {:.1} | {:.1}x |",
+            r.dataset,
+            r.image,
+            model_name(r.model),
+            if r.cue > 0.0 { format!("{}", r.cue) } else { "no".into() },
+            r.terms,
+            r.paper_fps,
+            fps,
+            fps / r.paper_fps
+        );
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------
+// 2. Speed against error
+
+struct TradeoffPoint {
+    name: String,
+    kernel: Option<Kernel>,
+    sigma: Option<f64>,
+    frame: Duration,
+    /// Against the exact band-limited slice of the small volume.
+    exact_error: Option<f64>,
+    /// Against the closed-form projection (relative RMSE, RMSE over peak).
+    closed_form: (f64, f64),
+    predicted: Option<f64>,
+    pareto: bool,
+}
+
+const KERNELS: [KernelChoice; 6] = [
+    KernelChoice::Nearest,
+    KernelChoice::Trilinear,
+    KernelChoice::KeysCubic,
+    KernelChoice::ExpSemicircle(4),
+    KernelChoice::ExpSemicircle(6),
+    KernelChoice::ExpSemicircle(8),
+];
+
+const SIGMAS: [f64; 3] = [1.25, 1.5, 2.0];
+
+fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
+    let view = bench_view();
+    // The exact-slice reference: a small volume, the band-limited projection by direct sums in f64.
+    let (_, small) = blobs(sizes.exact);
+    let small_geom = ImageGeometry::covering(2 * sizes.exact, 2 * sizes.exact, small.bounding_radius())?;
+    let bar = labelled_progress_bar("exact slice (direct DFT, f64)");
+    let exact = fvr_core::reference::band_limited_projection(&small, &view, &small_geom);
+    bar.finish_and_clear();
+
+    let n = sizes.tradeoff;
+    let (phantom, volume) = blobs(n);
+    let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius())?;
+    let closed = phantom.project(&view, &geom);
+    let mut points = Vec::new();
+    let configs: Vec<(KernelChoice, f64)> = KERNELS
+        .iter()
+        .flat_map(|&k| SIGMAS.iter().map(move |&s| (k, s)))
+        .collect();
+    let bar = labelled_progress_bar("speed against error");
+    for (i, &(choice, sigma)) in configs.iter().enumerate() {
+        crate::render::set_fraction(&bar, i as f64 / configs.len() as f64);
+        let kernel = choice.at(sigma);
+        bar.set_message(format!("{} sigma {sigma}", kernel.describe()));
+        // Error of the interpolation alone, on the small volume.
+        let spec_small = spectrum(&[&small], kernel, sigma)?;
+        let mut r_small = Renderer::new(spec_small, small_geom);
+        let mut img_small = r_small.new_image();
+        r_small.render(&view, &[TermWeight::constant(1.0)], &mut img_small)?;
+        let exact_error = relative_rmse(img_small.data(), exact.data());
+        drop(r_small);
+        // Time and closed-form error at the benchmark size.
+        let spec = spectrum(&[&volume], kernel, sigma)?;
+        let mut renderer = Renderer::new(spec, geom);
+        let mut image = renderer.new_image();
+        let w = [TermWeight::constant(1.0)];
+        let frame = time_median(sizes.frames, || {
+            renderer
+                .render(&view, &w, &mut image)
+                .map(|_| ())
+                .context("rendering failed")
+        })?;
+        points.push(TradeoffPoint {
+            name: format!("FVR {} sigma {sigma}", kernel.describe()),
+            kernel: Some(kernel),
+            sigma: Some(sigma),
+            frame,
+            exact_error: Some(exact_error),
+            closed_form: errors(image.data(), closed.data()),
+            predicted: Some(kernel.predicted_error(sigma)),
+            pareto: false,
+        });
+    }
+    bar.set_message("ray caster");
+    let caster = RayCaster::new(0.5, Interpolation::Trilinear);
+    let prepared = caster.prepare(&volume);
+    let mut image = Image::new(geom.width, geom.height);
+    let frame = time_median(sizes.frames.min(3), || {
+        caster
+            .render_prepared(&prepared, &view, &geom, &mut image)
+            .context("ray casting failed")
+    })?;
+    bar.finish_and_clear();
+    points.push(TradeoffPoint {
+        name: "ray caster (trilinear, step 0.5 voxel)".into(),
+        kernel: None,
+        sigma: None,
+        frame,
+        exact_error: None,
+        closed_form: errors(image.data(), closed.data()),
+        predicted: None,
+        pareto: false,
+    });
+    mark_pareto(&mut points);
+    Ok(points)
+}
+
+/// Marks the points no other point beats in both frame time and
+/// closed-form error (ties in both count as not beaten).
+fn mark_pareto(points: &mut [TradeoffPoint]) {
+    let key: Vec<(f64, f64)> = points.iter().map(|p| (ms(p.frame), p.closed_form.0)).collect();
+    for (i, p) in points.iter_mut().enumerate() {
+        let (t, e) = key[i];
+        p.pareto = !key.iter().any(|&(t2, e2)| t2 <= t && e2 <= e && (t2 < t || e2 < e));
+    }
+}
+
+fn tradeoff_markdown(points: &[TradeoffPoint], n: usize, exact: usize) -> String {
+    let mut s = format!(
+        "Frame time at {n}^3 -> {}^2; error against the exact band-limited slice ({exact}^3 -> {}^2, direct DFT in f64) and against the closed-form projection of the Gaussian blobs ({n}^3); * = on the Pareto front (time, closed-form error).\n\n\
+         | configuration | frame (ms) | vs exact slice (rel. RMSE) | predicted | vs closed form (rel. RMSE) | vs closed form (RMSE / peak) | front |\n|---|---|---|---|---|---|---|\n",
+        2 * n,
+        2 * exact
+    );
+    for p in points {
+        let opt = |v: Option<f64>| v.map_or("-".to_string(), |e| format!("{e:.2e}"));
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} | {} | {} | {:.2e} | {:.2e} | {} |",
+            p.name,
+            ms(p.frame),
+            opt(p.exact_error),
+            opt(p.predicted),
+            p.closed_form.0,
+            p.closed_form.1,
+            if p.pareto { "*" } else { "" }
+        );
+    }
+    s
+}
+
+/// Frame time against closed-form error, log-log, the front joined.
+fn plot(points: &[TradeoffPoint], path: &Path, title: &str) -> Result<()> {
+    use plotters::prelude::*;
+    register_font()?;
+    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("--plot {}: {e}", path.display());
+    let (mut t_lo, mut t_hi, mut e_lo, mut e_hi) = (f64::MAX, 0.0f64, f64::MAX, 0.0f64);
+    for p in points {
+        let (t, e) = (ms(p.frame), p.closed_form.0);
+        t_lo = t_lo.min(t);
+        t_hi = t_hi.max(t);
+        e_lo = e_lo.min(e);
+        e_hi = e_hi.max(e);
+    }
+    let (t_lo, t_hi) = (t_lo * 0.7, t_hi * 1.4);
+    let (e_lo, e_hi) = (e_lo * 0.5, e_hi * 2.0);
+    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d((e_lo..e_hi).log_scale(), (t_lo..t_hi).log_scale())
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("relative RMSE against the closed-form projection")
+        .y_desc("frame time (ms)")
+        .x_label_formatter(&|v| format!("{v:.0e}"))
+        .y_label_formatter(&|v| format!("{v}"))
+        .draw()
+        .map_err(|e| err(&e))?;
+    let mut front: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|p| p.pareto)
+        .map(|p| (p.closed_form.0, ms(p.frame)))
+        .collect();
+    front.sort_by(|a, b| a.0.total_cmp(&b.0));
+    chart
+        .draw_series(LineSeries::new(front, BLACK.stroke_width(1)))
+        .map_err(|e| err(&e))?
+        .label("Pareto front");
+    let colour = |p: &TradeoffPoint| match p.kernel {
+        None => RGBColor(200, 30, 30),
+        Some(Kernel::Nearest) => RGBColor(150, 150, 150),
+        Some(Kernel::Trilinear) => RGBColor(30, 90, 200),
+        Some(Kernel::KeysCubic) => RGBColor(30, 160, 80),
+        Some(_) => RGBColor(230, 140, 20),
+    };
+    for p in points {
+        let c = colour(p);
+        let at = (p.closed_form.0, ms(p.frame));
+        let label = match (p.kernel, p.sigma) {
+            (Some(k), Some(s)) => format!("{}, σ {s}", short_kernel(k)),
+            _ => "ray caster".to_string(),
+        };
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at(at)
+                    + Circle::new((0, 0), if p.pareto { 6 } else { 4 }, c.filled())
+                    + Text::new(label, (7, -7), ("sans-serif", 12)),
+            ))
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+fn short_kernel(k: Kernel) -> String {
+    match k {
+        Kernel::Nearest => "nearest".into(),
+        Kernel::Trilinear => "trilinear".into(),
+        Kernel::KeysCubic => "cubic".into(),
+        Kernel::ExpSemicircle { width, .. } => format!("es{width}"),
+    }
+}
+
+/// plotters draws text with a font registered at run time: egui's bundled
+/// Ubuntu Light (no system fonts needed).
+fn register_font() -> Result<()> {
+    use plotters::style::{register_font, FontStyle};
+    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *ONCE
+        .get_or_init(|| register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok());
+    if !ok {
+        bail!("cannot register the plot's font");
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------
+// 3. Scaling
+
+struct ScalingRow {
+    n: usize,
+    preprocess: Duration,
+    frame: Duration,
+    raycast_prepare: Duration,
+    raycast: Duration,
+}
+
+fn scaling(sizes: &Sizes) -> Result<Vec<ScalingRow>> {
+    let view = bench_view();
+    let mut rows = Vec::new();
+    for &n in &sizes.scaling {
+        let bar = labelled_progress_bar(&format!("scaling {n}^3"));
+        let (_, volume) = blobs(n);
+        let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius())?;
+        let t = Instant::now();
+        let spec = Arc::new(
+            SpectralVolume::<f32>::build(&[&volume], Kernel::Trilinear, 2.0, |p| {
+                crate::render::set_fraction(&bar, p.fraction)
+            })
+            .context("cannot build the spectrum")?,
+        );
+        let preprocess = t.elapsed();
+        let mut renderer = Renderer::new(spec, geom);
+        let mut image = renderer.new_image();
+        let w = [TermWeight::constant(1.0)];
+        let frame = time_median(sizes.frames, || {
+            renderer
+                .render(&view, &w, &mut image)
+                .map(|_| ())
+                .context("rendering failed")
+        })?;
+        drop(renderer);
+        bar.set_message("ray caster");
+        let caster = RayCaster::new(0.5, Interpolation::Trilinear);
+        let t = Instant::now();
+        let prepared = caster.prepare(&volume);
+        let raycast_prepare = t.elapsed();
+        let frames = if n >= 512 { 1 } else { sizes.frames.min(3) };
+        let raycast = time_median(frames, || {
+            caster
+                .render_prepared(&prepared, &view, &geom, &mut image)
+                .context("ray casting failed")
+        })?;
+        bar.finish_and_clear();
+        rows.push(ScalingRow {
+            n,
+            preprocess,
+            frame,
+            raycast_prepare,
+            raycast,
+        });
+    }
+    Ok(rows)
+}
+
+/// Least-squares slope of `ln y` against `ln x`.
+fn exponent(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (sx, sy) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x.ln(), b + y.ln()));
+    let (mx, my) = (sx / n, sy / n);
+    let (num, den) = points.iter().fold((0.0, 0.0), |(a, b), &(x, y)| {
+        let dx = x.ln() - mx;
+        (a + dx * (y.ln() - my), b + dx * dx)
+    });
+    if den > 0.0 {
+        num / den
+    } else {
+        f64::NAN
+    }
+}
+
+struct Exponents {
+    fvr_frame: f64,
+    n2logn: f64,
+    raycast: f64,
+    preprocess: f64,
+}
+
+fn exponents(rows: &[ScalingRow]) -> Exponents {
+    let fit = |f: &dyn Fn(&ScalingRow) -> f64| exponent(&rows.iter().map(|r| (r.n as f64, f(r))).collect::<Vec<_>>());
+    Exponents {
+        fvr_frame: fit(&|r| r.frame.as_secs_f64()),
+        n2logn: fit(&|r| (r.n as f64).powi(2) * (r.n as f64).ln()),
+        raycast: fit(&|r| r.raycast.as_secs_f64()),
+        preprocess: fit(&|r| r.preprocess.as_secs_f64()),
+    }
+}
+
+fn scaling_markdown(rows: &[ScalingRow], e: &Exponents) -> String {
+    let mut s = String::from(
+        "Blobs N^3 -> (2N)^2, FVR trilinear sigma 2 (f32) against the ray caster (trilinear, step 0.5 voxel), same view.\n\n\
+         | N | FVR preprocessing | FVR frame (ms) | ray caster prepare | ray caster frame (ms) | ray caster / FVR |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} s | {:.2} | {:.2} s | {:.1} | {:.1}x |",
+            r.n,
+            r.preprocess.as_secs_f64(),
+            ms(r.frame),
+            r.raycast_prepare.as_secs_f64(),
+            ms(r.raycast),
+            r.raycast.as_secs_f64() / r.frame.as_secs_f64().max(1e-12)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nFitted exponents of N: FVR frame {:.2} (N^2 log N over these N: {:.2}), ray caster {:.2} (N^3: 3), FVR preprocessing {:.2} (N^3 log N: about {:.2}).",
+        e.fvr_frame,
+        e.n2logn,
+        e.raycast,
+        e.preprocess,
+        e.n2logn + 1.0
+    );
+    s
+}
+
+// ---------------------------------------------------------------------------
+// 4. Memory
+
+fn memory_markdown(rows: &[MemoryRow]) -> String {
+    let mut s = String::from(
+        "Trilinear, sigma 2, f32 (the paper's table's spectra); peak resident memory of this process while preprocessing (reset before each).\n\n\
+         | dataset | shading | term volumes | spectrum (MiB) | peak resident (MiB) | preprocessing |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} | {} | {:.2} s |",
+            r.dataset,
+            model_name(r.model),
+            r.terms,
+            mib(r.spectrum_bytes),
+            r.peak_rss.map_or("-".into(), |b| format!("{:.0}", mib(b))),
+            r.preprocess.as_secs_f64()
+        );
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------
+// Peer cases
+
+/// Writes the cases `benches/peers/peers.py` reads: a 256^3 volume (blobs,
+/// Shepp-Logan) -> 256^2 at the oblique view, its closed-form projection,
+/// and fvr's frame time and error for a few configurations.
+fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
+    let n = 256;
+    let view = bench_view();
+    let mut out = Vec::new();
+    for (kind, name) in [(PhantomKind::Blobs, "blobs"), (PhantomKind::SheppLogan, "shepp-logan")] {
+        let case = dir.join(name);
+        std::fs::create_dir_all(&case).with_context(|| format!("--peers-case: cannot create {}", case.display()))?;
+        let (phantom, volume) = if kind == PhantomKind::Blobs {
+            blobs(n)
+        } else {
+            fvr_core::phantom::build(kind, [n; 3], [1.0; 3])
+        };
+        let geom = ImageGeometry::covering(256, 256, volume.bounding_radius())?;
+        let reference = phantom.project(&view, &geom);
+        let mut fvr = Vec::new();
+        let bar = labelled_progress_bar(&format!("peer case {name}"));
+        for (choice, sigma) in [
+            (KernelChoice::Trilinear, 2.0),
+            (KernelChoice::Trilinear, 1.25),
+            (KernelChoice::ExpSemicircle(4), 1.25),
+            (KernelChoice::ExpSemicircle(4), 2.0),
+            (KernelChoice::ExpSemicircle(6), 2.0),
+        ] {
+            let kernel = choice.at(sigma);
+            bar.set_message(kernel.describe());
+            let spec = spectrum(&[&volume], kernel, sigma)?;
+            let mut r = Renderer::new(spec, geom);
+            let mut image = r.new_image();
+            let w = [TermWeight::constant(1.0)];
+            let frame = time_median(frames, || {
+                r.render(&view, &w, &mut image).map(|_| ()).context("rendering failed")
+            })?;
+            let (rel, over_peak) = errors(image.data(), reference.data());
+            fvr.push(json!({
+                "name": format!("fvr {} sigma {sigma}", kernel.describe()),
+                "frame_ms": ms(frame),
+                "rmse_over_peak": over_peak,
+                "relative_rmse": rel,
+            }));
+        }
+        bar.finish_and_clear();
+        ndarray_npy::write_npy(case.join("volume.npy"), volume.data())
+            .with_context(|| format!("--peers-case: cannot write {}", case.join("volume.npy").display()))?;
+        fvr_core::io::save_image(&reference, &case.join("reference.npy"), &Default::default())
+            .context("--peers-case: cannot write the reference")?;
+        let v3 = |v: DVec3| [v.x, v.y, v.z];
+        let doc = json!({
+            "name": format!("{name} {n}^3"),
+            "volume": "volume.npy",
+            "spacing": volume.spacing(),
+            "view": {"direction": v3(view.direction()), "right": v3(view.right()), "up": v3(view.up())},
+            "image": {"width": geom.width, "height": geom.height, "pixel_size": geom.pixel_size},
+            "reference": "reference.npy",
+            "threads": rayon::current_num_threads(),
+            "fvr": fvr,
+        });
+        write_atomic(&case.join("case.json"), &serde_json::to_string_pretty(&doc)?)?;
+        out.push(doc);
+    }
+    Ok(out)
+}
+
+/// Writes `text` to `path` through a temporary file in the same folder.
+fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp-fvr");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+}
+
+// ---------------------------------------------------------------------------
+
+pub(crate) fn run(args: &BenchArgs) -> Result<()> {
+    // Check the outputs before minutes of measuring.
+    for (flag, path, ext) in [("--json", &args.json, "json"), ("--plot", &args.plot, "png")] {
+        if let Some(p) = path {
+            let ok = p
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| e.eq_ignore_ascii_case(ext));
+            if !ok {
+                bail!("{flag} {}: the file name must end in .{ext}", p.display());
+            }
+            let parent = p
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            if !parent.is_dir() {
+                bail!("{flag} {}: the folder {} does not exist", p.display(), parent.display());
+            }
+        }
+    }
+    if let Some(p) = &args.input {
+        fvr_core::io::probe(p, &Default::default()).with_context(|| format!("--input {}", p.display()))?;
+    }
+    let sizes = Sizes::new(args.quick);
+    let started = Instant::now();
+    let machine = machine();
+    say!(
+        "# fvr bench{}\n\nMachine: {} ({} logical cores, {} rayon threads); GPU adapter: {}.\n",
+        if args.quick { " --quick" } else { "" },
+        machine["cpu"].as_str().unwrap_or("?"),
+        machine["logical_cores"],
+        machine["rayon_threads"],
+        machine["gpu_adapter"].as_str().unwrap_or("?"),
+    );
+
+    let mut paper_rows = Vec::new();
+    let mut memory_rows = Vec::new();
+    paper_table(&sizes, args.input.as_deref(), &mut paper_rows, &mut memory_rows)?;
+    say!(
+        "## 1. The paper's frame rates\n\nTrilinear, sigma 2, f32, the default view, an N^3 volume to an N^2 image (the paper gives no image size), median of {} frames.\n\n{}",
+        sizes.frames,
+        paper_markdown(&paper_rows)
+    );
+
+    let points = tradeoff(&sizes)?;
+    say!(
+        "## 2. Speed against error\n\n{}",
+        tradeoff_markdown(&points, sizes.tradeoff, sizes.exact)
+    );
+    if let Some(p) = &args.plot {
+        let title = format!(
+            "fvr: frame time against error, blobs {0}^3 -> {1}^2 ({2})",
+            sizes.tradeoff,
+            2 * sizes.tradeoff,
+            machine["cpu"].as_str().unwrap_or("?")
+        );
+        plot(&points, p, &title)?;
+        say!("Plot: {}\n", p.display());
+    }
+
+    let scale = scaling(&sizes)?;
+    let fits = exponents(&scale);
+    say!("## 3. Scaling\n\n{}", scaling_markdown(&scale, &fits));
+    say!("## 4. Memory\n\n{}", memory_markdown(&memory_rows));
+
+    let peers = match &args.peers_case {
+        Some(dir) => {
+            let cases = peer_cases(dir, sizes.frames)?;
+            say!(
+                "Peer cases written to {} (run benches/peers/peers.py on them).\n",
+                dir.display()
+            );
+            cases
+        }
+        None => Vec::new(),
+    };
+
+    // The two figures the README quotes.
+    let at = |n: usize| scale.iter().find(|r| r.n == n);
+    let speedup = at(256).map(|r| r.raycast.as_secs_f64() / r.frame.as_secs_f64().max(1e-12));
+    let brain_frame = |m: ShadingModel| {
+        paper_rows
+            .iter()
+            .find(|r| r.dataset == "brain" && r.model == m && r.cue == 0.0)
+            .map(|r| r.frame.as_secs_f64())
+    };
+    let sh2_ratio = match (
+        brain_frame(ShadingModel::Sh { order: 2 }),
+        brain_frame(ShadingModel::None),
+    ) {
+        (Some(a), Some(b)) => Some(a / b.max(1e-12)),
+        _ => None,
+    };
+    let elapsed = started.elapsed();
+    say!(
+        "Summary: ray caster / FVR trilinear at 256^3 -> 512^2: {}; SH order 2 / unshaded frame (brain {}^3, trilinear sigma 2): {}. Whole run {:.0} s.",
+        speedup.map_or("-".into(), |s| format!("{s:.1}x")),
+        sizes.brain,
+        sh2_ratio.map_or("-".into(), |s| format!("{s:.2}x")),
+        elapsed.as_secs_f64()
+    );
+
+    if let Some(path) = &args.json {
+        let doc = json!({
+            "fvr_version": env!("CARGO_PKG_VERSION"),
+            "quick": args.quick,
+            "machine": machine,
+            "raycast_speedup_256": {"value": speedup, "unit": "ratio", "what": "ray caster frame time over FVR trilinear sigma 2, blobs 256^3 -> 512^2, same view"},
+            "sh2_over_unshaded_256": {"value": sh2_ratio, "unit": "ratio", "what": format!("SH order 2 frame over the unshaded frame, brain {0}^3 -> {0}^2, trilinear sigma 2", sizes.brain)},
+            "paper_table": paper_rows.iter().map(|r| json!({
+                "dataset": r.dataset, "dims": r.dims, "model": model_name(r.model), "depth_cue": r.cue,
+                "term_volumes": r.terms, "frame_ms": ms(r.frame), "fps": 1.0 / r.frame.as_secs_f64().max(1e-9),
+                "paper_fps": r.paper_fps, "image": [r.image, r.image],
+            })).collect::<Vec<_>>(),
+            "speed_vs_error": points.iter().map(|p| json!({
+                "name": p.name, "kernel": p.kernel.map(|k| k.describe()), "sigma": p.sigma,
+                "frame_ms": ms(p.frame), "relative_rmse_vs_exact_slice": p.exact_error,
+                "predicted_error": p.predicted, "relative_rmse_vs_closed_form": p.closed_form.0,
+                "rmse_over_peak_vs_closed_form": p.closed_form.1, "pareto": p.pareto,
+                "volume": vec![sizes.tradeoff; 3], "image": vec![2 * sizes.tradeoff; 2], "exact_slice_volume": vec![sizes.exact; 3],
+            })).collect::<Vec<_>>(),
+            "scaling": {
+                "rows": scale.iter().map(|r| json!({
+                    "n": r.n, "image": vec![2 * r.n; 2], "fvr_preprocess_s": r.preprocess.as_secs_f64(),
+                    "fvr_frame_ms": ms(r.frame), "raycast_prepare_s": r.raycast_prepare.as_secs_f64(),
+                    "raycast_frame_ms": ms(r.raycast),
+                    "ratio": r.raycast.as_secs_f64() / r.frame.as_secs_f64().max(1e-12),
+                })).collect::<Vec<_>>(),
+                "exponent_fvr_frame": fits.fvr_frame, "exponent_n2logn": fits.n2logn,
+                "exponent_raycast": fits.raycast, "exponent_fvr_preprocess": fits.preprocess,
+            },
+            "memory": memory_rows.iter().map(|r| json!({
+                "dataset": r.dataset, "model": model_name(r.model), "term_volumes": r.terms,
+                "spectrum_bytes": r.spectrum_bytes, "peak_rss_bytes": r.peak_rss,
+                "preprocess_s": r.preprocess.as_secs_f64(),
+            })).collect::<Vec<_>>(),
+            "peer_cases": peers,
+            "elapsed_s": elapsed.as_secs_f64(),
+        });
+        write_atomic(path, &serde_json::to_string_pretty(&doc)?)?;
+        say!("JSON: {}", path.display());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponent_fits_power_laws() {
+        let pts: Vec<(f64, f64)> = [64.0, 128.0, 256.0]
+            .iter()
+            .map(|&n: &f64| (n, 3.0 * n.powi(3)))
+            .collect();
+        assert!((exponent(&pts) - 3.0).abs() < 1e-12);
+        let pts: Vec<(f64, f64)> = [64.0, 128.0].iter().map(|&n: &f64| (n, n * n * n.ln())).collect();
+        let want = 2.0 + (128f64.ln().ln() - 64f64.ln().ln()) / 2f64.ln();
+        assert!((exponent(&pts) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_pareto_front_keeps_the_points_nothing_beats() {
+        let p = |t: u64, e: f64| TradeoffPoint {
+            name: String::new(),
+            kernel: None,
+            sigma: None,
+            frame: Duration::from_millis(t),
+            exact_error: None,
+            closed_form: (e, e),
+            predicted: None,
+            pareto: false,
+        };
+        let mut pts = vec![p(1, 1e-2), p(2, 1e-4), p(3, 1e-3), p(2, 1e-4), p(5, 1e-6)];
+        mark_pareto(&mut pts);
+        let front: Vec<bool> = pts.iter().map(|p| p.pareto).collect();
+        assert_eq!(front, [true, true, false, true, true]);
+    }
+
+    #[test]
+    fn median_of_even_and_odd_counts() {
+        let d = Duration::from_millis;
+        assert_eq!(median(vec![d(3), d(1), d(2)]), d(2));
+        assert_eq!(median(vec![d(4), d(1), d(2), d(3)]), Duration::from_micros(2500));
+    }
+}

@@ -1,0 +1,132 @@
+//! End-to-end tests of `fvr bench`: a quick run's tables, JSON and plot,
+//! the accuracy figures it measures, and bad flags.
+//!
+//! Only numbers that do not depend on the machine's speed are checked
+//! (errors against the direct-DFT and closed-form references, sizes, term
+//! counts, memory); the times are reported, not asserted.
+
+use std::path::Path;
+
+use serde_json::Value;
+
+mod common;
+
+use common::{fvr, ok, text};
+
+fn number(v: &Value, what: &str) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("{what}: not a number: {v}"))
+}
+
+#[test]
+fn a_quick_run_writes_its_tables_json_and_plot() {
+    let dir = common::temp_dir("bench", "quick");
+    let (json, plot) = (dir.join("bench.json"), dir.join("front.png"));
+    let out = ok(&[
+        "bench",
+        "--quick",
+        "--json",
+        json.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    for heading in [
+        "## 1. The paper's frame rates",
+        "## 2. Speed against error",
+        "## 3. Scaling",
+        "## 4. Memory",
+        "Summary:",
+    ] {
+        assert!(out.contains(heading), "{heading} missing:\n{out}");
+    }
+    let doc: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).expect("valid JSON");
+    assert!(doc["machine"]["cpu"].is_string() && doc["machine"]["logical_cores"].as_u64().unwrap() >= 1);
+    for key in ["raycast_speedup_256", "sh2_over_unshaded_256"] {
+        let v = number(&doc[key]["value"], key);
+        assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+        assert_eq!(doc[key]["unit"], "ratio");
+    }
+
+    // The paper's table: 2 datasets x 4 models x (no cue, cue), the paper's figures beside.
+    let rows = doc["paper_table"].as_array().unwrap();
+    assert_eq!(rows.len(), 16);
+    let paper: Vec<f64> = rows.iter().map(|r| number(&r["paper_fps"], "paper_fps")).collect();
+    assert_eq!(
+        paper,
+        [116.0, 79.0, 98.0, 64.0, 98.0, 64.0, 21.0, 13.0, 27.0, 17.0, 21.0, 14.0, 21.0, 14.0, 5.0, 3.0]
+    );
+
+    // Speed against error: 6 kernels x 3 oversampling factors and the ray caster.
+    let points = doc["speed_vs_error"].as_array().unwrap();
+    assert_eq!(points.len(), 19);
+    let exact = |kernel_prefix: &str, sigma: f64| {
+        let p = points
+            .iter()
+            .find(|p| p["kernel"].as_str().is_some_and(|k| k.starts_with(kernel_prefix)) && p["sigma"] == sigma)
+            .unwrap_or_else(|| panic!("{kernel_prefix} sigma {sigma} missing"));
+        number(&p["relative_rmse_vs_exact_slice"], "exact")
+    };
+    // The interpolation error falls with the kernel's width at sigma 2
+    // (measured on 20^3: trilinear 1.8e-2, cubic 4.2e-3, es4 4.0e-4, es6
+    // 4.4e-6, es8 1.5e-7).
+    let at2: Vec<f64> = ["trilinear", "keys-cubic", "exp-semicircle(w=4", "exp-semicircle(w=6", "exp-semicircle(w=8"]
+        .iter()
+        .map(|k| exact(k, 2.0))
+        .collect();
+    assert!(at2.windows(2).all(|w| w[1] < w[0]), "{at2:?}");
+    assert!(at2[4] < 1e-6, "es8 sigma 2 against the direct DFT: {:e}", at2[4]);
+    // The planner's error model bounds every measured interpolation error.
+    for p in points.iter().filter(|p| p["kernel"].is_string()) {
+        let (measured, predicted) = (
+            number(&p["relative_rmse_vs_exact_slice"], "measured"),
+            number(&p["predicted_error"], "predicted"),
+        );
+        assert!(measured <= predicted, "{}: measured {measured:e} > predicted {predicted:e}", p["name"]);
+    }
+    assert!(points.iter().any(|p| p["pareto"] == true));
+    let ray = points.last().unwrap();
+    assert!(ray["kernel"].is_null() && ray["name"].as_str().unwrap().contains("ray caster"));
+    // The ray caster samples the trilinear interpolant: its error against
+    // the closed form is that of a sampled volume (1.7e-2 on 64^3 blobs).
+    let ray_err = number(&ray["relative_rmse_vs_closed_form"], "ray");
+    assert!(ray_err > 0.0 && ray_err < 0.1, "{ray_err}");
+
+    let scaling = doc["scaling"]["rows"].as_array().unwrap();
+    let ns: Vec<u64> = scaling.iter().map(|r| r["n"].as_u64().unwrap()).collect();
+    assert_eq!(ns, [64, 128, 256]);
+    assert!(number(&doc["scaling"]["exponent_fvr_frame"], "exponent").is_finite());
+
+    // Memory: the spectrum grows with the term volumes (SH order 2: 7 of them).
+    let memory = doc["memory"].as_array().unwrap();
+    let bytes = |model: &str| {
+        memory
+            .iter()
+            .find(|r| r["dataset"] == "spheres" && r["model"] == model)
+            .map(|r| r["spectrum_bytes"].as_u64().unwrap())
+            .unwrap()
+    };
+    assert_eq!(bytes("SH order 2"), 7 * bytes("none"));
+
+    let png = image::open(&plot).expect("the plot is a PNG");
+    assert_eq!((png.width(), png.height()), (1000, 700));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn bad_output_names_are_refused_before_measuring() {
+    let dir = common::temp_dir("bench", "bad");
+    let txt = dir.join("out.txt");
+    let out = fvr(&["bench", "--quick", "--json", txt.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("--json") && err.contains(".json"), "{err}");
+    let missing = dir.join("no-such-folder").join("p.png");
+    let out = fvr(&["bench", "--quick", "--plot", missing.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("--plot") && err.contains("no-such-folder"), "{err}");
+    let out = fvr(&["bench", "--quick", "--input", "/nonexistent/brain.nii.gz"]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("/nonexistent/brain.nii.gz"));
+    assert!(!Path::new(&missing).exists() && !txt.exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
