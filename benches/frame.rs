@@ -1,7 +1,7 @@
 //! One FVR frame (slice + term combination + inverse 2D FFT + crop) per
 //! kernel, for 64^3, 128^3 and 256^3 volumes rendered to 256x256 and
-//! 512x512, sigma = 2, f32. The ray caster on the same view is the O(N^3)
-//! baseline.
+//! 512x512, sigma = 2, f32. The ray caster on the same view, the O(N^3)
+//! baseline, is `benches/raycast.rs`.
 //!
 //! `cargo bench --bench frame`; `FVR_BENCH_512=1` adds 512^3 (about 4.3 GB
 //! of spectrum per kernel).
@@ -11,7 +11,6 @@ use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use fvr_core::kernel::Kernel;
-use fvr_core::raycast::RayCaster;
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::ImageGeometry;
@@ -50,30 +49,5 @@ fn frame(c: &mut Criterion) {
     group.finish();
 }
 
-fn raycast(c: &mut Criterion) {
-    let mut group = c.benchmark_group("raycast");
-    group.sample_size(10);
-    for n in common::sizes() {
-        let vol = common::volume(n);
-        let caster = RayCaster::default();
-        // The padded copy is built once, as FVR's spectrum is: only the frame is timed.
-        let prepared = caster.prepare(&vol);
-        let v = common::view();
-        for side in common::IMAGES {
-            let geom = ImageGeometry::covering(side, side, vol.bounding_radius()).expect("fixed geometry");
-            let mut img = fvr_core::Image::new(side, side);
-            let id = BenchmarkId::new(format!("trilinear_step_0.5_{side}x{side}"), format!("{n}^3"));
-            group.bench_function(id, |b| {
-                b.iter(|| {
-                    caster
-                        .render_prepared(black_box(&prepared), black_box(&v), &geom, &mut img)
-                        .expect("raycast")
-                })
-            });
-        }
-    }
-    group.finish();
-}
-
-criterion_group!(benches, frame, raycast);
+criterion_group!(benches, frame);
 criterion_main!(benches);

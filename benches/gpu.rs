@@ -12,23 +12,18 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use fvr_core::kernel::Kernel;
-use fvr_core::phantom::Phantom;
+
 use fvr_core::renderer::{Emission, TermWeight};
 use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::tonemap::{Colormap, ToneMap};
-use fvr_core::{DVec3, ImageGeometry, View, Volume};
+use fvr_core::{DVec3, ImageGeometry, Volume};
 use fvr_gpu::{GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum};
 
 /// A seeded blob phantom filling an n^3 unit-spacing grid (as `benches/frame.rs`).
-fn volume(n: usize) -> Volume {
-    let h = n as f64 / 2.0;
-    Phantom::blobs([h, h, h], 12, 2002).sample([n, n, n], [1.0; 3], 1)
-}
+mod common;
 
-fn view() -> View {
-    View::new(DVec3::new(0.5, -1.0, -0.45), DVec3::Z).expect("fixed view")
-}
+use common::{view, volume};
 
 /// The scenes measured: name, shading model, depth cue, kernel.
 fn scenes() -> Vec<(&'static str, ShadingModel, f64, Kernel)> {

@@ -1,5 +1,5 @@
 //! Shaded frames: one frame per shading model, with and without depth
-//! cueing, for 128^3 and 256^3 volumes rendered to 512x512, trilinear,
+//! cueing, for 64^3..256^3 volumes rendered to 256x256 and 512x512, trilinear,
 //! sigma = 2, f32 (the paper's setting: the extra cost of shading is the
 //! extra term volumes gathered at the same points). And the preprocessing
 //! of the SH order 2 terms (smoothed gradient, term volumes, FFTs).
@@ -11,21 +11,12 @@ use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use fvr_core::kernel::Kernel;
-use fvr_core::phantom::Phantom;
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
 use fvr_core::spectrum::SpectralVolume;
-use fvr_core::{DVec3, ImageGeometry, View, Volume};
+use fvr_core::{DVec3, ImageGeometry, Volume};
 
-/// A seeded blob phantom filling an n^3 unit-spacing grid.
-fn volume(n: usize) -> Volume {
-    let h = n as f64 / 2.0;
-    Phantom::blobs([h, h, h], 12, 2002).sample([n, n, n], [1.0; 3], 1)
-}
-
-fn view() -> View {
-    View::new(DVec3::new(0.5, -1.0, -0.45), DVec3::Z).expect("fixed view")
-}
+mod common;
 
 fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
     Scene {
@@ -40,17 +31,16 @@ fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
 }
 
 fn frames(c: &mut Criterion) {
-    let mut group = c.benchmark_group("shaded_frame_512x512");
+    let mut group = c.benchmark_group("shaded_frame");
     group.sample_size(20);
-    for n in [128, 256] {
-        let vol = volume(n);
-        let geom = ImageGeometry::covering(512, 512, vol.bounding_radius()).expect("fixed geometry");
-        let v = view();
+    for n in common::sizes() {
+        let vol = common::volume(n);
+        let v = common::view();
         // Spectra shared between the modes that use the same term set.
         let cases: [(&str, ShadingModel, &[f64]); 4] = [
             ("none", ShadingModel::None, &[0.0, 0.5]),
-            ("hemispherical", ShadingModel::Hemispherical, &[0.0]),
-            ("gchs_baked", ShadingModel::Gchs, &[0.0]),
+            ("hemispherical", ShadingModel::Hemispherical, &[0.0, 0.5]),
+            ("gchs_baked", ShadingModel::Gchs, &[0.0, 0.5]),
             ("sh2", ShadingModel::Sh { order: 2 }, &[0.0, 0.5]),
         ];
         for (name, model, cues) in cases {
@@ -59,24 +49,27 @@ fn frames(c: &mut Criterion) {
             let refs: Vec<&Volume> = volumes.iter().collect();
             let spec = Arc::new(SpectralVolume::<f32>::build(&refs, Kernel::Trilinear, 2.0, |_| {}).expect("spectrum"));
             drop(volumes);
-            let mut r = Renderer::new(spec, geom);
-            let mut img = r.new_image();
-            for &cue in cues {
-                let sc = scene(model, cue);
-                let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
-                set.weights(&sc, &mut w).expect("weights");
-                let em = set.emission(&sc, &w);
-                let id = if cue > 0.0 {
-                    format!("{name}_depth_cue")
-                } else {
-                    name.to_string()
-                };
-                group.bench_with_input(BenchmarkId::new(id, format!("{n}^3")), &n, |b, _| {
-                    b.iter(|| {
-                        r.render_emission(black_box(&v), black_box(&em), &mut img)
-                            .expect("frame")
-                    })
-                });
+            for side in common::IMAGES {
+                let geom = ImageGeometry::covering(side, side, vol.bounding_radius()).expect("fixed geometry");
+                let mut r = Renderer::new(Arc::clone(&spec), geom);
+                let mut img = r.new_image();
+                for &cue in cues {
+                    let sc = scene(model, cue);
+                    let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
+                    set.weights(&sc, &mut w).expect("weights");
+                    let em = set.emission(&sc, &w);
+                    let id = if cue > 0.0 {
+                        format!("{name}_depth_cue_{side}x{side}")
+                    } else {
+                        format!("{name}_{side}x{side}")
+                    };
+                    group.bench_with_input(BenchmarkId::new(id, format!("{n}^3")), &n, |b, _| {
+                        b.iter(|| {
+                            r.render_emission(black_box(&v), black_box(&em), &mut img)
+                                .expect("frame")
+                        })
+                    });
+                }
             }
         }
     }
@@ -87,7 +80,7 @@ fn preprocess(c: &mut Criterion) {
     let mut group = c.benchmark_group("shading_preprocess");
     group.sample_size(10);
     let n = 128;
-    let vol = volume(n);
+    let vol = common::volume(n);
     let set = TermSet::plan(&scene(ShadingModel::Sh { order: 2 }, 0.0), false).expect("plan");
     group.bench_with_input(
         BenchmarkId::new("sh2_terms_and_spectra", format!("{n}^3")),

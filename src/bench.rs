@@ -517,6 +517,7 @@ fn plot(points: &[TradeoffPoint], path: &Path, title: &str) -> Result<()> {
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 20))
         .margin(15)
+        .margin_right(90)
         .x_label_area_size(45)
         .y_label_area_size(70)
         .build_cartesian_2d((e_lo..e_hi).log_scale(), (t_lo..t_hi).log_scale())

@@ -68,10 +68,16 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
     // The interpolation error falls with the kernel's width at sigma 2
     // (measured on 20^3: trilinear 1.8e-2, cubic 4.2e-3, es4 4.0e-4, es6
     // 4.4e-6, es8 1.5e-7).
-    let at2: Vec<f64> = ["trilinear", "keys-cubic", "exp-semicircle(w=4", "exp-semicircle(w=6", "exp-semicircle(w=8"]
-        .iter()
-        .map(|k| exact(k, 2.0))
-        .collect();
+    let at2: Vec<f64> = [
+        "trilinear",
+        "keys-cubic",
+        "exp-semicircle(w=4",
+        "exp-semicircle(w=6",
+        "exp-semicircle(w=8",
+    ]
+    .iter()
+    .map(|k| exact(k, 2.0))
+    .collect();
     assert!(at2.windows(2).all(|w| w[1] < w[0]), "{at2:?}");
     assert!(at2[4] < 1e-6, "es8 sigma 2 against the direct DFT: {:e}", at2[4]);
     // The planner's error model bounds every measured interpolation error.
@@ -80,7 +86,11 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
             number(&p["relative_rmse_vs_exact_slice"], "measured"),
             number(&p["predicted_error"], "predicted"),
         );
-        assert!(measured <= predicted, "{}: measured {measured:e} > predicted {predicted:e}", p["name"]);
+        assert!(
+            measured <= predicted,
+            "{}: measured {measured:e} > predicted {predicted:e}",
+            p["name"]
+        );
     }
     assert!(points.iter().any(|p| p["pareto"] == true));
     let ray = points.last().unwrap();
