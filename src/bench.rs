@@ -781,6 +781,44 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
                 "relative_rmse": rel,
             }));
         }
+        // Point samples of the line integrals, as the real-space projectors
+        // give: the same view rendered with k x finer pixels (k odd, the
+        // fine pixel at most the alias-free one, so nothing is low-passed
+        // at the image Nyquist) and every k-th pixel kept, which puts the
+        // kept centres on the case's pixel centres.
+        let alias_free = fvr_core::renderer::alias_free_pixel_size(&view, volume.spacing());
+        let mut k = (geom.pixel_size / alias_free).ceil().max(1.0) as usize;
+        if k % 2 == 0 {
+            k += 1;
+        }
+        let fine = ImageGeometry::new(k * geom.width, k * geom.height, geom.pixel_size / k as f64)?;
+        for (choice, sigma) in [(KernelChoice::Trilinear, 2.0), (KernelChoice::ExpSemicircle(4), 2.0)] {
+            let kernel = choice.at(sigma);
+            bar.set_message(format!("{} point samples", kernel.describe()));
+            let spec = spectrum(&[&volume], kernel, sigma)?;
+            let mut r = Renderer::new(spec, fine);
+            let mut image = r.new_image();
+            let mut points = Image::new(geom.width, geom.height);
+            let w = [TermWeight::constant(1.0)];
+            let frame = time_median(frames, || {
+                r.render(&view, &w, &mut image).context("rendering failed")?;
+                let (src, fw) = (image.data(), fine.width);
+                for (row, out) in points.data_mut().chunks_exact_mut(geom.width).enumerate() {
+                    let line = &src[(k * row + k / 2) * fw..][..fw];
+                    for (c, o) in out.iter_mut().enumerate() {
+                        *o = line[k * c + k / 2];
+                    }
+                }
+                Ok(())
+            })?;
+            let (rel, over_peak) = errors(points.data(), reference.data());
+            fvr.push(json!({
+                "name": format!("fvr {} sigma {sigma}, point samples ({k}x finer frame, the centre pixel of each {k}x{k} kept)", kernel.describe()),
+                "frame_ms": ms(frame),
+                "rmse_over_peak": over_peak,
+                "relative_rmse": rel,
+            }));
+        }
         bar.finish_and_clear();
         ndarray_npy::write_npy(case.join("volume.npy"), volume.data())
             .with_context(|| format!("--peers-case: cannot write {}", case.join("volume.npy").display()))?;
