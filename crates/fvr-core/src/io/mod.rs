@@ -1,4 +1,4 @@
-//! Reading volumes (NIfTI-1, `.npy`, raw) and writing images (PNG, EXR, `.npy`).
+//! Reading volumes (NIfTI-1, NRRD, `.npy`, raw) and writing images (PNG, EXR, `.npy`).
 //!
 //! Loaders treat every file as hostile: sizes are checked against the file
 //! (or the decompressed stream) and against [`LoadOptions::max_voxels`]
@@ -12,6 +12,7 @@
 mod envmap;
 mod nii;
 mod npy;
+mod nrrd;
 mod raw;
 mod save;
 
@@ -300,6 +301,8 @@ pub enum VolumeFormat {
     NiftiGz,
     /// numpy `.npy`.
     Npy,
+    /// NRRD, attached (`.nrrd`) or detached (`.nhdr`) data, raw or gzip.
+    Nrrd,
     /// Headerless samples described by a [`RawLayout`].
     Raw,
 }
@@ -310,6 +313,7 @@ impl fmt::Display for VolumeFormat {
             VolumeFormat::Nifti => "NIfTI-1",
             VolumeFormat::NiftiGz => "NIfTI-1 (gzip)",
             VolumeFormat::Npy => "npy",
+            VolumeFormat::Nrrd => "NRRD",
             VolumeFormat::Raw => "raw",
         })
     }
@@ -370,7 +374,7 @@ impl fmt::Display for VolumeInfo {
 }
 
 /// Loads a volume; the format comes from the extension (`.nii`, `.nii.gz`,
-/// `.npy`) or from [`LoadOptions::raw`].
+/// `.nrrd`, `.nhdr`, `.npy`) or from [`LoadOptions::raw`].
 pub fn load_volume(path: &Path, opts: &LoadOptions) -> Result<Volume, LoadError> {
     load_volume_with_info(path, opts).map(|(v, _)| v)
 }
@@ -382,6 +386,7 @@ pub fn load_volume_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume,
     let (info, values) = match detect_format(path, opts)? {
         Detected::Nifti => nii::load(path, opts)?,
         Detected::Npy => npy::load(path, opts)?,
+        Detected::Nrrd => nrrd::load(path, opts)?,
         Detected::Raw(layout) => raw::load(path, opts, &layout)?,
     };
     let volume = match values {
@@ -408,6 +413,7 @@ pub fn probe(path: &Path, opts: &LoadOptions) -> Result<VolumeInfo, LoadError> {
     match detect_format(path, opts)? {
         Detected::Nifti => nii::probe(path, opts),
         Detected::Npy => npy::probe(path, opts),
+        Detected::Nrrd => nrrd::probe(path, opts),
         Detected::Raw(layout) => raw::probe(path, opts, &layout),
     }
 }
@@ -423,6 +429,7 @@ pub(crate) enum Samples {
 enum Detected {
     Nifti,
     Npy,
+    Nrrd,
     Raw(RawLayout),
 }
 
@@ -438,6 +445,8 @@ fn detect_format(path: &Path, opts: &LoadOptions) -> Result<Detected, LoadError>
         Ok(Detected::Nifti)
     } else if name.ends_with(".npy") {
         Ok(Detected::Npy)
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        Ok(Detected::Nrrd)
     } else if name.ends_with(".raw") || name.ends_with(".bin") || name.ends_with(".img") {
         Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
@@ -446,7 +455,7 @@ fn detect_format(path: &Path, opts: &LoadOptions) -> Result<Detected, LoadError>
     } else {
         Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
-            hint: "expected a .nii, .nii.gz or .npy file, or a raw file with its layout given".into(),
+            hint: "expected a .nii, .nii.gz, .nrrd, .nhdr or .npy file, or a raw file with its layout given".into(),
         })
     }
 }
