@@ -125,7 +125,7 @@ pub(crate) struct RawArgs {
 /// Where the volume comes from (`render` and `plan`).
 #[derive(Debug, Clone, Args)]
 pub(crate) struct InputArgs {
-    /// Volume file: NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr), numpy (.npy), or raw with --dims/--dtype
+    /// Volume: NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr), numpy (.npy), a folder of DICOM slices, or raw with --dims/--dtype
     /// [default: the bundled assets/colin27_t1.nii.gz].
     #[arg(long, short, value_name = "PATH", help_heading = "Input")]
     pub(crate) input: Option<PathBuf>,
@@ -326,7 +326,7 @@ pub(crate) struct PlanCmdArgs {
 /// Options of `fvr info`.
 #[derive(Debug, Clone, Args)]
 pub(crate) struct InfoArgs {
-    /// Volume file: NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr), numpy (.npy), or raw with --dims/--dtype.
+    /// Volume: NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr), numpy (.npy), a folder of DICOM slices, or raw with --dims/--dtype.
     #[arg(value_name = "PATH")]
     pub(crate) path: PathBuf,
     #[command(flatten)]

@@ -15,7 +15,7 @@ use crate::Backend;
 /// Options of `fvr view`.
 #[derive(Debug, Clone, Args)]
 pub(crate) struct ViewCmdArgs {
-    /// Volume file: NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or numpy (.npy) [default: the bundled assets/colin27_t1.nii.gz].
+    /// Volume: NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr), numpy (.npy) or a folder of DICOM slices [default: the bundled assets/colin27_t1.nii.gz].
     #[arg(value_name = "PATH")]
     pub(crate) path: Option<PathBuf>,
     /// View an analytic phantom instead: spheres, shepp-logan or blobs.

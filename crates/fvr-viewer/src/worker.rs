@@ -26,7 +26,7 @@ use fvr_gpu::{check_spectrum_fits, GpuContext, GpuSpectrum};
 pub enum VolumeSource {
     /// The bundled head, `assets/colin27_t1.nii.gz`.
     Bundled,
-    /// A volume file (NIfTI, NRRD, NumPy; see `fvr_core::io`).
+    /// A volume file or DICOM series folder (NIfTI, NRRD, NumPy, DICOM; see `fvr_core::io`).
     File(PathBuf),
     /// An analytic phantom sampled on a cube of `size` voxels a side.
     Phantom {

@@ -1,4 +1,4 @@
-//! Reading volumes (NIfTI-1, NRRD, `.npy`, raw) and writing images (PNG, EXR, `.npy`).
+//! Reading volumes (NIfTI-1, NRRD, DICOM series, `.npy`, raw) and writing images (PNG, EXR, `.npy`).
 //!
 //! Loaders treat every file as hostile: sizes are checked against the file
 //! (or the decompressed stream) and against [`LoadOptions::max_voxels`]
@@ -9,6 +9,7 @@
 //! which is synced and renamed over it, so a failed write never leaves a
 //! partial file under the requested name.
 
+mod dicom;
 mod envmap;
 mod nii;
 mod npy;
@@ -303,6 +304,8 @@ pub enum VolumeFormat {
     Npy,
     /// NRRD, attached (`.nrrd`) or detached (`.nhdr`) data, raw or gzip.
     Nrrd,
+    /// A folder of DICOM slices (one series).
+    DicomSeries,
     /// Headerless samples described by a [`RawLayout`].
     Raw,
 }
@@ -314,6 +317,7 @@ impl fmt::Display for VolumeFormat {
             VolumeFormat::NiftiGz => "NIfTI-1 (gzip)",
             VolumeFormat::Npy => "npy",
             VolumeFormat::Nrrd => "NRRD",
+            VolumeFormat::DicomSeries => "DICOM series",
             VolumeFormat::Raw => "raw",
         })
     }
@@ -374,7 +378,8 @@ impl fmt::Display for VolumeInfo {
 }
 
 /// Loads a volume; the format comes from the extension (`.nii`, `.nii.gz`,
-/// `.nrrd`, `.nhdr`, `.npy`) or from [`LoadOptions::raw`].
+/// `.nrrd`, `.nhdr`, `.npy`), a folder (a DICOM series), or
+/// [`LoadOptions::raw`].
 pub fn load_volume(path: &Path, opts: &LoadOptions) -> Result<Volume, LoadError> {
     load_volume_with_info(path, opts).map(|(v, _)| v)
 }
@@ -387,6 +392,7 @@ pub fn load_volume_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume,
         Detected::Nifti => nii::load(path, opts)?,
         Detected::Npy => npy::load(path, opts)?,
         Detected::Nrrd => nrrd::load(path, opts)?,
+        Detected::Dicom => dicom::load(path, opts)?,
         Detected::Raw(layout) => raw::load(path, opts, &layout)?,
     };
     let volume = match values {
@@ -414,6 +420,7 @@ pub fn probe(path: &Path, opts: &LoadOptions) -> Result<VolumeInfo, LoadError> {
         Detected::Nifti => nii::probe(path, opts),
         Detected::Npy => npy::probe(path, opts),
         Detected::Nrrd => nrrd::probe(path, opts),
+        Detected::Dicom => dicom::probe(path, opts),
         Detected::Raw(layout) => raw::probe(path, opts, &layout),
     }
 }
@@ -430,6 +437,7 @@ enum Detected {
     Nifti,
     Npy,
     Nrrd,
+    Dicom,
     Raw(RawLayout),
 }
 
@@ -437,10 +445,19 @@ fn detect_format(path: &Path, opts: &LoadOptions) -> Result<Detected, LoadError>
     if let Some(layout) = opts.raw {
         return Ok(Detected::Raw(layout));
     }
+    if path.is_dir() {
+        return Ok(Detected::Dicom);
+    }
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
+    if name.ends_with(".dcm") || name.ends_with(".ima") {
+        return Err(LoadError::UnknownFormat {
+            path: path.to_path_buf(),
+            hint: "a single DICOM slice: give the folder that holds the series".into(),
+        });
+    }
     if name.ends_with(".nii") || name.ends_with(".nii.gz") {
         Ok(Detected::Nifti)
     } else if name.ends_with(".npy") {
@@ -455,7 +472,7 @@ fn detect_format(path: &Path, opts: &LoadOptions) -> Result<Detected, LoadError>
     } else {
         Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
-            hint: "expected a .nii, .nii.gz, .nrrd, .nhdr or .npy file, or a raw file with its layout given".into(),
+            hint: "expected a .nii, .nii.gz, .nrrd, .nhdr or .npy file, a folder of DICOM slices, or a raw file with its layout given".into(),
         })
     }
 }
