@@ -445,13 +445,18 @@ fn detect_format(path: &Path, opts: &LoadOptions) -> Result<Detected, LoadError>
     if let Some(layout) = opts.raw {
         return Ok(Detected::Raw(layout));
     }
-    if path.is_dir() {
-        return Ok(Detected::Dicom);
-    }
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
+    let file_like = [".nii", ".nii.gz", ".nrrd", ".nhdr", ".npy"]
+        .iter()
+        .any(|e| name.ends_with(e));
+    // A folder is a DICOM series, unless it is named like a volume file
+    // (then the reader's "a directory, not a volume file" says what is wrong).
+    if path.is_dir() && !file_like {
+        return Ok(Detected::Dicom);
+    }
     if name.ends_with(".dcm") || name.ends_with(".ima") {
         return Err(LoadError::UnknownFormat {
             path: path.to_path_buf(),
