@@ -1237,3 +1237,122 @@ fn percentile_window_edge_cases() {
     let g = image::ImageReader::open(&p).unwrap().decode().unwrap();
     assert_eq!(g.as_luma8().unwrap().as_raw(), &vec![0u8, 255]);
 }
+
+// ---------------------------------------------------------------- properties
+
+/// Random input to every parser: an `Ok` or an `Err`, never a panic; and
+/// random but well-formed headers load exactly when they are consistent.
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn load_bytes(name: &str, bytes: &[u8], o: &LoadOptions) -> Result<fvr_core::Volume, LoadError> {
+        let dir = tmpdir(&format!("prop-{name}"));
+        let path = dir.join(name);
+        write(&path, bytes);
+        load_volume(&path, o)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(150))]
+
+        #[test]
+        fn random_bytes_never_panic_any_parser(
+            body in proptest::collection::vec(any::<u8>(), 0..700),
+            prefix in 0usize..4,
+            gz in any::<bool>(),
+        ) {
+            // Start some inputs with each format's magic, to get past the first check.
+            let mut bytes = match prefix {
+                1 => b"\x93NUMPY\x01\x00".to_vec(),
+                2 => Nii::new([2, 2, 2], DType::U8).bytes()[..344].to_vec(),
+                _ => Vec::new(),
+            };
+            bytes.extend(body);
+            let bytes = if gz { gzip(&bytes) } else { bytes };
+            for name in ["random.nii", "random.nii.gz", "random.npy"] {
+                let _ = load_bytes(name, &bytes, &opts());
+            }
+            let raw = LoadOptions {
+                raw: Some(RawLayout { dims: [3, 2, 2], dtype: DType::I16, endian: Endian::Big }),
+                ..opts()
+            };
+            let got = load_bytes("random.raw", &bytes, &raw);
+            // Raw data loads exactly when the length matches (and the values are finite: integers are).
+            prop_assert_eq!(got.is_ok(), bytes.len() == 24);
+        }
+
+        #[test]
+        fn random_nifti_headers_load_only_when_consistent(
+            dims in proptest::array::uniform3(-2i16..5),
+            // 1 and 2 are lower-dimensional files (their other sizes are ignored): not generated here.
+            ndim in prop_oneof![Just(-1i16), Just(0), Just(3), Just(4), Just(7), Just(8)],
+            type_index in 0usize..12,
+            vox_offset in prop_oneof![Just(352.0f32), Just(340.0), Just(-4.0), Just(1e30), Just(f32::NAN), Just(356.0)],
+            extra in -2i64..3,
+            big in any::<bool>(),
+        ) {
+            let codes = [2i16, 4, 8, 16, 64, 256, 512, 768, 1024, 1280, 128, 7];
+            let sizes = [1usize, 2, 4, 4, 8, 1, 2, 4, 8, 8, 0, 0];
+            let mut h = Nii::new([2, 2, 2], DType::U8);
+            h.big = big;
+            h.dim = [ndim, dims[0], dims[1], dims[2], 1, 1, 1, 1];
+            h.datatype = codes[type_index];
+            h.bitpix = (8 * sizes[type_index]) as i16;
+            h.vox_offset = vox_offset;
+            let consistent_dims = (3..=7).contains(&ndim) && dims.iter().all(|&d| d >= 1);
+            let voxels: i64 = dims.iter().map(|&d| i64::from(d.max(0))).product();
+            let need = voxels * sizes[type_index] as i64;
+            let len = (need + extra).max(0) as usize;
+            let data: Vec<u8> = (0..len).map(|i| (i % 5) as u8).collect();
+            let pad = if vox_offset == 356.0 { vec![0u8; 4] } else { Vec::new() };
+            let mut bytes = h.bytes();
+            bytes.extend(pad);
+            bytes.extend(data);
+            let got = load_bytes("header.nii", &bytes, &opts());
+            let offset_ok = vox_offset == 352.0 || vox_offset == 356.0;
+            let want = consistent_dims && type_index < 10 && offset_ok && extra == 0;
+            // Integer types of arbitrary bytes are always finite: those must load.
+            if want && ![3usize, 4].contains(&type_index) {
+                prop_assert!(got.is_ok(), "{:?}", got.err().map(|e| e.to_string()));
+            }
+            // (vox_offset 348, no extension flag, is accepted as some tools write
+            // it, with the data from byte 348: not generated here.)
+            if !consistent_dims || type_index >= 10 || !offset_ok || extra < 0 {
+                prop_assert!(got.is_err());
+            }
+        }
+
+        #[test]
+        fn random_npy_headers_never_panic(
+            shape in proptest::collection::vec(-2i64..5, 0..5),
+            descr in prop_oneof![Just("<f4"), Just(">i2"), Just("|u1"), Just("<c8"), Just("<U3"), Just("x")],
+            fortran in any::<bool>(),
+            extra in -2i64..3,
+        ) {
+            let shape_text: Vec<String> = shape.iter().map(|s| s.to_string()).collect();
+            let dict = format!(
+                "{{'descr': '{descr}', 'fortran_order': {}, 'shape': ({}{}), }}",
+                if fortran { "True" } else { "False" },
+                shape_text.join(", "),
+                if shape.len() == 1 { "," } else { "" }
+            );
+            let size = match descr { "<f4" => 4, ">i2" => 2, "|u1" => 1, _ => 8 };
+            let voxels: i64 = shape.iter().map(|&d| d.max(0)).product();
+            let len = (voxels * size + extra).max(0) as usize;
+            let data: Vec<u8> = (0..len).map(|i| (i % 3) as u8).collect();
+            let path = tmpdir("prop-npy").join("header.npy");
+            write(&path, &npy_bytes(&dict, &data));
+            let got = load_volume_with_info(&path, &opts());
+            let consistent = shape.len() == 3 && shape.iter().all(|&d| d >= 1) && ["<f4", ">i2", "|u1"].contains(&descr);
+            // Bytes after the array are ignored with a warning (as numpy does); too few are an error.
+            if consistent && extra >= 0 && descr != "<f4" {
+                let (_, info) = got.as_ref().map_err(|e| e.to_string()).expect("a consistent npy loads");
+                prop_assert_eq!(extra > 0, info.warnings.iter().any(|w| w.contains("ignored")));
+            }
+            if !consistent || extra < 0 {
+                prop_assert!(got.is_err(), "{dict} with {extra} extra bytes loaded");
+            }
+        }
+    }
+}
