@@ -254,3 +254,33 @@ fn broken_series_are_refused_with_the_reason() {
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+/// Found by `cargo fuzz run dicom`: slices of a few hundred bytes that made
+/// dicom-rs allocate gigabytes, one by a meta element whose VR is not a VR
+/// and whose length reads as 4 GB, one by an unknown VR in the data set
+/// whose length dicom-rs read as 2.9 GB. The reader now checks every VR
+/// and every declared length against the bytes left before parsing.
+#[test]
+fn lengths_larger_than_the_file_and_unknown_vrs_are_refused_before_parsing() {
+    for (input, why) in [
+        ("fuzz-dicom-huge-length.dcm", "unknown value representation"),
+        ("fuzz-dicom-unknown-vr.dcm", "unknown value representation"),
+    ] {
+        let dir = tmpdir(input);
+        let path = format!("{}/tests/data/{input}", env!("CARGO_MANIFEST_DIR"));
+        std::fs::copy(path, dir.join("slice.dcm")).unwrap();
+        refused(&dir, &["slice.dcm", why]);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    // A valid slice whose pixel data is cut short: its declared length no longer fits.
+    let cut = tmpdir("cut-pixels");
+    write_series(&cut, "2.25.999", 1);
+    let file = cut.join("IM0000.dcm");
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() - 10]).unwrap();
+    refused(
+        &cut,
+        &["IM0000.dcm", "(7FE0,0010)", "declares 84 bytes, but only 74 remain"],
+    );
+    let _ = std::fs::remove_dir_all(cut);
+}

@@ -27,12 +27,203 @@ use dicom_object::{DefaultDicomObject, OpenFileOptions};
 use super::{check_count, dims_text, DType, Endian, LoadError, LoadOptions, VolumeFormat, VolumeInfo};
 
 /// Native transfer syntaxes: implicit and explicit VR little endian, explicit VR big endian.
-const NATIVE: [(&str, Endian); 4] = [
+const NATIVE: [(&str, Endian); 3] = [
     ("1.2.840.10008.1.2", Endian::Little),
     ("1.2.840.10008.1.2.1", Endian::Little),
-    ("1.2.840.10008.1.2.1.99", Endian::Little),
     ("1.2.840.10008.1.2.2", Endian::Big),
 ];
+
+/// Deepest nesting of sequences the length check follows.
+const MAX_DEPTH: usize = 32;
+
+/// How a data set is encoded.
+#[derive(Debug, Clone, Copy)]
+struct Encoding {
+    explicit: bool,
+    big: bool,
+}
+
+/// The value representations of the standard, two letters each.
+const VRS: &[u8] = b"AEASATCSDADSDTFDFLISLOLTOBODOFOLOVOWPNSHSLSQSSSTSVTMUCUIULUNURUSUTUV";
+
+/// A tag: group and element.
+type Tag = (u16, u16);
+
+/// Checks that every length a DICOM file declares fits in the bytes that
+/// follow it, walking the meta group, the data set and every sequence,
+/// before dicom-rs reads the file: the parser allocates what a length
+/// declares, so a 300-byte file claiming a 4 GB element must be refused
+/// here rather than run out of memory there (found by fuzzing). `Ok(false)`
+/// when the file is not DICOM (no `DICM` at byte 128).
+fn check_lengths(bytes: &[u8]) -> Result<bool, String> {
+    if bytes.len() < 132 || &bytes[128..132] != b"DICM" {
+        return Ok(false);
+    }
+    let meta = Encoding {
+        explicit: true,
+        big: false,
+    };
+    let mut pos = 132;
+    let mut ts = String::new();
+    // The meta group: explicit VR little endian, group 0002.
+    while pos + 4 <= bytes.len() && u16::from_le_bytes([bytes[pos], bytes[pos + 1]]) == 0x0002 {
+        let (tag, _, len, value) = element(bytes, pos, bytes.len(), meta)?;
+        let Some(len) = len else {
+            return Err(format!(
+                "meta element ({:04X},{:04X}) has an undefined length",
+                tag.0, tag.1
+            ));
+        };
+        if tag == (0x0002, 0x0010) {
+            ts = String::from_utf8_lossy(&bytes[value..value + len])
+                .trim_end_matches(['\0', ' '])
+                .to_string();
+        }
+        pos = value + len;
+    }
+    let enc = match ts.as_str() {
+        "1.2.840.10008.1.2" => Encoding {
+            explicit: false,
+            big: false,
+        },
+        "1.2.840.10008.1.2.2" => Encoding {
+            explicit: true,
+            big: true,
+        },
+        "1.2.840.10008.1.2.1.99" => return Err("the deflated transfer syntax is not supported".into()),
+        // Explicit VR little endian, and the encapsulated syntaxes (refused later, by name).
+        _ => Encoding {
+            explicit: true,
+            big: false,
+        },
+    };
+    walk(bytes, pos, bytes.len(), enc, 0, false, false)?;
+    Ok(true)
+}
+
+/// The element header at `pos` (inside a container ending at `end`): its
+/// tag, VR (explicit encodings), value length (`None`: undefined) and where
+/// the value starts; a defined length must fit before `end`.
+fn element(
+    bytes: &[u8],
+    pos: usize,
+    end: usize,
+    enc: Encoding,
+) -> Result<(Tag, [u8; 2], Option<usize>, usize), String> {
+    let cut = || format!("an element header at byte {pos} runs past the end of its container");
+    if pos + 8 > end {
+        return Err(cut());
+    }
+    let u16at = |p: usize| {
+        let b = [bytes[p], bytes[p + 1]];
+        if enc.big {
+            u16::from_be_bytes(b)
+        } else {
+            u16::from_le_bytes(b)
+        }
+    };
+    let u32at = |p: usize| {
+        let b = [bytes[p], bytes[p + 1], bytes[p + 2], bytes[p + 3]];
+        if enc.big {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        }
+    };
+    let tag = (u16at(pos), u16at(pos + 2));
+    let (vr, len, value) = if tag.0 == 0xFFFE || !enc.explicit {
+        (*b"  ", u32at(pos + 4), pos + 8)
+    } else {
+        let vr = [bytes[pos + 4], bytes[pos + 5]];
+        // An unknown VR would leave the length's size to the parser's guess
+        // (and a misread length to its allocator): refuse it here.
+        if !VRS.chunks_exact(2).any(|v| v == vr) {
+            return Err(format!(
+                "element ({:04X},{:04X}) at byte {pos} has an unknown value representation {:?}",
+                tag.0,
+                tag.1,
+                String::from_utf8_lossy(&vr)
+            ));
+        }
+        let long = matches!(
+            &vr,
+            b"OB" | b"OD" | b"OF" | b"OL" | b"OV" | b"OW" | b"SQ" | b"SV" | b"UC" | b"UN" | b"UR" | b"UT" | b"UV"
+        );
+        if long {
+            if pos + 12 > end {
+                return Err(cut());
+            }
+            (vr, u32at(pos + 8), pos + 12)
+        } else {
+            (vr, u32::from(u16at(pos + 6)), pos + 8)
+        }
+    };
+    if len == u32::MAX {
+        return Ok((tag, vr, None, value));
+    }
+    let len = len as usize;
+    if value + len > end {
+        return Err(format!(
+            "element ({:04X},{:04X}) at byte {pos} declares {len} bytes, but only {} remain",
+            tag.0,
+            tag.1,
+            end.saturating_sub(value)
+        ));
+    }
+    Ok((tag, vr, Some(len), value))
+}
+
+/// Walks the elements in `[pos, end)`, into sequences and items; with
+/// `until_delimiter`, stops after an item or sequence delimiter and returns
+/// where it ends. With `fragments` (encapsulated pixel data) the items hold
+/// compressed bytes, not elements, and are skipped.
+fn walk(
+    bytes: &[u8],
+    mut pos: usize,
+    end: usize,
+    enc: Encoding,
+    depth: usize,
+    until_delimiter: bool,
+    fragments: bool,
+) -> Result<usize, String> {
+    if depth > MAX_DEPTH {
+        return Err(format!("sequences nested deeper than {MAX_DEPTH}"));
+    }
+    let item_tag: [u8; 4] = if enc.big {
+        [0xFF, 0xFE, 0xE0, 0x00]
+    } else {
+        [0xFE, 0xFF, 0x00, 0xE0]
+    };
+    while pos < end {
+        let (tag, vr, len, value) = element(bytes, pos, end, enc)?;
+        if tag.0 == 0xFFFE && (tag.1 == 0xE00D || tag.1 == 0xE0DD) {
+            if until_delimiter {
+                return Ok(value);
+            }
+            pos = value;
+            continue;
+        }
+        pos = match len {
+            Some(len) => {
+                // Sequences (explicit SQ, items, or an implicit value that
+                // starts with an item) hold elements with lengths of their own.
+                let nested = &vr == b"SQ"
+                    || (tag == (0xFFFE, 0xE000) && !fragments)
+                    || (!enc.explicit && len >= 8 && bytes[value..value + 4] == item_tag);
+                if nested && len > 0 {
+                    walk(bytes, value, value + len, enc, depth + 1, false, false)?;
+                }
+                value + len
+            }
+            // Undefined length: the contents end at their delimiter.
+            None => walk(bytes, value, end, enc, depth + 1, true, tag == (0x7FE0, 0x0010))?,
+        };
+    }
+    if until_delimiter {
+        return Err("a sequence or item of undefined length has no delimiter before its end".into());
+    }
+    Ok(pos)
+}
 
 /// Relative tolerance on the evenness of the slice positions.
 const SPACING_TOLERANCE: f64 = 1e-3;
@@ -62,13 +253,13 @@ fn bad(path: &Path, reason: String) -> LoadError {
 
 /// Reads a slice's header (up to the pixel data); `Ok(None)` for a file that is not DICOM.
 fn read_slice(dir: &Path, file: &Path) -> Result<Option<Slice>, LoadError> {
-    let Ok(obj) = OpenFileOptions::new().read_until(tags::PIXEL_DATA).open_file(file) else {
-        return Ok(None);
-    };
     let name = file
         .file_name()
         .map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
     let fail = |what: String| bad(dir, format!("{name}: {what}"));
+    let Some(obj) = open_checked(file, true).map_err(&fail)? else {
+        return Ok(None);
+    };
     let text = |tag, what: &str| -> Result<String, LoadError> {
         obj.element(tag)
             .map_err(|_| fail(format!("no {what}")))?
@@ -357,6 +548,24 @@ fn scan(dir: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, Vec<Slice>), Load
     Ok((info, series))
 }
 
+/// Reads `file`, checks its declared lengths ([`check_lengths`]) and parses
+/// it from memory (up to the pixel data with `header_only`). `Ok(None)`:
+/// not a DICOM file.
+fn open_checked(file: &Path, header_only: bool) -> Result<Option<DefaultDicomObject>, String> {
+    let bytes = std::fs::read(file).map_err(|e| format!("cannot read: {e}"))?;
+    if !check_lengths(&bytes)? {
+        return Ok(None);
+    }
+    let mut options = OpenFileOptions::new();
+    if header_only {
+        options = options.read_until(tags::PIXEL_DATA);
+    }
+    options
+        .from_reader(&bytes[128..])
+        .map(Some)
+        .map_err(|e| format!("not a readable DICOM file: {e}"))
+}
+
 pub(crate) fn probe(dir: &Path, opts: &LoadOptions) -> Result<VolumeInfo, LoadError> {
     scan(dir, opts).map(|(info, _)| info)
 }
@@ -371,8 +580,9 @@ pub(crate) fn load(dir: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, super:
         bytes: (per_slice * nz * 4) as u64,
     })?;
     for s in &series {
-        let obj: DefaultDicomObject = dicom_object::open_file(&s.file)
-            .map_err(|e| bad(dir, format!("{}: cannot read: {e}", s.file.display())))?;
+        let obj = open_checked(&s.file, false)
+            .map_err(|e| bad(dir, format!("{}: {e}", s.file.display())))?
+            .ok_or_else(|| bad(dir, format!("{}: no longer a DICOM file", s.file.display())))?;
         let pixels = obj
             .element(tags::PIXEL_DATA)
             .map_err(|_| bad(dir, format!("{}: no Pixel Data", s.file.display())))?
