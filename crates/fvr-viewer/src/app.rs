@@ -98,7 +98,7 @@ pub struct Settings {
     /// Gradient smoothing in world units; `None`: the smallest voxel spacing.
     pub smoothing: Option<f64>,
     /// The directional lights (one at least, [`MAX_LIGHTS`] at most).
-    pub lights: Vec<LightSetting>,
+    pub lights: Vec<Light>,
     /// The light a right-drag moves (an index into `lights`).
     pub selected_light: usize,
     /// An equirectangular EXR environment map lighting SH shading
@@ -122,15 +122,6 @@ pub struct Settings {
     pub render_scale: f32,
     /// The resolution of frames rendered while a drag or zoom is moving.
     pub drag_preview: DragPreview,
-}
-
-/// One directional light.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LightSetting {
-    /// Unit direction towards the light, world coordinates.
-    pub direction: DVec3,
-    /// Its intensity (0 turns it off).
-    pub intensity: f64,
 }
 
 /// How frames are rendered while the mouse drags the view or a light: a
@@ -172,16 +163,8 @@ impl Settings {
     }
 
     /// The light a drag moves.
-    fn selected(&self) -> &LightSetting {
+    fn selected(&self) -> &Light {
         &self.lights[self.selected_light.min(self.lights.len() - 1)]
-    }
-
-    /// The scene's lights, for `Scene::lights`.
-    fn scene_lights(&self) -> impl Iterator<Item = Light> + '_ {
-        self.lights.iter().map(|l| Light {
-            direction: l.direction,
-            intensity: l.intensity,
-        })
     }
 
     /// Whether the model's shading is baked into a term volume for fixed
@@ -224,7 +207,7 @@ impl Settings {
             ambient: self.ambient,
             diffuse: self.diffuse,
             smoothing,
-            lights: self.scene_lights().collect(),
+            lights: self.lights.clone(),
             environment: None,
             depth_cue: self.depth_cue,
         }
@@ -232,12 +215,8 @@ impl Settings {
 }
 
 /// The light of `fvr render`: from the upper left of the view, towards the viewer.
-fn default_light(view: &View) -> LightSetting {
-    let l = fvr_core::defaults::light(view);
-    LightSetting {
-        direction: l.direction,
-        intensity: l.intensity,
-    }
+fn default_light(view: &View) -> Light {
+    fvr_core::defaults::light(view)
 }
 
 /// What the term volumes and their spectrum were (or are to be) built for.
@@ -891,7 +870,7 @@ impl ViewerApp {
         if b.terms.terms().contains(&Term::Baked) {
             fs.lights.extend_from_slice(&b.scene.lights);
         } else {
-            fs.lights.extend(s.scene_lights());
+            fs.lights.extend_from_slice(&s.lights);
         }
         // The environment lights SH frames only; its scaled projection is
         // rebuilt when the map or its strength changes, not per frame.
@@ -1424,7 +1403,7 @@ impl ViewerApp {
                 if s.lights.len() < MAX_LIGHTS && ui.button("Add light").clicked() {
                     // Opposite the selected one, dimmer: a fill light.
                     let from = *s.selected();
-                    s.lights.push(LightSetting {
+                    s.lights.push(Light {
                         direction: -from.direction,
                         intensity: 0.5 * from.intensity,
                     });

@@ -42,7 +42,7 @@ mod environment;
 mod frames;
 mod worker;
 
-pub use app::{DragPreview, LightSetting, Settings, ViewerApp, MAX_LIGHTS};
+pub use app::{DragPreview, Settings, ViewerApp, MAX_LIGHTS};
 pub use worker::VolumeSource;
 
 /// Where frames are computed.

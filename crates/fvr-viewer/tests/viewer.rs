@@ -362,11 +362,11 @@ fn two_lights_add_up() {
         s.window = Some((0.0, 1.0)); // no auto window between frames
         let first = s.lights[0];
         s.lights = vec![
-            fvr_viewer::LightSetting {
+            fvr_core::shading::Light {
                 intensity: intensities[0],
                 ..first
             },
-            fvr_viewer::LightSetting {
+            fvr_core::shading::Light {
                 direction: glam::DVec3::new(0.3, 0.9, -0.3).normalize(),
                 intensity: intensities[1],
             },
