@@ -28,11 +28,7 @@ fn frame(c: &mut Criterion) {
             Kernel::exp_semicircle(6, 2.0),
         ] {
             let spec = Arc::new(SpectralVolume::<f32>::build(&[&vol], kernel, 2.0, |_| {}).expect("spectrum"));
-            let name = match kernel {
-                Kernel::Trilinear => "trilinear".to_string(),
-                Kernel::ExpSemicircle { width, .. } => format!("es{width}"),
-                other => other.describe(),
-            };
+            let name = kernel.choice().to_string();
             for side in common::IMAGES {
                 let geom = ImageGeometry::covering(side, side, vol.bounding_radius()).expect("fixed geometry");
                 let mut r = Renderer::new(Arc::clone(&spec), geom);

@@ -37,7 +37,7 @@ fn slice_per_kernel(c: &mut Criterion) {
                 let mut r = Renderer::new(Arc::clone(&spec), geom);
                 let mut img = r.new_image();
                 let (v, w) = (common::view(), [TermWeight::constant(1.0)]);
-                let id = BenchmarkId::new(format!("{}_{side}x{side}", short(kernel)), format!("{n}^3"));
+                let id = BenchmarkId::new(format!("{}_{side}x{side}", kernel.choice()), format!("{n}^3"));
                 group.bench_function(id, |b| {
                     b.iter_custom(|iters| {
                         (0..iters).fold(Duration::ZERO, |t, _| {
@@ -77,15 +77,6 @@ fn slice_per_term_count(c: &mut Criterion) {
         }
     }
     group.finish();
-}
-
-fn short(k: Kernel) -> String {
-    match k {
-        Kernel::Nearest => "nearest".into(),
-        Kernel::Trilinear => "trilinear".into(),
-        Kernel::KeysCubic => "keys_cubic".into(),
-        Kernel::ExpSemicircle { width, .. } => format!("es{width}"),
-    }
 }
 
 criterion_group!(benches, slice_per_kernel, slice_per_term_count);

@@ -136,6 +136,26 @@ fn time_median(frames: usize, mut f: impl FnMut() -> Result<()>) -> Result<Durat
     Ok(median(times))
 }
 
+/// The median frame time of the density alone (weight 1) from `spectrum`
+/// at `geom`, and the last frame.
+fn time_plain(
+    spectrum: Arc<SpectralVolume<f32>>,
+    geom: ImageGeometry,
+    view: &View,
+    frames: usize,
+) -> Result<(Duration, Image)> {
+    let mut renderer = Renderer::new(spectrum, geom);
+    let mut image = renderer.new_image();
+    let w = [TermWeight::constant(1.0)];
+    let frame = time_median(frames, || {
+        renderer
+            .render(view, &w, &mut image)
+            .map(|_| ())
+            .context("rendering failed")
+    })?;
+    Ok((frame, image))
+}
+
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
@@ -418,16 +438,7 @@ fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
         let exact_error = relative_rmse(img_small.data(), exact.data());
         drop(r_small);
         // Time and closed-form error at the benchmark size.
-        let spec = spectrum(&[&volume], kernel, sigma)?;
-        let mut renderer = Renderer::new(spec, geom);
-        let mut image = renderer.new_image();
-        let w = [TermWeight::constant(1.0)];
-        let frame = time_median(sizes.frames, || {
-            renderer
-                .render(&view, &w, &mut image)
-                .map(|_| ())
-                .context("rendering failed")
-        })?;
+        let (frame, image) = time_plain(spectrum(&[&volume], kernel, sigma)?, geom, &view, sizes.frames)?;
         points.push(TradeoffPoint {
             name: format!("FVR {} sigma {sigma}", kernel.describe()),
             kernel: Some(kernel),
@@ -551,7 +562,7 @@ fn plot(points: &[TradeoffPoint], path: &Path, title: &str) -> Result<()> {
         let c = colour(p);
         let at = (p.closed_form.0, ms(p.frame));
         let label = match (p.kernel, p.sigma) {
-            (Some(k), Some(s)) => format!("{}, σ {s}", short_kernel(k)),
+            (Some(k), Some(s)) => format!("{}, σ {s}", k.choice()),
             _ => "ray caster".to_string(),
         };
         chart
@@ -564,15 +575,6 @@ fn plot(points: &[TradeoffPoint], path: &Path, title: &str) -> Result<()> {
     }
     root.present().map_err(|e| err(&e))?;
     Ok(())
-}
-
-fn short_kernel(k: Kernel) -> String {
-    match k {
-        Kernel::Nearest => "nearest".into(),
-        Kernel::Trilinear => "trilinear".into(),
-        Kernel::KeysCubic => "cubic".into(),
-        Kernel::ExpSemicircle { width, .. } => format!("es{width}"),
-    }
 }
 
 /// plotters draws text with a font registered at run time: egui's bundled
@@ -614,16 +616,7 @@ fn scaling(sizes: &Sizes) -> Result<Vec<ScalingRow>> {
             .context("cannot build the spectrum")?,
         );
         let preprocess = t.elapsed();
-        let mut renderer = Renderer::new(spec, geom);
-        let mut image = renderer.new_image();
-        let w = [TermWeight::constant(1.0)];
-        let frame = time_median(sizes.frames, || {
-            renderer
-                .render(&view, &w, &mut image)
-                .map(|_| ())
-                .context("rendering failed")
-        })?;
-        drop(renderer);
+        let (frame, mut image) = time_plain(spec, geom, &view, sizes.frames)?;
         bar.set_message("ray caster");
         let caster = RayCaster::new(0.5, Interpolation::Trilinear);
         let t = Instant::now();
@@ -766,13 +759,7 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
         ] {
             let kernel = choice.at(sigma);
             bar.set_message(kernel.describe());
-            let spec = spectrum(&[&volume], kernel, sigma)?;
-            let mut r = Renderer::new(spec, geom);
-            let mut image = r.new_image();
-            let w = [TermWeight::constant(1.0)];
-            let frame = time_median(frames, || {
-                r.render(&view, &w, &mut image).map(|_| ()).context("rendering failed")
-            })?;
+            let (frame, image) = time_plain(spectrum(&[&volume], kernel, sigma)?, geom, &view, frames)?;
             let (rel, over_peak) = errors(image.data(), reference.data());
             fvr.push(json!({
                 "name": format!("fvr {} sigma {sigma}", kernel.describe()),

@@ -177,15 +177,6 @@ pub(crate) fn labelled_progress_bar(label: &str) -> ProgressBar {
     bar
 }
 
-fn stage_name(s: Stage) -> &'static str {
-    match s {
-        Stage::RowsX => "FFT along x",
-        Stage::ColumnsY => "FFT along y",
-        Stage::ColumnsZ => "FFT along z",
-        Stage::Layout => "layout",
-    }
-}
-
 pub(crate) fn set_fraction(bar: &ProgressBar, fraction: f64) {
     bar.set_position((fraction.clamp(0.0, 1.0) * 1000.0) as u64);
 }
@@ -228,9 +219,9 @@ pub(crate) fn preprocess<T: Real>(
     let t = Instant::now();
     let fft_message = |stage: Stage, term: usize, terms: usize| {
         if terms > 1 {
-            format!("{} (term {}/{terms})", stage_name(stage), term + 1)
+            format!("{} (term {}/{terms})", stage.name(), term + 1)
         } else {
-            stage_name(stage).to_string()
+            stage.name().to_string()
         }
     };
     set_fraction(bar, 0.0);

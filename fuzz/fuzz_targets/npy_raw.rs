@@ -8,18 +8,7 @@ use libfuzzer_sys::fuzz_target;
 #[path = "common.rs"]
 mod common;
 
-const TYPES: [DType; 10] = [
-    DType::U8,
-    DType::I8,
-    DType::U16,
-    DType::I16,
-    DType::U32,
-    DType::I32,
-    DType::U64,
-    DType::I64,
-    DType::F32,
-    DType::F64,
-];
+const TYPES: [DType; 10] = DType::ALL;
 
 fuzz_target!(|data: &[u8]| {
     let dir = common::scratch("npy_raw");

@@ -203,6 +203,17 @@ impl Kernel {
         (acc / (n + 1) as f64).sqrt() * 3f64.sqrt()
     }
 
+    /// The kernel's family, its shape parameter dropped: its short name is
+    /// `choice().to_string()` (`trilinear`, `es4`, ...).
+    pub fn choice(&self) -> KernelChoice {
+        match *self {
+            Kernel::Nearest => KernelChoice::Nearest,
+            Kernel::Trilinear => KernelChoice::Trilinear,
+            Kernel::KeysCubic => KernelChoice::KeysCubic,
+            Kernel::ExpSemicircle { width, .. } => KernelChoice::ExpSemicircle(width),
+        }
+    }
+
     /// The kernel's name and parameters, for reports.
     pub fn describe(&self) -> String {
         match *self {

@@ -96,6 +96,18 @@ pub enum Stage {
     Layout,
 }
 
+impl Stage {
+    /// What the stage does, for progress messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::RowsX => "FFT along x",
+            Stage::ColumnsY => "FFT along y",
+            Stage::ColumnsZ => "FFT along z",
+            Stage::Layout => "layout",
+        }
+    }
+}
+
 /// Progress of preprocessing: term `term` of `terms`, `stage`, and the
 /// fraction of the whole job done.
 #[derive(Debug, Clone, Copy, PartialEq)]

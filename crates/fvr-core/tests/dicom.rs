@@ -11,11 +11,10 @@ use dicom_object::meta::FileMetaTableBuilder;
 use dicom_object::InMemDicomObject;
 use fvr_core::io::{load_volume, load_volume_with_info, probe, DType, LoadOptions, VolumeFormat};
 
+mod common;
+
 fn tmpdir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fvr-dicom-tests-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::temp_dir("dicom", test)
 }
 
 const COLS: usize = 7;

@@ -6,7 +6,9 @@ use fvr_core::io::{
     LoadError, LoadOptions, RawLayout, SaveError, SaveOptions, VolumeFormat,
 };
 use fvr_core::Image;
-use std::io::Write;
+
+mod common;
+use common::{encode, gzip};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -16,20 +18,11 @@ const COLIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/colin27_t
 
 /// A fresh, empty directory for one test.
 fn tmpdir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fvr-io-tests-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::temp_dir("io", test)
 }
 
 fn write(path: &Path, bytes: &[u8]) {
     std::fs::write(path, bytes).unwrap();
-}
-
-fn gzip(bytes: &[u8]) -> Vec<u8> {
-    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-    e.write_all(bytes).unwrap();
-    e.finish().unwrap()
 }
 
 fn opts() -> LoadOptions {
@@ -52,18 +45,7 @@ fn assert_err<T: std::fmt::Debug>(r: Result<T, LoadError>, path: &Path, needles:
     e
 }
 
-const ALL: [DType; 10] = [
-    DType::U8,
-    DType::I8,
-    DType::U16,
-    DType::I16,
-    DType::U32,
-    DType::I32,
-    DType::U64,
-    DType::I64,
-    DType::F32,
-    DType::F64,
-];
+const ALL: [DType; 10] = DType::ALL;
 
 fn nifti_code(d: DType) -> i16 {
     match d {
@@ -90,32 +72,6 @@ fn value(d: DType, i: usize, j: usize, k: usize) -> f64 {
         DType::I32 => v * 1000.0 - 60000.0,
         DType::F32 | DType::F64 => v * 0.25 - 7.5,
     }
-}
-
-/// Samples in x-fastest order, encoded as `d` with the given byte order.
-fn encode(vals: &[f64], d: DType, big: bool) -> Vec<u8> {
-    let mut out = Vec::new();
-    macro_rules! put {
-        ($t:ty) => {
-            for &v in vals {
-                let x = v as $t;
-                out.extend_from_slice(&if big { x.to_be_bytes() } else { x.to_le_bytes() });
-            }
-        };
-    }
-    match d {
-        DType::U8 => put!(u8),
-        DType::I8 => put!(i8),
-        DType::U16 => put!(u16),
-        DType::I16 => put!(i16),
-        DType::U32 => put!(u32),
-        DType::I32 => put!(i32),
-        DType::U64 => put!(u64),
-        DType::I64 => put!(i64),
-        DType::F32 => put!(f32),
-        DType::F64 => put!(f64),
-    }
-    out
 }
 
 fn grid(dims: [usize; 3], d: DType) -> Vec<f64> {

@@ -2,23 +2,16 @@
 //! orders, every type, spacings and space directions, and hostile headers
 //! (each refused with an error naming the file, fast, without a panic).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use fvr_core::io::{load_volume, load_volume_with_info, probe, DType, LoadError, LoadOptions, VolumeFormat};
 
-fn tmpdir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fvr-nrrd-tests-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{encode, gzip};
 
-fn gzip(bytes: &[u8]) -> Vec<u8> {
-    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
-    e.write_all(bytes).unwrap();
-    e.finish().unwrap()
+fn tmpdir(test: &str) -> PathBuf {
+    common::temp_dir("nrrd", test)
 }
 
 #[track_caller]
@@ -44,37 +37,15 @@ const DIMS: [usize; 3] = [5, 4, 3];
 
 /// The grid's samples (x fastest) in `dtype` and byte order, as bytes.
 fn samples(dtype: DType, big: bool) -> Vec<u8> {
-    let mut out = Vec::new();
+    let mut vals = Vec::new();
     for k in 0..DIMS[2] {
         for j in 0..DIMS[1] {
             for i in 0..DIMS[0] {
-                let v = value(i, j, k);
-                macro_rules! put {
-                    ($t:ty) => {{
-                        let x = v as $t;
-                        out.extend_from_slice(&if big {
-                            x.to_be_bytes().to_vec()
-                        } else {
-                            x.to_le_bytes().to_vec()
-                        });
-                    }};
-                }
-                match dtype {
-                    DType::U8 => put!(u8),
-                    DType::I8 => put!(i8),
-                    DType::U16 => put!(u16),
-                    DType::I16 => put!(i16),
-                    DType::U32 => put!(u32),
-                    DType::I32 => put!(i32),
-                    DType::U64 => put!(u64),
-                    DType::I64 => put!(i64),
-                    DType::F32 => put!(f32),
-                    DType::F64 => put!(f64),
-                }
+                vals.push(value(i, j, k));
             }
         }
     }
-    out
+    encode(&vals, dtype, big)
 }
 
 /// Teem's canonical name of each type.
@@ -104,18 +75,7 @@ fn check(v: &fvr_core::Volume) {
     }
 }
 
-const ALL: [DType; 10] = [
-    DType::U8,
-    DType::I8,
-    DType::U16,
-    DType::I16,
-    DType::U32,
-    DType::I32,
-    DType::U64,
-    DType::I64,
-    DType::F32,
-    DType::F64,
-];
+const ALL: [DType; 10] = DType::ALL;
 
 #[test]
 fn attached_raw_and_gzip_every_type_both_byte_orders() {

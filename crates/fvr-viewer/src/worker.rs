@@ -17,7 +17,7 @@ use fvr_core::io::{self, LoadOptions};
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::plan::{PlanRequest, RenderPlan};
 use fvr_core::shading::{Scene, Term, TermSet};
-use fvr_core::spectrum::{SpectralVolume, Stage};
+use fvr_core::spectrum::SpectralVolume;
 use fvr_core::Volume;
 use fvr_gpu::{check_spectrum_fits, GpuContext, GpuSpectrum};
 
@@ -219,15 +219,6 @@ impl Worker {
     }
 }
 
-fn stage_name(s: Stage) -> &'static str {
-    match s {
-        Stage::RowsX => "FFT along x",
-        Stage::ColumnsY => "FFT along y",
-        Stage::ColumnsZ => "FFT along z",
-        Stage::Layout => "layout",
-    }
-}
-
 /// The job itself: load, plan (fitted to the GPU's 3D texture size when
 /// the oversampling is free, as `fvr render` does), term volumes, FFT,
 /// upload. Progress: loading 0-5 %, term volumes 5-40 %, FFT 40-95 %,
@@ -290,9 +281,9 @@ fn run(job: Job, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
     };
     let spectrum = SpectralVolume::<f32>::build(&refs, plan.kernel, plan.sigma, |p| {
         let stage = if p.terms > 1 {
-            format!("{} (term {}/{})", stage_name(p.stage), p.term + 1, p.terms)
+            format!("{} (term {}/{})", p.stage.name(), p.term + 1, p.terms)
         } else {
-            stage_name(p.stage).to_string()
+            p.stage.name().to_string()
         };
         report(0.4 + 0.55 * p.fraction, &stage);
     })

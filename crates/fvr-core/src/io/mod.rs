@@ -154,6 +154,20 @@ pub enum DType {
 }
 
 impl DType {
+    /// Every type, narrowest first.
+    pub const ALL: [DType; 10] = [
+        DType::U8,
+        DType::I8,
+        DType::U16,
+        DType::I16,
+        DType::U32,
+        DType::I32,
+        DType::U64,
+        DType::I64,
+        DType::F32,
+        DType::F64,
+    ];
+
     /// Bytes per sample.
     pub fn size(self) -> usize {
         match self {

@@ -1,6 +1,52 @@
 //! Helpers shared by the fvr-core integration tests.
 #![allow(dead_code)]
 
+use std::io::Write;
+use std::path::PathBuf;
+
+use fvr_core::io::DType;
+
+/// A fresh, empty directory for one test: `fvr-{suite}-tests-{pid}-{test}`.
+pub fn temp_dir(suite: &str, test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fvr-{suite}-tests-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `bytes` gzip-compressed.
+pub fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
+/// Samples in x-fastest order, encoded as `d` with the given byte order.
+pub fn encode(vals: &[f64], d: DType, big: bool) -> Vec<u8> {
+    let mut out = Vec::new();
+    macro_rules! put {
+        ($t:ty) => {
+            for &v in vals {
+                let x = v as $t;
+                out.extend_from_slice(&if big { x.to_be_bytes() } else { x.to_le_bytes() });
+            }
+        };
+    }
+    match d {
+        DType::U8 => put!(u8),
+        DType::I8 => put!(i8),
+        DType::U16 => put!(u16),
+        DType::I16 => put!(i16),
+        DType::U32 => put!(u32),
+        DType::I32 => put!(i32),
+        DType::U64 => put!(u64),
+        DType::I64 => put!(i64),
+        DType::F32 => put!(f32),
+        DType::F64 => put!(f64),
+    }
+    out
+}
+
 /// Gauss-Legendre nodes and weights on [-1, 1] (Newton on the recurrence).
 pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
     let mut xs = Vec::with_capacity(n);
