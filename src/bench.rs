@@ -12,6 +12,7 @@
 //! 3. Scaling with N: preprocessing and frame time of FVR and the ray
 //!    caster, their fitted exponents and the ratio.
 //! 4. Memory: spectral bytes and peak resident memory per shading model.
+//! 5. The image band: the whole spectrum against the band the image shows.
 //!
 //! Times are medians of timed frames after one warm-up frame, wall clock,
 //! with rayon's threads (all cores unless `RAYON_NUM_THREADS` says
@@ -85,6 +86,8 @@ struct Sizes {
     tradeoff: usize,
     exact: usize,
     scaling: Vec<usize>,
+    /// Volume sides of the image-band section (the image is half the side).
+    band: Vec<usize>,
 }
 
 impl Sizes {
@@ -97,6 +100,7 @@ impl Sizes {
                 tradeoff: 64,
                 exact: 20,
                 scaling: vec![64, 128, 256],
+                band: vec![128],
             }
         } else {
             Self {
@@ -106,6 +110,7 @@ impl Sizes {
                 tradeoff: 256,
                 exact: 32,
                 scaling: vec![64, 128, 256, 512],
+                band: vec![256, 512],
             }
         }
     }
@@ -729,6 +734,109 @@ fn memory_markdown(rows: &[MemoryRow]) -> String {
 }
 
 // ---------------------------------------------------------------------------
+// 5. The image band
+
+/// One spectrum of the image-band section.
+struct BandRow {
+    n: usize,
+    image: usize,
+    cropped: bool,
+    band: [usize; 3],
+    preprocess: Duration,
+    spectrum_bytes: u64,
+    peak_rss: Option<u64>,
+    frame: Duration,
+    /// Relative RMSE against the closed-form projection.
+    closed_form: f64,
+    /// Relative RMSE of the cropped frame against the whole spectrum's.
+    vs_whole: Option<f64>,
+}
+
+/// Blobs N^3 -> (N/2)^2 with es4 at sigma 2 (the default plan): the whole
+/// spectrum against the band the image shows.
+fn band_rows(sizes: &Sizes) -> Result<Vec<BandRow>> {
+    let view = bench_view();
+    let kernel = Kernel::exp_semicircle(4, 2.0);
+    let mut rows = Vec::new();
+    for &n in &sizes.band {
+        let (phantom, volume) = blobs(n);
+        let image = n / 2;
+        let geom = ImageGeometry::covering(image, image, volume.bounding_radius())?;
+        let exact = phantom.project(&view, &geom);
+        let mut whole_image: Option<Image> = None;
+        for cropped in [false, true] {
+            let bar = labelled_progress_bar(&format!(
+                "image band {n}^3 -> {image}^2, {}",
+                if cropped { "cropped" } else { "whole" }
+            ));
+            let grid = fvr_core::spectrum::SpectrumShape::new(volume.dims(), 2.0, kernel.width(), 1).grid;
+            let band = if cropped {
+                fvr_core::spectrum::image_band(grid, volume.spacing(), geom.pixel_size)
+            } else {
+                [usize::MAX; 3]
+            };
+            reset_peak_rss();
+            let t = Instant::now();
+            let sources: [&dyn fvr_core::volume::PlaneSource; 1] = [&volume];
+            let spec = SpectralVolume::<f32>::build_band(&sources, kernel, 2.0, band, |p| {
+                crate::render::set_fraction(&bar, p.fraction)
+            })
+            .context("cannot build the spectrum")?;
+            let preprocess = t.elapsed();
+            let peak = peak_rss();
+            let (spectrum_bytes, band) = (spec.bytes(), spec.shape().band);
+            let (frame, img) = time_plain(Arc::new(spec), geom, &view, sizes.frames)?;
+            bar.finish_and_clear();
+            let closed_form = relative_rmse(img.data(), exact.data());
+            let vs_whole = whole_image.as_ref().map(|w| relative_rmse(img.data(), w.data()));
+            rows.push(BandRow {
+                n,
+                image,
+                cropped,
+                band,
+                preprocess,
+                spectrum_bytes,
+                peak_rss: peak,
+                frame,
+                closed_form,
+                vs_whole,
+            });
+            if !cropped {
+                whole_image = Some(img);
+            }
+        }
+    }
+    Ok(rows)
+}
+
+fn band_markdown(rows: &[BandRow]) -> String {
+    let mut s = String::from(
+        "Blobs N^3 -> (N/2)^2, es4 at sigma 2, f32, the whole spectrum against the band the image shows \
+         (`--band image`, what `--band auto` does when the whole one exceeds the memory limit). Peak resident \
+         memory of this process while preprocessing, the volume included.\n\n\
+         | N | image | spectrum | band (max \\|q\\|) | preprocessing | spectrum (MiB) | peak resident (MiB) | frame (ms) | vs closed form (rel. RMSE) | vs the whole spectrum's frame |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+        let _ = writeln!(
+            s,
+            "| {} | {}^2 | {} | {} | {:.2} s | {:.1} | {} | {:.2} | {:.2e} | {} |",
+            r.n,
+            r.image,
+            if r.cropped { "image band" } else { "whole" },
+            r.band[0],
+            r.preprocess.as_secs_f64(),
+            mib(r.spectrum_bytes),
+            r.peak_rss.map_or("-".into(), |b| format!("{:.0}", mib(b))),
+            ms(r.frame),
+            r.closed_form,
+            r.vs_whole.map_or("-".into(), |e| format!("{e:.1e}")),
+        );
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------
 // Peer cases
 
 /// Writes the cases `benches/peers/peers.py` reads: a 256^3 volume (blobs,
@@ -901,6 +1009,8 @@ pub(crate) fn run(args: &BenchArgs) -> Result<()> {
     let fits = exponents(&scale);
     say!("## 3. Scaling\n\n{}", scaling_markdown(&scale, &fits));
     say!("## 4. Memory\n\n{}", memory_markdown(&memory_rows));
+    let band = band_rows(&sizes)?;
+    say!("## 5. The image band\n\n{}", band_markdown(&band));
 
     let peers = match &args.peers_case {
         Some(dir) => {
@@ -972,6 +1082,12 @@ pub(crate) fn run(args: &BenchArgs) -> Result<()> {
                 "dataset": r.dataset, "model": model_name(r.model), "term_volumes": r.terms,
                 "spectrum_bytes": r.spectrum_bytes, "peak_rss_bytes": r.peak_rss,
                 "preprocess_s": r.preprocess.as_secs_f64(),
+            })).collect::<Vec<_>>(),
+            "image_band": band.iter().map(|r| json!({
+                "n": r.n, "image": [r.image, r.image], "cropped": r.cropped, "band": r.band,
+                "preprocess_s": r.preprocess.as_secs_f64(), "spectrum_bytes": r.spectrum_bytes,
+                "peak_rss_bytes": r.peak_rss, "frame_ms": ms(r.frame),
+                "relative_rmse_vs_closed_form": r.closed_form, "relative_rmse_vs_whole": r.vs_whole,
             })).collect::<Vec<_>>(),
             "peer_cases": peers,
             "elapsed_s": elapsed.as_secs_f64(),

@@ -24,6 +24,7 @@ use fvr_core::shading::{Light, ShadingModel};
 use fvr_core::tonemap::Colormap;
 
 mod bench;
+mod cache;
 mod info;
 mod paper;
 mod parse;
@@ -79,6 +80,20 @@ pub(crate) enum Method {
     Fvr,
     /// The reference ray caster: march every ray through the volume.
     Raycast,
+}
+
+/// How much of the spectrum FVR keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub(crate) enum Band {
+    /// The band the image shows when the full spectrum exceeds the memory
+    /// limit, else the whole spectrum.
+    #[default]
+    Auto,
+    /// The whole Nyquist box of the volume.
+    Full,
+    /// Only the band the image shows (the same image; less memory and
+    /// preprocessing when the volume is finer than the image).
+    Image,
 }
 
 /// Where FVR's frames are computed.
@@ -245,6 +260,21 @@ pub(crate) struct PlanArgs {
     /// e.g. 512M, 2G); overrides --memory-limit.
     #[arg(long, value_name = "BYTES", value_parser = parse::bytes, conflicts_with = "memory_limit", help_heading = "Method")]
     pub(crate) memory: Option<u64>,
+    /// FVR spectrum band: auto (crop to the band the image shows when the
+    /// whole spectrum exceeds the memory limit), full, or image.
+    #[arg(long, value_enum, default_value_t = Band::Auto, help_heading = "Method")]
+    pub(crate) band: Band,
+    /// Directory of the spectral cache [default: $FVR_CACHE_DIR, else the
+    /// user's cache directory + /fvr; $FVR_NO_CACHE=1 turns the default off].
+    #[arg(long, value_name = "DIR", help_heading = "Method")]
+    pub(crate) cache: Option<std::path::PathBuf>,
+    /// Neither read nor write the spectral cache.
+    #[arg(long, conflicts_with = "cache", help_heading = "Method")]
+    pub(crate) no_cache: bool,
+    /// Most bytes the spectral cache may hold (binary suffixes K, M, G, T);
+    /// the least recently used entries are removed beyond it.
+    #[arg(long, value_name = "BYTES", value_parser = parse::bytes, default_value = "16G", help_heading = "Method")]
+    pub(crate) cache_size: u64,
 }
 
 /// Everything `render` and `plan` share: the volume, the view, the scene and the plan.

@@ -580,6 +580,10 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
         precision: Some(Precision::F32),
         memory_limit: fvr_core::plan::DEFAULT_MEMORY_LIMIT >> 20,
         memory: None,
+        band: crate::Band::Full,
+        cache: None,
+        no_cache: true,
+        cache_size: 0,
     };
     let mut reference: Option<[Image; 2]> = None;
     for model in MODELS {
@@ -591,7 +595,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
         }
         let base = scene(ds, model, DEFAULT_AMBIENT, 0.0)?;
         let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
-        let plan: RenderPlan = match make_plan(&plan_args, ds.volume.dims(), &terms) {
+        let plan: RenderPlan = match make_plan(&plan_args, ds.volume.dims(), &terms, None) {
             Ok(p) => p,
             Err(e) if !(in_figures || timed) && model != DIFFUSE => {
                 let why = format!("{name} {model}: skipped: {e:#}");
@@ -602,7 +606,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
             Err(e) => return Err(e),
         };
         let bar = labelled_progress_bar(&format!("{name} {model}"));
-        let pre = preprocess::<f32>(&ds.volume, &terms, &plan, &bar);
+        let pre = preprocess::<f32>(&ds.volume, &terms, &plan, &bar, None);
         let pre = match pre {
             Ok(p) => p,
             Err(e) => {

@@ -63,6 +63,9 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
             "predicted_error": plan.predicted_error,
             "spectrum_grid": g,
             "spectral_bytes": plan.spectrum_bytes(),
+            "band": plan.shape.band,
+            "band_cropped": plan.is_cropped(),
+            "working_bytes": plan.working_bytes(setup.source.dims()),
             "memory_limit_bytes": limit,
             "frame_grid": [mu, mv],
             "per_frame": {
@@ -126,6 +129,7 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
         plan.spectrum_bytes(),
         mib(limit)
     );
+    say!("band         {}", crate::setup::band_text(&plan, setup.source.dims()));
     say!("frame grid   {mu}x{mv} inverse FFT (complex along v, complex-to-real along u)");
     say!(
         "per frame    {} slice samples x {} taps (W^3) x {n} term{} = {} complex multiply-adds{}; inverse FFT {mu}x{mv}",

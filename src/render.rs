@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
+use fvr_core::cache::SpectralCache;
 use fvr_core::gradient::smoothed_gradient;
 use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
 use fvr_core::kernel::Kernel;
@@ -15,6 +16,7 @@ use fvr_core::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
 use fvr_core::shading::{Scene, Term, TermSet};
 use fvr_core::spectrum::{SpectralVolume, Stage};
 use fvr_core::tonemap::Colormap;
+use fvr_core::volume::PlaneSource;
 use fvr_core::{DVec3, Image, Real, Volume};
 use fvr_gpu::{check_spectrum_fits, GpuContext, GpuError, GpuOptions, GpuRenderer, GpuSpectrum, SpectrumFormat};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -38,6 +40,8 @@ struct Rendered {
     /// GPU frames: each frame's wall time from submission to completion
     /// (`frames` then holds the GPU's own per-pass times, when it has timestamps).
     gpu_wall: Option<GpuWall>,
+    /// What the spectral cache did.
+    cache: crate::cache::Outcome,
 }
 
 /// The wall times of GPU frames and whether `Rendered::frames` are timestamps.
@@ -48,6 +52,9 @@ struct GpuWall {
 
 /// Stage name of building the term volumes (FVR) or the emission volume (ray caster).
 const SHADING_STAGE: &str = "shading terms";
+
+/// Stage name of reading the spectrum from the cache (instead of the two above).
+const CACHE_STAGE: &str = "spectral cache read";
 
 pub fn run(args: &RenderArgs) -> Result<()> {
     let t_start = Instant::now();
@@ -70,12 +77,14 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
     let mut stages: Vec<(&'static str, Duration)> = Vec::new();
     let plan_args = &args.setup.plan;
+    let mut cache = None;
     let plan = match args.method {
         Method::Fvr => {
             if args.step != 0.5 || args.interp != Default::default() {
                 note("--step and --interp apply to --method raycast only");
             }
             let t = Instant::now();
+            cache = crate::cache::resolve(plan_args)?;
             let plan = setup.plan(plan_args)?;
             let (plan, gpu) = choose_backend(plan, &setup, args)?;
             stages.push(("plan", t.elapsed()));
@@ -110,7 +119,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         None => (None, None),
     };
     let rendered = match &plan {
-        Some(plan) => render_fvr(&volume, &setup, plan, repeat, args, gpu)?,
+        Some(plan) => render_fvr(&volume, &setup, plan, repeat, args, gpu, cache.as_ref())?,
         None => {
             if args.backend != Backend::Auto {
                 note("--backend applies to --method fvr only: the ray caster runs on the CPU");
@@ -187,24 +196,46 @@ pub(crate) struct Preprocessed<T: Real> {
     pub(crate) spectrum: Arc<SpectralVolume<T>>,
     /// Building the term volumes (zero for plain FVR, which transforms the volume itself).
     pub(crate) t_terms: Duration,
-    /// The FFT preprocessing.
+    /// The FFT preprocessing (or the cache lookup that replaced it).
     pub(crate) t_fft: Duration,
     /// Whether the set is the density alone (no term volumes built).
     pub(crate) plain: bool,
+    /// What the spectral cache did.
+    pub(crate) cache: crate::cache::Outcome,
 }
 
 /// Builds the term volumes of `terms` for `volume` and their spectrum with
-/// `plan`'s kernel and oversampling, reporting on `bar` (left unfinished).
+/// `plan`'s kernel, oversampling and band, reporting on `bar` (left
+/// unfinished); with a `cache`, reads the spectrum from it when a valid
+/// entry exists and writes it there otherwise.
 pub(crate) fn preprocess<T: Real>(
     volume: &Volume,
     terms: &TermSet,
     plan: &RenderPlan,
     bar: &ProgressBar,
+    cache: Option<&SpectralCache>,
 ) -> Result<Preprocessed<T>> {
+    let plain = terms.terms() == [Term::Density];
+    let key = cache.map(|c| {
+        let t = Instant::now();
+        bar.set_message("spectral cache lookup");
+        let key = crate::cache::key(volume, terms, plan);
+        (c, key, t)
+    });
+    if let Some((c, key, t)) = key {
+        if let Some((spectrum, outcome)) = crate::cache::lookup::<T>(c, key, volume, terms.terms().len(), plan, t) {
+            return Ok(Preprocessed {
+                spectrum: Arc::new(spectrum),
+                t_terms: Duration::ZERO,
+                t_fft: t.elapsed(),
+                plain,
+                cache: outcome,
+            });
+        }
+    }
     let t = Instant::now();
     // Plain FVR transforms the volume itself; shaded models their term volumes.
-    let built: Vec<Volume>;
-    let plain = terms.terms() == [Term::Density];
+    let mut built: Vec<Volume> = Vec::new();
     let refs: Vec<&Volume> = if plain {
         vec![volume]
     } else {
@@ -225,18 +256,30 @@ pub(crate) fn preprocess<T: Real>(
         }
     };
     set_fraction(bar, 0.0);
-    bar.set_message(fft_message(Stage::RowsX, 0, refs.len()));
-    let spectrum = SpectralVolume::<T>::build(&refs, plan.kernel, plan.sigma, |p| {
+    bar.set_message(fft_message(Stage::Planes, 0, refs.len()));
+    let sources: Vec<&dyn PlaneSource> = refs.iter().map(|v| *v as &dyn PlaneSource).collect();
+    let spectrum = SpectralVolume::<T>::build_band(&sources, plan.kernel, plan.sigma, plan.shape.band, |p| {
         set_fraction(bar, p.fraction);
         bar.set_message(fft_message(p.stage, p.term, p.terms));
     });
+    drop(sources);
     drop(refs);
+    drop(built);
     let spectrum = spectrum.context("preprocessing failed")?;
+    let t_fft = t.elapsed();
+    let cache = match key {
+        Some((c, key, _)) => {
+            bar.set_message("writing the spectral cache");
+            crate::cache::store(c, key, &spectrum)
+        }
+        None => crate::cache::Outcome::Off,
+    };
     Ok(Preprocessed {
         spectrum: Arc::new(spectrum),
         t_terms,
-        t_fft: t.elapsed(),
+        t_fft,
         plain,
+        cache,
     })
 }
 
@@ -328,6 +371,7 @@ fn render_fvr(
     repeat: usize,
     args: &RenderArgs,
     gpu: Option<GpuContext>,
+    cache: Option<&SpectralCache>,
 ) -> Result<Rendered> {
     let backend = args.backend;
     let format = match args.gpu_textures {
@@ -336,7 +380,7 @@ fn render_fvr(
     };
     match (gpu, plan.precision) {
         (Some(ctx), _) => {
-            let pre = preprocess_with_bar::<f32>(volume, setup, plan)?;
+            let pre = preprocess_with_bar::<f32>(volume, setup, plan, cache)?;
             match GpuFrames::new(&ctx, &pre.spectrum, setup, format) {
                 Ok(frames) => frames.render(&ctx, pre, setup, repeat),
                 Err(e) if backend == Backend::Gpu => {
@@ -351,21 +395,29 @@ fn render_fvr(
                 }
             }
         }
-        (None, Precision::F32) => render_cpu(preprocess_with_bar::<f32>(volume, setup, plan)?, setup, repeat),
-        (None, Precision::F64) => render_cpu(preprocess_with_bar::<f64>(volume, setup, plan)?, setup, repeat),
+        (None, Precision::F32) => render_cpu(preprocess_with_bar::<f32>(volume, setup, plan, cache)?, setup, repeat),
+        (None, Precision::F64) => render_cpu(preprocess_with_bar::<f64>(volume, setup, plan, cache)?, setup, repeat),
     }
 }
 
 /// [`preprocess`] behind a progress bar.
-fn preprocess_with_bar<T: Real>(volume: &Volume, setup: &Setup, plan: &RenderPlan) -> Result<Preprocessed<T>> {
+fn preprocess_with_bar<T: Real>(
+    volume: &Volume,
+    setup: &Setup,
+    plan: &RenderPlan,
+    cache: Option<&SpectralCache>,
+) -> Result<Preprocessed<T>> {
     let bar = progress_bar();
-    let pre = preprocess::<T>(volume, &setup.terms, plan, &bar);
+    let pre = preprocess::<T>(volume, &setup.terms, plan, &bar, cache);
     bar.finish_and_clear();
     pre
 }
 
 /// The preprocessing stages of `pre` and the renderer setup, for the report.
 fn prep_stages<T: Real>(pre: &Preprocessed<T>, t_setup: Duration) -> Vec<(&'static str, Duration)> {
+    if let crate::cache::Outcome::Hit { time, .. } = pre.cache {
+        return vec![(CACHE_STAGE, time), ("renderer setup", t_setup)];
+    }
     let mut prep = vec![("preprocess", pre.t_fft), ("renderer setup", t_setup)];
     if !pre.plain {
         prep.insert(0, (SHADING_STAGE, pre.t_terms));
@@ -406,6 +458,7 @@ fn render_cpu<T: Real>(pre: Preprocessed<T>, setup: &Setup, repeat: usize) -> Re
         grid: Some(renderer.frame_grid()),
         backend: format!("CPU, {} threads", rayon::current_num_threads()),
         gpu_wall: None,
+        cache: pre.cache,
     })
 }
 
@@ -486,6 +539,7 @@ impl GpuFrames {
                 frames: walls,
                 timestamps: r.has_timings(),
             }),
+            cache: pre.cache.clone(),
         })
     }
 }
@@ -556,6 +610,7 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
         grid: None,
         backend: format!("CPU, {} threads", rayon::current_num_threads()),
         gpu_wall: None,
+        cache: crate::cache::Outcome::Off,
     })
 }
 
@@ -657,6 +712,20 @@ fn report(
                 mib(p.spectrum_bytes())
             );
             say!("spectrum    padded grid {}x{}x{}", g[0], g[1], g[2]);
+            say!("band        {}", crate::setup::band_text(p, volume.dims()));
+            match &rendered.cache {
+                crate::cache::Outcome::Off => {}
+                crate::cache::Outcome::Hit { path, bytes, time } => say!(
+                    "cache       spectrum read from {} ({} in {})",
+                    path.display(),
+                    mib(*bytes),
+                    ms(*time)
+                ),
+                crate::cache::Outcome::Stored { path, bytes } => {
+                    say!("cache       spectrum written to {} ({})", path.display(), mib(*bytes))
+                }
+                crate::cache::Outcome::NotStored => say!("cache       spectrum not stored (see the note)"),
+            }
             say!("backend     {}", rendered.backend);
             if let Some(fg) = rendered.grid {
                 let work = FrameWork::predict(view, geom, volume.dims(), volume.spacing(), p, n, setup.scene.depth_cue);
@@ -714,6 +783,9 @@ fn report(
     if plan.is_some() {
         if let Some(t) = stage_time("preprocess") {
             line += &format!(", preprocess (FFT) {}", ms(t));
+        }
+        if let Some(t) = stage_time(CACHE_STAGE) {
+            line += &format!(", {CACHE_STAGE} {}", ms(t));
         }
         match &rendered.gpu_wall {
             Some(wall) if wall.timestamps => {

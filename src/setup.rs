@@ -6,13 +6,13 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Context, Result};
 use fvr_core::geometry::GeometryError;
-use fvr_core::plan::{PlanError, PlanRequest, RenderPlan};
+use fvr_core::plan::{Crop, PlanError, PlanRequest, RenderPlan};
 use fvr_core::renderer::FrameGrid;
 use fvr_core::shading::{Light, Scene, ShadingError, ShadingModel, TermSet};
 use fvr_core::{DVec3, ImageGeometry, View};
 
 use crate::source::Source;
-use crate::{PlanArgs, SceneArgs, SetupArgs, ViewArgs};
+use crate::{Band, PlanArgs, SceneArgs, SetupArgs, ViewArgs};
 
 /// Rays travel this way by default (`fvr_core::defaults`, shared with the viewer).
 pub const DEFAULT_VIEW: [f64; 3] = fvr_core::defaults::VIEW_DIRECTION;
@@ -80,7 +80,15 @@ impl Setup {
 
     /// The FVR plan for this scene's term volumes.
     pub fn plan(&self, args: &PlanArgs) -> Result<RenderPlan> {
-        make_plan(args, self.source.dims(), &self.terms)
+        let crop = match args.band {
+            Band::Full => None,
+            Band::Auto | Band::Image => Some(Crop {
+                pixel_size: self.geom.pixel_size,
+                spacing: self.source.spacing(),
+                always: args.band == Band::Image,
+            }),
+        };
+        make_plan(args, self.source.dims(), &self.terms, crop)
     }
 
     /// One line describing the scene: model, weights, smoothing, depth cue.
@@ -258,7 +266,7 @@ pub fn scene_error(e: ShadingError, args: &SceneArgs) -> anyhow::Error {
 }
 
 /// The FVR plan for a volume of `dims` and the term volumes of `terms`.
-pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet) -> Result<RenderPlan> {
+pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet, crop: Option<Crop>) -> Result<RenderPlan> {
     let limit = args.memory.unwrap_or(args.memory_limit.saturating_mul(1 << 20));
     let req = PlanRequest {
         kernel: args.kernel,
@@ -266,6 +274,7 @@ pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet) -> Result<R
         tolerance: args.tolerance,
         precision: args.precision,
         memory_limit: limit,
+        crop,
     };
     let n = terms.terms().len();
     RenderPlan::choose(dims, n, &req).map_err(|e| {
@@ -278,16 +287,46 @@ pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet) -> Result<R
                 None => format!("--memory-limit {}", args.memory_limit),
             },
             PlanError::BadPrecision(p) => format!("--precision {p}"),
+            PlanError::BadPixelSize(p) => format!("--pixel-size {p}"),
         };
-        let why = match &e {
+        let mut why = match &e {
             PlanError::TooLarge { .. } if n > 1 => format!(
                 " (the spectrum holds one copy per term volume: {} needs {n}, --shading none 1)",
                 terms.model()
             ),
             _ => String::new(),
         };
+        if matches!(e, PlanError::TooLarge { .. }) {
+            why += match crop {
+                None => "; --band auto or image keeps only the band the image shows",
+                Some(_) => "; this is already cropped to the band the image shows (a smaller --size or a coarser --pixel-size needs less)",
+            };
+        }
         anyhow!("{flag}: {e}{why}")
     })
+}
+
+/// One line on the band the plan's spectrum keeps.
+pub fn band_text(plan: &RenderPlan, dims: [usize; 3]) -> String {
+    let sh = &plan.shape;
+    if !plan.is_cropped() {
+        return "the whole Nyquist box (any zoom)".to_string();
+    }
+    let whole = fvr_core::spectrum::SpectrumShape::new(dims, plan.sigma, plan.kernel.width(), sh.terms);
+    let nyq = sh.grid.map(|m| m / 2);
+    format!(
+        "|q| <= {}x{}x{} of {}x{}x{} (the frequencies images at this pixel size or coarser show; \
+         {:.1} % of the whole spectrum's {}); preprocessing peaks at {}",
+        sh.band[0],
+        sh.band[1],
+        sh.band[2],
+        nyq[0],
+        nyq[1],
+        nyq[2],
+        100.0 * sh.len() as f64 / whole.len() as f64,
+        crate::render::mib(whole.bytes(plan.precision.bytes())),
+        crate::render::mib(plan.peak_bytes(dims)),
+    )
 }
 
 /// What one FVR frame computes, predicted from the plan.

@@ -1,7 +1,6 @@
 //! End-to-end tests of the `fvr` binary: renders, `info`, and user errors.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use fvr_core::image::relative_rmse;
 use ndarray::Array2;
@@ -9,7 +8,7 @@ use ndarray_npy::ReadNpyExt;
 
 mod common;
 
-use common::{fvr, ok, text, BIN};
+use common::{fvr, ok, text};
 
 fn temp_dir_cli(name: &str) -> PathBuf {
     common::temp_dir("cli", name)
@@ -134,7 +133,7 @@ fn render_without_arguments_shades_the_bundled_head() {
     // cue 0.25 to ./fvr.png at 512x512 (about 12 s on two cores, nearly all
     // of it the seven term volumes' FFTs).
     let dir = temp_dir_cli("default");
-    let out = Command::new(BIN)
+    let out = common::command()
         .arg("render")
         .current_dir(&dir)
         .output()

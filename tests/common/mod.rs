@@ -22,9 +22,18 @@ pub fn temp_dir(prefix: &str, name: &str) -> PathBuf {
     dir
 }
 
+/// `fvr` with the spectral cache off (`$FVR_NO_CACHE`), so tests never
+/// write to the user's cache directory and every run preprocesses; the
+/// cache's own tests pass `--cache DIR`.
+pub fn command() -> Command {
+    let mut c = Command::new(BIN);
+    c.env("FVR_NO_CACHE", "1");
+    c
+}
+
 /// Runs `fvr args`.
 pub fn fvr(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run the fvr binary")
+    command().args(args).output().expect("run the fvr binary")
 }
 
 /// Lossy UTF-8 of captured output.

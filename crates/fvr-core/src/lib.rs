@@ -54,6 +54,7 @@
 //! [`raycast`] is the spatial-domain reference renderer; [`mod@reference`]
 //! holds the direct-summation references the tests use.
 
+pub mod cache;
 pub mod defaults;
 pub mod geometry;
 pub mod gradient;

@@ -24,7 +24,7 @@
 use thiserror::Error;
 
 use crate::kernel::{Kernel, KernelChoice, MAX_WIDTH};
-use crate::spectrum::SpectrumShape;
+use crate::spectrum::{image_band, SpectrumShape};
 
 /// Floating-point precision of the spectra and the frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,6 +95,9 @@ pub enum PlanError {
         /// The limit in bytes.
         limit: u64,
     },
+    /// The crop's pixel size is not a positive finite number.
+    #[error("pixel size {0} for cropping the spectrum must be positive and finite")]
+    BadPixelSize(f64),
     /// Unknown precision name.
     #[error("unknown precision '{0}': expected f32 or f64")]
     BadPrecision(String),
@@ -113,6 +116,25 @@ pub struct PlanRequest {
     pub precision: Option<Precision>,
     /// Most bytes the spectral volume may take.
     pub memory_limit: u64,
+    /// Crop the spectrum to the band images of a given pixel size show
+    /// (`None`: keep the whole Nyquist box, for any zoom).
+    pub crop: Option<Crop>,
+}
+
+/// Cropping the spectrum to the band an image shows
+/// ([`crate::spectrum::image_band`]): frames at this pixel size or coarser
+/// read no sample outside it, so they are unchanged, while the spectrum
+/// shrinks with the cube of the ratio of the volume's resolution to the
+/// image's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Crop {
+    /// Pixel size of the images the spectrum will serve, world units.
+    pub pixel_size: f64,
+    /// Voxel spacing of the volume.
+    pub spacing: [f64; 3],
+    /// Crop even when the full spectrum fits the memory limit (faster
+    /// preprocessing, less memory); otherwise only when it does not.
+    pub always: bool,
 }
 
 /// The tolerance used when no kernel and no tolerance are given: visually
@@ -135,6 +157,7 @@ impl Default for PlanRequest {
             tolerance: None,
             precision: None,
             memory_limit: DEFAULT_MEMORY_LIMIT,
+            crop: None,
         }
     }
 }
@@ -160,6 +183,40 @@ impl RenderPlan {
         self.shape.bytes(self.precision.bytes())
     }
 
+    /// Whether the spectrum keeps less than the Nyquist box on some axis.
+    pub fn is_cropped(&self) -> bool {
+        (0..3).any(|a| self.shape.is_cropped(a))
+    }
+
+    /// Bytes of the two intermediate arrays of preprocessing for a volume
+    /// of `dims` (`nz` planes of the kept `x, y` band, then the kept
+    /// `x, y, z` band), held besides the spectrum while one term transforms.
+    pub fn working_bytes(&self, dims: [usize; 3]) -> u64 {
+        let (planes, band) = self.working_parts(dims);
+        planes + band
+    }
+
+    /// The most bytes preprocessing holds at once (spectrum and working
+    /// arrays, not the input): the plane array is freed before the last
+    /// term's layout, and terms are interleaved, so one term needs
+    /// `max(planes + band, band + spectrum)` and more terms
+    /// `planes + band + spectrum`.
+    pub fn peak_bytes(&self, dims: [usize; 3]) -> u64 {
+        let (planes, band) = self.working_parts(dims);
+        let spectrum = self.spectrum_bytes();
+        if self.shape.terms > 1 {
+            planes + band + spectrum
+        } else {
+            (planes + band).max(band + spectrum)
+        }
+    }
+
+    fn working_parts(&self, dims: [usize; 3]) -> (u64, u64) {
+        let [kx, ky, kz] = self.shape.kept().map(|k| k as u64);
+        let complex = 2 * self.precision.bytes() as u64;
+        (dims[2] as u64 * ky * kx * complex, ky * kz * kx * complex)
+    }
+
     /// Chooses a plan for a volume of `dims` with `terms` term volumes.
     pub fn choose(dims: [usize; 3], terms: usize, req: &PlanRequest) -> Result<Self, PlanError> {
         if let Some(s) = req.oversampling {
@@ -172,12 +229,27 @@ impl RenderPlan {
                 return Err(PlanError::BadTolerance(t));
             }
         }
-        let make = |kernel: Kernel, sigma: f64, precision: Precision| RenderPlan {
-            kernel,
-            sigma,
-            precision,
-            predicted_error: kernel.predicted_error(sigma),
-            shape: SpectrumShape::new(dims, sigma, kernel.width(), terms),
+        if let Some(c) = req.crop {
+            if !(c.pixel_size.is_finite() && c.pixel_size > 0.0) {
+                return Err(PlanError::BadPixelSize(c.pixel_size));
+            }
+        }
+        let make = |kernel: Kernel, sigma: f64, precision: Precision| {
+            let full = SpectrumShape::new(dims, sigma, kernel.width(), terms);
+            let shape = match req.crop {
+                Some(c) if c.always || full.bytes(precision.bytes()) > req.memory_limit => {
+                    let band = image_band(full.grid, c.spacing, c.pixel_size);
+                    SpectrumShape::with_band(dims, sigma, kernel.width(), terms, band)
+                }
+                _ => full,
+            };
+            RenderPlan {
+                kernel,
+                sigma,
+                precision,
+                predicted_error: kernel.predicted_error(sigma),
+                shape,
+            }
         };
         let check_memory = |p: RenderPlan| {
             if p.spectrum_bytes() > req.memory_limit {

@@ -255,6 +255,8 @@ impl FrameGrid {
 pub struct SpectrumFacts {
     /// Padded grid `(mx, my, mz)`.
     pub grid: [usize; 3],
+    /// The stored band, [`SpectrumShape::band`](crate::spectrum::SpectrumShape::band).
+    pub band: [usize; 3],
     /// Voxel spacing.
     pub spacing: [f64; 3],
     /// [`SpectralVolume::center_shift`].
@@ -270,6 +272,7 @@ impl SpectrumFacts {
     pub fn of<T: Real>(spec: &SpectralVolume<T>) -> Self {
         Self {
             grid: spec.shape().grid,
+            band: spec.shape().band,
             spacing: spec.spacing(),
             center_shift: spec.center_shift(),
             bounding_radius: spec.bounding_radius(),
@@ -379,7 +382,7 @@ impl SliceConstants {
             right,
             up,
             dir,
-            half_grid: g.map(|m| m as f64 / 2.0),
+            half_grid: facts.band.map(|b| b as f64),
         }
     }
 

@@ -22,8 +22,9 @@ pub const MAX_TERMS: usize = 32;
 pub(crate) struct GridMap {
     /// `s_a M_a`: world frequency to grid coordinate.
     pub to_grid: [f64; 3],
-    /// `s_a`: world frequency to cycles per sample (for the Nyquist box test).
-    pub spacing: [f64; 3],
+    /// The stored band `|q_a| <= band_a` in grid coordinates (the Nyquist
+    /// box `M_a / 2` unless the spectrum is cropped).
+    pub band: [f64; 3],
 }
 
 impl GridMap {
@@ -32,17 +33,17 @@ impl GridMap {
         let g = spec.shape().grid;
         Self {
             to_grid: [s[0] * g[0] as f64, s[1] * g[1] as f64, s[2] * g[2] as f64],
-            spacing: s,
+            band: spec.shape().band.map(|b| b as f64 * (1.0 + 1e-12)),
         }
     }
 
-    /// Whether `w` lies in the volume's Nyquist box `|w_a s_a| <= 1/2`.
+    /// Whether `w` lies in the stored band (the volume's Nyquist box
+    /// `|w_a s_a| <= 1/2` unless cropped).
     #[inline(always)]
     pub(crate) fn inside(&self, w: [f64; 3]) -> bool {
-        const EDGE: f64 = 0.5 + 1e-12;
-        (w[0] * self.spacing[0]).abs() <= EDGE
-            && (w[1] * self.spacing[1]).abs() <= EDGE
-            && (w[2] * self.spacing[2]).abs() <= EDGE
+        (w[0] * self.to_grid[0]).abs() <= self.band[0]
+            && (w[1] * self.to_grid[1]).abs() <= self.band[1]
+            && (w[2] * self.to_grid[2]).abs() <= self.band[2]
     }
 }
 
@@ -282,7 +283,8 @@ pub(crate) use with_width;
 impl<T: Real> SpectralVolume<T> {
     /// The interpolated continuous spectrum of every term at world frequency
     /// `w`: `F_t(w) = V scale_t sum_n f_t[n] exp(-2 pi i w.x_n)` of the
-    /// background-subtracted term, zero outside the Nyquist box. This is
+    /// background-subtracted term, zero outside the Nyquist box (or the
+    /// cropped band, [`crate::spectrum::image_band`]). This is
     /// the value the slicer puts on the plane (before the image phase), for
     /// tests and probes; frames use the batched path.
     ///

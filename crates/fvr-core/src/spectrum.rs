@@ -35,7 +35,7 @@ use thiserror::Error;
 
 use crate::kernel::{Kernel, KernelTable, MAX_WIDTH};
 use crate::real::Real;
-use crate::volume::{Volume, VolumeError};
+use crate::volume::{PlaneSource, PlaneStats, Volume, VolumeError};
 
 /// Errors from building a spectral volume.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -81,15 +81,48 @@ pub enum SpectrumError {
         /// The limit.
         limit: u64,
     },
+    /// The parts given to [`SpectralVolume::from_parts`] do not make a
+    /// spectral volume.
+    #[error("inconsistent spectral volume parts: {0}")]
+    Inconsistent(String),
+}
+
+/// Revision of the transform and storage layout of [`SpectralVolume`]:
+/// bump when the transform or layout changes, so cached spectra go stale
+/// (it is part of every [`crate::cache::CacheKey`]).
+pub const SPECTRUM_REVISION: u32 = 1;
+
+/// Everything a [`SpectralVolume`] is made of, for
+/// [`SpectralVolume::from_parts`] (the storage shape, index and kernel
+/// table are derived from these).
+#[derive(Debug, Clone)]
+pub struct SpectrumParts<T: Real> {
+    /// Dimensions of the source volume.
+    pub dims: [usize; 3],
+    /// Voxel spacing of the source volume.
+    pub spacing: [f64; 3],
+    /// Offset of padded position 0 from the world origin, in voxels: must
+    /// be what [`SpectralVolume::build`] uses (1/2 on even axes, 0 on odd).
+    pub center_shift: [f64; 3],
+    /// The kernel the spectrum was deapodized for.
+    pub kernel: Kernel,
+    /// The oversampling factor.
+    pub sigma: f64,
+    /// The kept band, as [`SpectrumShape::band`] (clipped to the Nyquist
+    /// box; `[usize::MAX; 3]` for the whole box).
+    pub band: [usize; 3],
+    /// Per-term background and scale, one per term.
+    pub terms: Vec<TermSpectrum>,
+    /// The stored values in the brick layout of
+    /// `SpectrumShape::with_band(dims, sigma, kernel.width(), terms.len(), band)`.
+    pub data: Vec<Complex<T>>,
 }
 
 /// A preprocessing stage, reported through the progress callback.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
-    /// Real FFT along x of every row.
-    RowsX,
-    /// Complex FFT along y.
-    ColumnsY,
+    /// Per z plane: real FFT along x of every row, then complex FFT along y.
+    Planes,
     /// Complex FFT along z.
     ColumnsZ,
     /// Copy into the haloed half-spectrum layout.
@@ -100,8 +133,7 @@ impl Stage {
     /// What the stage does, for progress messages.
     pub fn name(self) -> &'static str {
         match self {
-            Stage::RowsX => "FFT along x",
-            Stage::ColumnsY => "FFT along y",
+            Stage::Planes => "FFT along x and y",
             Stage::ColumnsZ => "FFT along z",
             Stage::Layout => "layout",
         }
@@ -152,13 +184,43 @@ pub fn next_fast_even(n: usize) -> usize {
     }
 }
 
-/// Shape of the spectral storage for one plan: grid, halo, strides.
+/// The band (largest `|q_a|` per axis, grid index) that images of pixel
+/// size `pixel_size` can show, for any view, of a volume of `spacing` on
+/// the padded `grid`.
+///
+/// A frame samples the slice at `|u|, |v| <= 1/(2P)` along the image axes;
+/// rotated into the volume, such a frequency has `|w_a| <= (|r_a| + |u_a|)
+/// / (2P) <= sqrt(2) / (2P)` on each axis (`r_a^2 + u_a^2 <= 1`). In grid
+/// index that is `sqrt(2) M_a s_a / (2P)`; the slicer treats frequencies
+/// beyond the band as zero, so cropping to it changes no sample a frame of
+/// that pixel size reads.
+pub fn image_band(grid: [usize; 3], spacing: [f64; 3], pixel_size: f64) -> [usize; 3] {
+    std::array::from_fn(|a| {
+        let q = std::f64::consts::SQRT_2 * grid[a] as f64 * spacing[a] / (2.0 * pixel_size);
+        // A hair over, so a sample on the edge (rounding) is never cut.
+        if q.is_finite() && q < (grid[a] / 2) as f64 {
+            (q * (1.0 + 1e-9)).ceil() as usize
+        } else {
+            grid[a] / 2
+        }
+    })
+}
+
+/// Shape of the spectral storage for one plan: grid, halo, band, strides.
+///
+/// The stored range per axis is the band `|q_a| <= band_a` plus the halo.
+/// The full band is the Nyquist box, `band_a = M_a / 2`; a cropped band
+/// ([`SpectrumShape::with_band`]) keeps only the frequencies an image can
+/// show ([`image_band`]), which is what lets a volume whose full spectrum
+/// exceeds the memory budget render at the resolution the image needs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SpectrumShape {
     /// Padded grid `(mx, my, mz)`.
     pub grid: [usize; 3],
     /// Halo width in cells.
     pub halo: usize,
+    /// Largest `|q_a|` (grid index) inside the band; `M_a / 2` when uncropped.
+    pub band: [usize; 3],
     /// Stored extents `(nxs, nys, nzs)`.
     pub stored: [usize; 3],
     /// Stored extents rounded up to whole bricks.
@@ -170,25 +232,60 @@ pub struct SpectrumShape {
 }
 
 impl SpectrumShape {
-    /// The shape for a volume of `dims` at oversampling `sigma` with a kernel of `width` taps.
+    /// The shape for a volume of `dims` at oversampling `sigma` with a kernel
+    /// of `width` taps, keeping the whole Nyquist box.
     pub fn new(dims: [usize; 3], sigma: f64, width: usize, terms: usize) -> Self {
+        Self::with_band(dims, sigma, width, terms, [usize::MAX; 3])
+    }
+
+    /// The shape keeping only `|q_a| <= band_a` (clipped to the Nyquist box `M_a / 2`).
+    pub fn with_band(dims: [usize; 3], sigma: f64, width: usize, terms: usize, band: [usize; 3]) -> Self {
         let grid = dims.map(|n| next_fast_even((sigma * n as f64).ceil() as usize));
         let halo = width.div_ceil(2) + 1;
+        let band: [usize; 3] = std::array::from_fn(|a| band[a].min(grid[a] / 2));
         let stored = [
-            grid[0] / 2 + 1 + 2 * halo,
-            grid[1] + 2 * halo + 1,
-            grid[2] + 2 * halo + 1,
+            band[0] + 1 + 2 * halo,
+            2 * (band[1] + halo) + 1,
+            2 * (band[2] + halo) + 1,
         ];
-        let offset = [halo, grid[1] / 2 + halo, grid[2] / 2 + halo];
+        let offset = [halo, band[1] + halo, band[2] + halo];
         let padded = stored.map(|n| n.div_ceil(BRICK) * BRICK);
         Self {
             grid,
             halo,
+            band,
             stored,
             padded,
             offset,
             terms,
         }
+    }
+
+    /// Whether axis `a` keeps less than the Nyquist box.
+    pub fn is_cropped(&self, a: usize) -> bool {
+        self.band[a] < self.grid[a] / 2
+    }
+
+    /// Values of the 3D FFT kept per axis while transforming: `x` from 0
+    /// (the real FFT's half), `y` and `z` signed. A cropped axis keeps its
+    /// band plus the halo (real spectrum values the stencils at the band's
+    /// edge read), an uncropped one the whole period.
+    pub fn kept(&self) -> [usize; 3] {
+        let [mx, my, mz] = self.grid;
+        let x = if self.is_cropped(0) {
+            (self.band[0] + self.halo).min(mx / 2) + 1
+        } else {
+            mx / 2 + 1
+        };
+        let signed = |a: usize, m: usize| {
+            let e = self.band[a] + self.halo;
+            if self.is_cropped(a) && 2 * e < m {
+                2 * e + 1
+            } else {
+                m
+            }
+        };
+        [x, signed(1, my), signed(2, mz)]
     }
 
     /// Complex values stored (whole bricks).
@@ -267,18 +364,36 @@ pub struct SpectralVolume<T: Real> {
 
 impl<T: Real> SpectralVolume<T> {
     /// Transforms `volumes` (one per term, equal dimensions and spacing) for
-    /// slicing with `kernel` at oversampling `sigma`. `progress` is called
-    /// from the building thread between stages.
+    /// slicing with `kernel` at oversampling `sigma`, keeping the whole
+    /// Nyquist box. `progress` is called from the building thread between
+    /// stages.
     pub fn build(
         volumes: &[&Volume],
         kernel: Kernel,
         sigma: f64,
+        progress: impl FnMut(Progress),
+    ) -> Result<Self, SpectrumError> {
+        let sources: Vec<&dyn PlaneSource> = volumes.iter().map(|v| *v as &dyn PlaneSource).collect();
+        Self::build_band(&sources, kernel, sigma, [usize::MAX; 3], progress)
+    }
+
+    /// Transforms term volumes read plane by plane, keeping only
+    /// `|q_a| <= band_a` (clipped to the Nyquist box; [`image_band`] gives
+    /// the band an image can show). Each z plane is transformed along x and
+    /// y and cropped at once, so the working memory is the cropped band
+    /// times the number of planes, never the full spectrum: a 512^3 volume
+    /// for a 256^2 image needs about a tenth of its full spectrum.
+    pub fn build_band(
+        sources: &[&dyn PlaneSource],
+        kernel: Kernel,
+        sigma: f64,
+        band: [usize; 3],
         mut progress: impl FnMut(Progress),
     ) -> Result<Self, SpectrumError> {
-        let first = *volumes.first().ok_or(SpectrumError::NoTerms)?;
+        let first = *sources.first().ok_or(SpectrumError::NoTerms)?;
         let dims = first.dims();
         let spacing = first.spacing();
-        for (index, v) in volumes.iter().enumerate() {
+        for (index, v) in sources.iter().enumerate() {
             if v.dims() != dims || v.spacing() != spacing {
                 return Err(SpectrumError::Mismatch {
                     index,
@@ -288,8 +403,6 @@ impl<T: Real> SpectralVolume<T> {
                     want_spacing: spacing,
                 });
             }
-            v.check_finite()
-                .map_err(|source| SpectrumError::NonFinite { term: index, source })?;
         }
         if !(1.0..=4.0).contains(&sigma) {
             return Err(SpectrumError::BadOversampling(sigma));
@@ -298,13 +411,19 @@ impl<T: Real> SpectralVolume<T> {
         if width == 0 || width > MAX_WIDTH {
             return Err(SpectrumError::BadKernel(width));
         }
-        let nt = volumes.len();
-        let shape = SpectrumShape::new(dims, sigma, width, nt);
+        // Every term is checked before any is transformed.
+        let stats = sources
+            .iter()
+            .enumerate()
+            .map(|(term, v)| v.stats().map_err(|source| SpectrumError::NonFinite { term, source }))
+            .collect::<Result<Vec<PlaneStats>, _>>()?;
+        let nt = sources.len();
+        let shape = SpectrumShape::with_band(dims, sigma, width, nt, band);
         let total = shape.len();
         // Zeroed by the allocator (calloc): untouched pages cost nothing, so
         // the layout pass is the first and only write of each page.
         let data: Vec<Complex<T>> = bytemuck::zeroed_vec(total as usize);
-        let center_shift = dims.map(|n| if n % 2 == 0 { 0.5 } else { 0.0 });
+        let center_shift = center_shift_of(dims);
         let table = KernelTable::new(kernel);
         let mut sv = Self {
             shape,
@@ -322,14 +441,13 @@ impl<T: Real> SpectralVolume<T> {
         // Pass buffers reused by every term: allocating them per term costs
         // a page fault and a zeroing per page of each, every time.
         let mut buffers = PassBuffers::default();
-        for (t, v) in volumes.iter().enumerate() {
-            let background = v.border_mean();
-            let dev = v
-                .as_slice()
-                .iter()
-                .fold(0.0f64, |m, &x| m.max((x as f64 - background).abs()));
+        for (t, (v, st)) in sources.iter().zip(&stats).enumerate() {
+            let dev = st.max_deviation();
             let scale = if dev > 0.0 { dev } else { 1.0 };
-            let term = TermSpectrum { background, scale };
+            let term = TermSpectrum {
+                background: st.background,
+                scale,
+            };
             sv.terms.push(term);
             let mut report = |stage: Stage, within: f64| {
                 progress(Progress {
@@ -339,9 +457,99 @@ impl<T: Real> SpectralVolume<T> {
                     fraction: (t as f64 + within) / nt as f64,
                 })
             };
-            sv.transform_term(t, v, term, &deapod, &mut buffers, &mut report);
+            sv.transform_term(t, *v, term, &deapod, &mut buffers, &mut report);
         }
         Ok(sv)
+    }
+
+    /// Reassembles a spectral volume from its parts (as a cache stores
+    /// them), checking that they fit together: positive finite spacing,
+    /// sigma in 1..=4, a supported kernel width with a finite shape parameter,
+    /// the centre shift [`SpectralVolume::build`] uses, at least one term
+    /// with finite background and finite positive scale, and exactly
+    /// [`SpectrumShape::len`] values for the band. It does not (cannot cheaply) check the
+    /// values themselves.
+    pub fn from_parts(parts: SpectrumParts<T>) -> Result<Self, SpectrumError> {
+        let SpectrumParts {
+            dims,
+            spacing,
+            center_shift,
+            kernel,
+            sigma,
+            band,
+            terms,
+            data,
+        } = parts;
+        let bad = |reason: String| Err(SpectrumError::Inconsistent(reason));
+        if dims.contains(&0) {
+            return bad(format!("dimensions {dims:?} contain a zero"));
+        }
+        if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return bad(format!("voxel spacing {spacing:?} must be positive and finite"));
+        }
+        if !(1.0..=4.0).contains(&sigma) {
+            return Err(SpectrumError::BadOversampling(sigma));
+        }
+        let width = kernel.width();
+        if width == 0 || width > MAX_WIDTH {
+            return Err(SpectrumError::BadKernel(width));
+        }
+        if let Kernel::ExpSemicircle { beta, .. } = kernel {
+            if !beta.is_finite() {
+                return bad(format!("exp-semicircle beta {beta} must be finite"));
+            }
+        }
+        let want_shift = center_shift_of(dims);
+        if center_shift.map(f64::to_bits) != want_shift.map(f64::to_bits) {
+            return bad(format!(
+                "centre shift {center_shift:?} differs from {want_shift:?} for dimensions {dims:?}"
+            ));
+        }
+        if terms.is_empty() {
+            return Err(SpectrumError::NoTerms);
+        }
+        if let Some((t, term)) = terms
+            .iter()
+            .enumerate()
+            .find(|(_, t)| !(t.background.is_finite() && t.scale.is_finite() && t.scale > 0.0))
+        {
+            return bad(format!(
+                "term {t} has background {} and scale {}: both must be finite, the scale positive",
+                term.background, term.scale
+            ));
+        }
+        // Bounds absurd dimensions before SpectrumShape searches for fast
+        // grid sizes (slow past that) and multiplies extents (would overflow).
+        const MAX_AXIS: usize = 1 << 30;
+        if dims.iter().any(|&n| n > MAX_AXIS) {
+            return bad(format!("dimensions {dims:?} exceed {MAX_AXIS} samples on an axis"));
+        }
+        let shape = SpectrumShape::with_band(dims, sigma, width, terms.len(), band);
+        let need = shape
+            .padded
+            .iter()
+            .try_fold(terms.len() as u128, |n, &p| n.checked_mul(p as u128));
+        if need != Some(data.len() as u128) {
+            return bad(format!(
+                "{} values given; dimensions {dims:?}, sigma {sigma}, kernel width {width}, band {:?} and {} terms need {}",
+                data.len(),
+                shape.band,
+                terms.len(),
+                need.map_or_else(|| "more than 2^128".to_string(), |n| n.to_string())
+            ));
+        }
+        Ok(Self {
+            shape,
+            index: BrickIndex::new(&shape),
+            dims,
+            spacing,
+            center_shift,
+            kernel,
+            table: KernelTable::new(kernel),
+            sigma,
+            terms,
+            data,
+        })
     }
 
     /// Per-axis deapodization factors `1 / phi_hat((n - floor(n/2)) / M)`.
@@ -360,7 +568,7 @@ impl<T: Real> SpectralVolume<T> {
     fn transform_term(
         &mut self,
         t: usize,
-        v: &Volume,
+        v: &dyn PlaneSource,
         TermSpectrum { background, scale }: TermSpectrum,
         deapod: &[Vec<f64>; 3],
         buffers: &mut PassBuffers<T>,
@@ -369,119 +577,157 @@ impl<T: Real> SpectralVolume<T> {
         let [nx, ny, nz] = self.dims;
         let [mx, my, mz] = self.shape.grid;
         let mxh = mx / 2 + 1;
+        let sh = self.shape;
+        let [kx, ky, kz] = sh.kept();
         let zero = Complex::new(T::zero(), T::zero());
-        let src = v.as_slice();
         let inv = 1.0 / scale;
         let (cx, cy, cz) = (nx / 2, ny / 2, nz / 2);
+        // Kept index -> FFT output index, per signed axis: the whole period
+        // in FFT order, or the band (plus halo) centred on 0.
+        let from_fft = |kept: usize, m: usize| -> Vec<usize> {
+            if kept == m {
+                (0..m).collect()
+            } else {
+                let e = (kept / 2) as i64;
+                (0..kept as i64)
+                    .map(|i| (i - e).rem_euclid(m as i64) as usize)
+                    .collect()
+            }
+        };
+        let (ymap, zmap) = (from_fft(ky, my), from_fft(kz, mz));
 
-        // Stage A: x rows -> real FFT. a[k][j][x], nz*ny rows of mxh.
-        report(Stage::RowsX, 0.0);
+        // Stage AB, per z plane: x rows (real FFT, kept x values), then y
+        // columns (kept y values). b[k][y][x], nz planes of ky * kx.
+        report(Stage::Planes, 0.0);
         let r2c = RealFftPlanner::<T>::new().plan_fft_forward(mx);
+        let fft_y = FftPlanner::<T>::new().plan_fft_forward(my);
         // Every pass below overwrites its whole buffer, so reused buffers
         // need no clearing.
-        let PassBuffers { a, b, c } = buffers;
-        a.resize(nz * ny * mxh, zero);
-        b.resize(nz * my * mxh, zero);
-        c.resize(my * mz * mxh, zero);
-        par_units_reporting(
-            a,
-            mxh,
-            || (r2c.make_input_vec(), r2c.make_scratch_vec()),
-            |(row, scratch), r, out| {
-                let (k, j) = (r / ny, r % ny);
-                let w_jk = deapod[1][j] * deapod[2][k] * inv;
-                row.iter_mut().for_each(|x| *x = T::zero());
-                let line = &src[(k * ny + j) * nx..(k * ny + j + 1) * nx];
-                for (i, &x) in line.iter().enumerate() {
-                    let p = (i + mx - cx) % mx;
-                    row[p] = T::cast((x as f64 - background) * deapod[0][i] * w_jk);
-                }
-                r2c.process_with_scratch(row, out, scratch)
-                    .expect("buffer sizes come from the plan");
-            },
-            |f| report(Stage::RowsX, 0.25 * f),
-        );
-
-        // Stage B: y columns. b[k][y][x], nz planes of my*mxh.
-        report(Stage::ColumnsY, 0.25);
-        let fft_y = FftPlanner::<T>::new().plan_fft_forward(my);
+        let PassBuffers { b, c } = buffers;
+        b.resize(nz * ky * kx, zero);
+        c.resize(ky * kz * kx, zero);
         par_units_reporting(
             b,
-            my * mxh,
-            || (vec![zero; mxh * my], vec![zero; fft_y.get_inplace_scratch_len()]),
-            |(buf, scratch), k, plane| {
-                buf.iter_mut().for_each(|c| *c = zero);
+            ky * kx,
+            || PlaneScratch {
+                input: vec![0.0f32; nx * ny],
+                row: r2c.make_input_vec(),
+                spec: r2c.make_output_vec(),
+                scratch: r2c.make_scratch_vec(),
+                columns: vec![zero; kx * my],
+                fft_scratch: vec![zero; fft_y.get_inplace_scratch_len()],
+            },
+            |st, k, plane| {
+                v.plane(k, &mut st.input);
+                st.columns.iter_mut().for_each(|c| *c = zero);
                 for j in 0..ny {
+                    let w_jk = deapod[1][j] * deapod[2][k] * inv;
+                    st.row.iter_mut().for_each(|x| *x = T::zero());
+                    for (i, &x) in st.input[j * nx..(j + 1) * nx].iter().enumerate() {
+                        let p = (i + mx - cx) % mx;
+                        st.row[p] = T::cast((x as f64 - background) * deapod[0][i] * w_jk);
+                    }
+                    r2c.process_with_scratch(&mut st.row, &mut st.spec, &mut st.scratch)
+                        .expect("buffer sizes come from the plan");
                     let y = (j + my - cy) % my;
-                    let row = &a[(k * ny + j) * mxh..(k * ny + j + 1) * mxh];
-                    for (x, &c) in row.iter().enumerate() {
-                        buf[x * my + y] = c;
+                    for (x, &c) in st.spec[..kx].iter().enumerate() {
+                        st.columns[x * my + y] = c;
                     }
                 }
-                fft_y.process_with_scratch(buf, scratch);
-                for x in 0..mxh {
-                    for y in 0..my {
-                        plane[y * mxh + x] = buf[x * my + y];
+                fft_y.process_with_scratch(&mut st.columns, &mut st.fft_scratch);
+                for x in 0..kx {
+                    let col = &st.columns[x * my..(x + 1) * my];
+                    for (yk, &y) in ymap.iter().enumerate() {
+                        plane[yk * kx + x] = col[y];
                     }
                 }
             },
-            |f| report(Stage::ColumnsY, 0.25 + 0.25 * f),
+            |f| report(Stage::Planes, 0.5 * f),
         );
+        debug_assert!(kx <= mxh);
 
-        // Stage C: z columns. c[y][z][x], my slabs of mz*mxh.
+        // Stage C: z columns. c[y][z][x], ky slabs of kz * kx.
         report(Stage::ColumnsZ, 0.5);
         let fft_z = FftPlanner::<T>::new().plan_fft_forward(mz);
+        let planes: &[Complex<T>] = b;
         par_units_reporting(
             c,
-            mz * mxh,
-            || (vec![zero; mxh * mz], vec![zero; fft_z.get_inplace_scratch_len()]),
-            |(buf, scratch), y, slab| {
+            kz * kx,
+            || (vec![zero; kx * mz], vec![zero; fft_z.get_inplace_scratch_len()]),
+            |(buf, scratch), yk, slab| {
                 buf.iter_mut().for_each(|c| *c = zero);
                 for k in 0..nz {
                     let z = (k + mz - cz) % mz;
-                    let row = &b[(k * my + y) * mxh..(k * my + y + 1) * mxh];
+                    let row = &planes[(k * ky + yk) * kx..(k * ky + yk + 1) * kx];
                     for (x, &v) in row.iter().enumerate() {
                         buf[x * mz + z] = v;
                     }
                 }
                 fft_z.process_with_scratch(buf, scratch);
-                for x in 0..mxh {
-                    for z in 0..mz {
-                        slab[z * mxh + x] = buf[x * mz + z];
+                for x in 0..kx {
+                    let col = &buf[x * mz..(x + 1) * mz];
+                    for (zk, &z) in zmap.iter().enumerate() {
+                        slab[zk * kx + x] = col[z];
                     }
                 }
             },
             |f| report(Stage::ColumnsZ, 0.5 + 0.35 * f),
         );
 
+        if t + 1 == self.shape.terms {
+            // The plane pass is done for good: free it before the layout
+            // touches the spectrum's pages, so the two never coexist.
+            *b = Vec::new();
+        }
+
         // Layout: every stored (zs, ys) row from c, with periodic y/z halos
-        // and Hermitian x halos.
+        // on uncropped axes and Hermitian x halos.
         report(Stage::Layout, 0.85);
-        let sh = self.shape;
         let [nxs, nys, nzs] = sh.stored;
         let [ox, oy, oz] = sh.offset;
         let [px, py, _] = sh.padded;
         let index = &self.index;
         let slab = BRICK * py * px * sh.terms;
-        let wrap = |s: i64, m: usize| s.rem_euclid(m as i64) as usize;
+        // Signed grid index -> kept index.
+        let kept_index = |q: i64, kept: usize, m: usize| -> usize {
+            if kept == m {
+                q.rem_euclid(m as i64) as usize
+            } else {
+                (q + (kept / 2) as i64) as usize
+            }
+        };
+        let c: &[Complex<T>] = c;
+        let x_whole = kx == mxh;
         self.data.par_chunks_mut(slab).enumerate().for_each(|(zb, out)| {
             let base = index.z[zb * BRICK];
             for zs in zb * BRICK..((zb + 1) * BRICK).min(nzs) {
                 let zsig = zs as i64 - oz as i64;
-                let z = wrap(zsig, mz);
-                let zneg = wrap(-zsig, mz);
+                let z = kept_index(zsig, kz, mz);
+                let zneg = kept_index(-zsig, kz, mz);
                 let zo = index.z[zs] - base + t;
                 for ys in 0..nys {
                     let ysig = ys as i64 - oy as i64;
-                    let y = wrap(ysig, my);
-                    let yneg = wrap(-ysig, my);
-                    let row = &c[(y * mz + z) * mxh..(y * mz + z + 1) * mxh];
-                    let mirror = &c[(yneg * mz + zneg) * mxh..(yneg * mz + zneg + 1) * mxh];
+                    let y = kept_index(ysig, ky, my);
+                    let yneg = kept_index(-ysig, ky, my);
+                    let row = &c[(y * kz + z) * kx..(y * kz + z + 1) * kx];
+                    let mirror = &c[(yneg * kz + zneg) * kx..(yneg * kz + zneg + 1) * kx];
                     let yo = zo + index.y[ys];
                     for xs in 0..nxs {
                         let xsig = xs as i64 - ox as i64;
-                        let xw = xsig.rem_euclid(mx as i64) as usize;
-                        let value = if xw < mxh { row[xw] } else { mirror[mx - xw].conj() };
+                        let value = if x_whole {
+                            // The whole half period: halos wrap periodically,
+                            // and past the half they are Hermitian mirrors.
+                            let xw = xsig.rem_euclid(mx as i64) as usize;
+                            if xw < kx {
+                                row[xw]
+                            } else {
+                                mirror[mx - xw].conj()
+                            }
+                        } else if xsig < 0 {
+                            mirror[(-xsig) as usize].conj()
+                        } else {
+                            row[xsig as usize]
+                        };
                         out[yo + index.x[xs]] = value;
                     }
                 }
@@ -568,9 +814,14 @@ impl<T: Real> SpectralVolume<T> {
     }
 }
 
-/// The intermediate arrays of the three FFT passes, kept across terms.
+/// Offset `eps` of padded position 0 from the world origin, in voxels:
+/// 1/2 on even axes (the centre falls between two samples), 0 on odd ones.
+fn center_shift_of(dims: [usize; 3]) -> [f64; 3] {
+    dims.map(|n| if n % 2 == 0 { 0.5 } else { 0.0 })
+}
+
+/// The intermediate arrays of the FFT passes, kept across terms.
 struct PassBuffers<T: Real> {
-    a: Vec<Complex<T>>,
     b: Vec<Complex<T>>,
     c: Vec<Complex<T>>,
 }
@@ -578,11 +829,20 @@ struct PassBuffers<T: Real> {
 impl<T: Real> Default for PassBuffers<T> {
     fn default() -> Self {
         Self {
-            a: Vec::new(),
             b: Vec::new(),
             c: Vec::new(),
         }
     }
+}
+
+/// Per-thread buffers of the plane pass.
+struct PlaneScratch<T: Real> {
+    input: Vec<f32>,
+    row: Vec<T>,
+    spec: Vec<Complex<T>>,
+    scratch: Vec<Complex<T>>,
+    columns: Vec<Complex<T>>,
+    fft_scratch: Vec<Complex<T>>,
 }
 
 /// Runs `body(state, index, unit)` over the `unit`-sized chunks of `data`

@@ -284,6 +284,107 @@ impl Volume {
     }
 }
 
+/// What preprocessing needs to know of a volume before transforming it:
+/// the background (the mean of the border voxels) and the range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlaneStats {
+    /// Mean of the voxels on the six faces ([`Volume::border_mean`]).
+    pub background: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl PlaneStats {
+    /// The largest absolute deviation from the background.
+    pub fn max_deviation(&self) -> f64 {
+        (self.max - self.background)
+            .abs()
+            .max((self.min - self.background).abs())
+    }
+}
+
+/// A volume read one z plane at a time (x fastest in a plane), so that
+/// preprocessing can stream a volume too large to hold: the spectrum is
+/// built plane by plane and only the band an image needs is kept.
+///
+/// [`Volume`] is one; a synthetic volume evaluated per plane is another
+/// (see the big-volume tests). `plane` may be called from several threads
+/// and more than once per plane.
+pub trait PlaneSource: Sync {
+    /// `(nx, ny, nz)`.
+    fn dims(&self) -> [usize; 3];
+    /// Voxel spacing, world units.
+    fn spacing(&self) -> [f64; 3];
+    /// Writes plane `k` (`nx * ny` values, x fastest) into `out`.
+    fn plane(&self, k: usize, out: &mut [f32]);
+
+    /// The background and range, checking that every value is finite
+    /// (the first non-finite voxel in storage order is the error).
+    fn stats(&self) -> Result<PlaneStats, VolumeError> {
+        let [nx, ny, nz] = self.dims();
+        let mut buf = vec![0.0f32; nx * ny];
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..nz {
+            self.plane(k, &mut buf);
+            if let Some(p) = buf.iter().position(|v| !v.is_finite()) {
+                return Err(VolumeError::NonFinite {
+                    i: p % nx,
+                    j: p / nx,
+                    k,
+                    value: buf[p],
+                });
+            }
+            for (j, row) in buf.chunks_exact(nx).enumerate() {
+                for &v in row {
+                    min = min.min(v as f64);
+                    max = max.max(v as f64);
+                }
+                if k == 0 || k == nz - 1 || j == 0 || j == ny - 1 {
+                    sum += row.iter().map(|&v| v as f64).sum::<f64>();
+                    count += nx;
+                } else {
+                    sum += row[0] as f64;
+                    count += 1;
+                    if nx > 1 {
+                        sum += row[nx - 1] as f64;
+                        count += 1;
+                    }
+                }
+            }
+        }
+        Ok(PlaneStats {
+            background: sum / count as f64,
+            min,
+            max,
+        })
+    }
+}
+
+impl PlaneSource for Volume {
+    fn dims(&self) -> [usize; 3] {
+        Volume::dims(self)
+    }
+    fn spacing(&self) -> [f64; 3] {
+        Volume::spacing(self)
+    }
+    fn plane(&self, k: usize, out: &mut [f32]) {
+        let [nx, ny, _] = Volume::dims(self);
+        out.copy_from_slice(&self.as_slice()[k * nx * ny..(k + 1) * nx * ny]);
+    }
+    fn stats(&self) -> Result<PlaneStats, VolumeError> {
+        self.check_finite()?;
+        let (min, max) = self.value_range();
+        Ok(PlaneStats {
+            background: self.border_mean(),
+            min: min as f64,
+            max: max as f64,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

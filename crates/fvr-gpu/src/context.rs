@@ -19,7 +19,8 @@ pub const POLL_TIMEOUT: Duration = Duration::from_secs(10);
 ///
 /// The environment wins over these options, as in wgpu's own tools:
 /// `WGPU_BACKEND` (a comma list: `vulkan`, `gl`, `metal`, `dx12`) limits the
-/// backends searched, `WGPU_ADAPTER_NAME` picks the first adapter whose name
+/// backends searched (without it every backend but GL is: see
+/// [`GpuContext::new`]), `WGPU_ADAPTER_NAME` picks the first adapter whose name
 /// contains it (case-insensitive; none matching is an error), and
 /// `WGPU_POWER_PREF` (`low`, `high`, `none`) replaces `power_preference`.
 #[derive(Debug, Clone)]
@@ -111,7 +112,15 @@ impl GpuContext {
     /// own limits (wgpu's defaults are lower, e.g. 2048 texels per 3D texture side).
     pub fn new(options: &GpuOptions) -> Result<Self, GpuError> {
         let desc = InstanceDescriptor::new_without_display_handle_from_env();
-        let backends = desc.backends;
+        // wgpu's GL backend (compiled in through eframe's features) is left
+        // out unless WGPU_BACKEND names it: on Mesa's llvmpipe GL 4.5 its
+        // frames came out 0.76 relative RMSE off the CPU frame, where every
+        // Vulkan adapter matches to 1e-7.
+        let backends = if std::env::var_os("WGPU_BACKEND").is_some() {
+            desc.backends
+        } else {
+            desc.backends.difference(wgpu::Backends::GL)
+        };
         let instance = Instance::new(desc);
         let adapters = pollster::block_on(instance.enumerate_adapters(backends));
         let mut seen = Vec::new();

@@ -101,6 +101,7 @@ impl SpectrumInfo {
     pub fn facts(&self) -> fvr_core::renderer::SpectrumFacts {
         fvr_core::renderer::SpectrumFacts {
             grid: self.shape.grid,
+            band: self.shape.band,
             spacing: self.spacing,
             center_shift: self.center_shift,
             bounding_radius: self.bounding_radius,

@@ -618,6 +618,7 @@ fn eight_bit_filter_weights_estimate() {
         let emission = Emission::new(&w);
         let facts = SpectrumFacts {
             grid: spec.shape().grid,
+            band: spec.shape().band,
             spacing: spec.spacing(),
             center_shift: spec.center_shift(),
             bounding_radius: spec.bounding_radius(),

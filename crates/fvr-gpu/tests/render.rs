@@ -283,3 +283,42 @@ fn zoom_in_place_matches_a_new_renderer() {
     assert!(!renderer.set_geometry(resized), "another image size");
     assert_eq!(renderer.geometry(), zoomed, "a refusal changes nothing");
 }
+
+#[test]
+fn a_cropped_spectrum_renders_as_on_the_cpu() {
+    // The band an image shows (fvr_core::spectrum::image_band) on a
+    // non-cubic volume with unequal spacings: the texture holds only the
+    // band, and the GPU frame equals the CPU frame of the full spectrum.
+    let Some(ctx) = test_context() else { return };
+    let vol = volume([40, 32, 28], [1.0, 0.8, 1.2]);
+    let kernel = Kernel::exp_semicircle(4, 2.0);
+    let full = SpectralVolume::<f32>::build(&[&vol], kernel, 2.0, |_| {}).expect("spectrum");
+    let geom = ImageGeometry::covering(20, 18, vol.bounding_radius()).expect("geometry");
+    let band = fvr_core::spectrum::image_band(full.shape().grid, vol.spacing(), geom.pixel_size);
+    let sources: [&dyn fvr_core::volume::PlaneSource; 1] = [&vol];
+    let cropped = SpectralVolume::<f32>::build_band(&sources, kernel, 2.0, band, |_| {}).expect("spectrum");
+    assert!((0..3).all(|a| cropped.shape().is_cropped(a)), "{:?}", cropped.shape());
+    let gpu_spec = GpuSpectrum::upload(&ctx, &cropped).expect("upload");
+    let weights = [TermWeight::constant(1.0)];
+    let emission = fvr_core::renderer::Emission {
+        depth_cue: 0.5,
+        ..fvr_core::renderer::Emission::new(&weights)
+    };
+    let view = View::looking(DVec3::new(0.4, -0.7, 0.6)).expect("view");
+    let mut gpu_renderer = GpuRenderer::new(&ctx, &gpu_spec, geom).expect("renderer");
+    gpu_renderer.render(&ctx, &view, &emission, None).expect("frame");
+    let mut gpu = Image::new(geom.width, geom.height);
+    gpu_renderer.read_image(&ctx, &mut gpu).expect("readback");
+    let fraction = cropped.shape().len() as f64 / full.shape().len() as f64;
+    let mut cpu_renderer = Renderer::new(Arc::new(full), geom);
+    let mut cpu = cpu_renderer.new_image();
+    cpu_renderer
+        .render_emission(&view, &emission, &mut cpu)
+        .expect("cpu frame");
+    let rmse = fvr_core::image::relative_rmse(gpu.data(), cpu.data());
+    println!(
+        "cropped spectrum ({:.0} % of the full one's cells) on the GPU vs the full spectrum on the CPU: relative RMSE {rmse:.1e} (bound {FRAME_BOUND:e})",
+        100.0 * fraction
+    );
+    assert!(rmse < FRAME_BOUND, "{rmse:e}");
+}

@@ -369,21 +369,52 @@ fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut BufWriter<File>) -> Result<(), SaveError>,
 ) -> Result<u64, SaveError> {
-    let io_err = |op: String, source| SaveError::Io {
-        path: path.to_path_buf(),
-        op,
-        source,
-    };
-    let name = path.file_name().ok_or_else(|| SaveError::BadOptions {
-        path: path.to_path_buf(),
-        reason: "the path has no file name".into(),
-    })?;
+    if path.file_name().is_none() {
+        return Err(SaveError::BadOptions {
+            path: path.to_path_buf(),
+            reason: "the path has no file name".into(),
+        });
+    }
+    write_atomic_with(
+        path,
+        |op, source| SaveError::Io {
+            path: path.to_path_buf(),
+            op,
+            source,
+        },
+        write,
+    )
+}
+
+/// The temporary name [`write_atomic_with`] uses for `name` in `dir`:
+/// `.{name}.tmp-{pid}-{n}` (hidden, and recognisable by its owner, e.g. to
+/// clean up after a crash).
+fn temp_name(dir: &Path, name: &std::ffi::OsStr) -> PathBuf {
+    let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    dir.join(format!(".{}.tmp-{}-{n}", name.to_string_lossy(), std::process::id()))
+}
+
+/// Runs `write` on a temporary file beside `path` (see [`temp_name`]), then
+/// syncs it and renames it over `path`; returns the file's size. On any
+/// error the temporary file is removed and `path` is left as it was. I/O
+/// failures become errors through `io_err(what was being done, error)`; a
+/// `path` without a file name is an `InvalidInput` error.
+pub(crate) fn write_atomic_with<E>(
+    path: &Path,
+    io_err: impl Fn(String, io::Error) -> E,
+    write: impl FnOnce(&mut BufWriter<File>) -> Result<(), E>,
+) -> Result<u64, E> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-    let temp = dir.join(format!(".{}.tmp-{}-{n}", name.to_string_lossy(), std::process::id()));
+    let Some(name) = path.file_name() else {
+        return Err(io_err(
+            "cannot write".into(),
+            io::Error::new(io::ErrorKind::InvalidInput, "the path has no file name"),
+        ));
+    };
+    let temp = temp_name(dir, name);
     let file = OpenOptions::new()
         .write(true)
         .create_new(true)

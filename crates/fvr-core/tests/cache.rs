@@ -1,0 +1,949 @@
+//! The spectral cache: round trips, misses, every kind of damage and
+//! staleness refused, atomic and concurrent stores, eviction.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime};
+
+use fvr_core::cache::{CacheError, CacheKey, Expected, SpectralCache, Stored, FORMAT_VERSION, MAGIC};
+use fvr_core::kernel::Kernel;
+use fvr_core::phantom::{self, PhantomKind};
+use fvr_core::renderer::{Renderer, TermWeight};
+use fvr_core::spectrum::{SpectralVolume, SpectrumParts, SpectrumShape, TermSpectrum};
+use fvr_core::volume::PlaneSource;
+use fvr_core::{DVec3, ImageGeometry, Real, View, Volume};
+use proptest::prelude::*;
+
+fn tmpdir(test: &str) -> PathBuf {
+    common::temp_dir("cache", test)
+}
+
+const SIGMA: f64 = 2.0;
+
+fn kernel() -> Kernel {
+    Kernel::exp_semicircle(4, SIGMA)
+}
+
+/// The deterministic blob phantom (fixed seed) on an anisotropic grid.
+fn volume(n: usize) -> Volume {
+    phantom::build(PhantomKind::Blobs, [n, n + 1, n - 1], [1.0, 1.1, 0.9]).1
+}
+
+/// Two terms (blobs and Shepp-Logan), so per-term constants are exercised.
+fn spectrum<T: Real>(v: &Volume) -> SpectralVolume<T> {
+    let other = phantom::build(PhantomKind::SheppLogan, v.dims(), v.spacing()).1;
+    SpectralVolume::<T>::build(&[v, &other], kernel(), SIGMA, |_| {}).unwrap()
+}
+
+fn params<T: Real>() -> String {
+    format!("terms=blobs+shepp kernel=es4 sigma={SIGMA} precision={}", T::NAME)
+}
+
+/// A cache in a fresh directory holding one valid f32 entry of a 24^3-ish volume.
+struct Fixture {
+    cache: SpectralCache,
+    key: CacheKey,
+    expect: Expected,
+    spectrum: SpectralVolume<f32>,
+    path: PathBuf,
+    bytes: Vec<u8>,
+}
+
+fn fixture(test: &str) -> Fixture {
+    let cache = SpectralCache::new(tmpdir(test), 1 << 30);
+    let v = volume(24);
+    let spectrum = spectrum::<f32>(&v);
+    let key = CacheKey::of(&v, &params::<f32>());
+    let expect = Expected::new(&v, kernel(), SIGMA, 2);
+    assert!(matches!(cache.store(key, &spectrum).unwrap(), Stored::Written { .. }));
+    let path = cache.path(key);
+    let bytes = std::fs::read(&path).unwrap();
+    Fixture {
+        cache,
+        key,
+        expect,
+        spectrum,
+        path,
+        bytes,
+    }
+}
+
+impl Fixture {
+    /// Loads after replacing the entry's bytes with `bytes`.
+    fn load_bytes(&self, bytes: &[u8]) -> Result<Option<SpectralVolume<f32>>, CacheError> {
+        std::fs::write(&self.path, bytes).unwrap();
+        self.cache.load::<f32>(self.key, &self.expect)
+    }
+}
+
+/// The reason of an `Invalid` error, after checking the message names the file.
+fn invalid_reason<T: Real>(r: Result<Option<SpectralVolume<T>>, CacheError>, path: &Path) -> String {
+    match r {
+        Err(e @ CacheError::Invalid { .. }) => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains(&path.display().to_string()),
+                "message does not name the file: {msg}"
+            );
+            let CacheError::Invalid { reason, .. } = e else {
+                unreachable!()
+            };
+            reason
+        }
+        Err(e) => panic!("expected Invalid, got {e}"),
+        Ok(Some(_)) => panic!("expected Invalid, got a spectrum"),
+        Ok(None) => panic!("expected Invalid, got a miss"),
+    }
+}
+
+fn as_bytes<T: Real>(s: &SpectralVolume<T>) -> &[u8] {
+    bytemuck::cast_slice(s.data())
+}
+
+fn render<T: Real>(s: SpectralVolume<T>) -> Vec<u32> {
+    let geometry = ImageGeometry::covering(40, 36, s.bounding_radius()).unwrap();
+    let terms = s.terms().len();
+    let mut r = Renderer::new(Arc::new(s), geometry);
+    let mut image = r.new_image();
+    let view = View::looking(DVec3::new(1.0, -0.5, -0.3)).unwrap();
+    r.render(&view, &vec![TermWeight::constant(0.7); terms], &mut image)
+        .unwrap();
+    image.data().iter().map(|x| x.to_bits()).collect()
+}
+
+/// Every accessor equal, the data bitwise, and a rendered frame bitwise.
+fn assert_same<T: Real>(a: &SpectralVolume<T>, b: SpectralVolume<T>) {
+    assert_eq!(as_bytes(a), as_bytes(&b), "data differs");
+    assert_eq!(a.shape(), b.shape());
+    assert_eq!(a.index(), b.index());
+    assert_eq!(a.dims(), b.dims());
+    assert_eq!(a.spacing().map(f64::to_bits), b.spacing().map(f64::to_bits));
+    assert_eq!(a.center_shift().map(f64::to_bits), b.center_shift().map(f64::to_bits));
+    assert_eq!(a.kernel(), b.kernel());
+    assert_eq!(a.kernel_table(), b.kernel_table());
+    assert_eq!(a.sigma().to_bits(), b.sigma().to_bits());
+    assert_eq!(a.terms(), b.terms());
+    assert_eq!(a.bytes(), b.bytes());
+    assert_eq!(render(a.clone()), render(b), "rendered frames differ");
+}
+
+fn round_trip<T: Real>(test: &str) {
+    let cache = SpectralCache::new(tmpdir(test), 1 << 30);
+    let v = volume(24);
+    let s = spectrum::<T>(&v);
+    let key = CacheKey::of(&v, &params::<T>());
+    let expect = Expected::new(&v, kernel(), SIGMA, 2);
+    assert!(
+        cache.load::<T>(key, &expect).unwrap().is_none(),
+        "empty cache must miss"
+    );
+    let Stored::Written {
+        path,
+        bytes,
+        evicted,
+        removed_temps,
+    } = cache.store(key, &s).unwrap()
+    else {
+        panic!("skipped")
+    };
+    assert_eq!(path, cache.path(key));
+    assert_eq!(
+        path.file_name().unwrap().to_str().unwrap(),
+        format!("{}.fvrspec", key.hex())
+    );
+    assert_eq!(bytes, SpectralCache::entry_bytes(&s));
+    assert_eq!(bytes, std::fs::metadata(&path).unwrap().len());
+    assert!(evicted.is_empty() && removed_temps.is_empty());
+    let loaded = cache.load::<T>(key, &expect).unwrap().expect("stored entry must load");
+    assert_eq!(Expected::of(&loaded), Expected::of(&s));
+    assert_same(&s, loaded);
+}
+
+#[test]
+fn round_trip_f32() {
+    round_trip::<f32>("round-trip-f32");
+}
+
+#[test]
+fn round_trip_f64() {
+    round_trip::<f64>("round-trip-f64");
+}
+
+/// A spectrum cropped to a band round-trips too, and a band differing from
+/// the one asked for is stale.
+#[test]
+fn cropped_band_round_trip_and_other_band_is_stale() {
+    let cache = SpectralCache::new(tmpdir("band"), 1 << 30);
+    let v = volume(24);
+    let band = [9, 8, 7];
+    let s = SpectralVolume::<f32>::build_band(&[&v as &dyn PlaneSource], kernel(), SIGMA, band, |_| {}).unwrap();
+    assert!(s.shape().is_cropped(0), "the test needs a cropped spectrum");
+    let key = CacheKey::of(&v, "band=9,8,7");
+    cache.store(key, &s).unwrap();
+    let expect = Expected::new(&v, kernel(), SIGMA, 1).with_band(band);
+    assert_eq!(Expected::of(&s), expect);
+    let loaded = cache.load::<f32>(key, &expect).unwrap().unwrap();
+    assert_same(&s, loaded);
+    let full = Expected::new(&v, kernel(), SIGMA, 1);
+    let reason = invalid_reason(cache.load::<f32>(key, &full), &cache.path(key));
+    assert!(reason.starts_with("stale") && reason.contains("band"), "{reason}");
+}
+
+#[test]
+fn key_covers_params_samples_and_spacing() {
+    let dir = tmpdir("key");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let v = volume(16);
+    let s = spectrum::<f32>(&v);
+    let key = CacheKey::of(&v, &params::<f32>());
+    assert_eq!(key, CacheKey::of(&v, &params::<f32>()), "the key must be deterministic");
+    assert_eq!(key.hex().len(), 32);
+    cache.store(key, &s).unwrap();
+    let expect = Expected::new(&v, kernel(), SIGMA, 2);
+    let other = CacheKey::of(&v, "terms=blobs+shepp kernel=es6 sigma=2 precision=f32");
+    assert_ne!(other, key);
+    assert!(
+        cache.load::<f32>(other, &expect).unwrap().is_none(),
+        "changed params must miss"
+    );
+
+    let mut values = v.as_slice().to_vec();
+    values[1234] = f32::from_bits(values[1234].to_bits() ^ 1); // one bit of one sample
+    let nudged = Volume::from_vec(v.dims(), v.spacing(), values).unwrap();
+    assert_ne!(CacheKey::of(&nudged, &params::<f32>()), key);
+    let spaced = Volume::from_vec(v.dims(), [1.0, 1.1, 0.900001], v.as_slice().to_vec()).unwrap();
+    assert_ne!(CacheKey::of(&spaced, &params::<f32>()), key);
+    // Same samples, other dims: the key must differ too.
+    let [nx, ny, nz] = v.dims();
+    let reshaped = Volume::from_vec([ny, nx, nz], v.spacing(), v.as_slice().to_vec()).unwrap();
+    assert_ne!(CacheKey::of(&reshaped, &params::<f32>()), key);
+}
+
+/// Bound: a 256^3 f32 volume (64 MiB) hashes in under 250 ms (the target
+/// is well under 100 ms; the margin is for a loaded test machine).
+#[test]
+fn key_of_256_cubed_is_fast() {
+    let n = 256;
+    let values: Vec<f32> = (0..n * n * n).map(|i| (i % 977) as f32 * 0.25).collect();
+    let v = Volume::from_vec([n, n, n], [1.0; 3], values).unwrap();
+    let _ = CacheKey::of(&v, "warm-up");
+    let t = Instant::now();
+    let key = CacheKey::of(&v, "p");
+    let took = t.elapsed();
+    println!("key of 256^3 f32: {took:?} ({})", key.hex());
+    assert!(took < Duration::from_millis(250), "hashing took {took:?}");
+}
+
+#[test]
+fn one_flipped_byte_anywhere_is_refused() {
+    let f = fixture("flip");
+    let n = f.bytes.len();
+    let header_end = 16 + 188 + 16 * 2;
+    // (offset, what it hits)
+    for (at, what) in [
+        (0, "magic"),
+        (13, "header length"),
+        (16 + 3, "key"),
+        (16 + 20, "dimensions"),
+        (16 + 95, "sigma"),
+        (header_end - 1, "data length"),
+        (header_end + 2, "header check"),
+        (header_end + 8, "first data byte"),
+        (n / 2, "data"),
+        (n - 17, "last data byte"),
+        (n - 16, "checksum"),
+        (n - 1, "checksum"),
+    ] {
+        let mut b = f.bytes.clone();
+        b[at] ^= 0x10;
+        let reason = invalid_reason(f.load_bytes(&b), &f.path);
+        println!("{what} (byte {at}): {reason}");
+        let ok = match what {
+            "magic" => reason.contains("bad magic"),
+            _ => reason.contains("corrupt"),
+        };
+        assert!(ok, "flip in the {what}: {reason}");
+    }
+    // The untouched bytes still load: the checks are not just refusing everything.
+    assert!(f.load_bytes(&f.bytes).unwrap().is_some());
+}
+
+#[test]
+fn truncated_and_over_long_files_are_refused() {
+    let f = fixture("truncate");
+    let n = f.bytes.len();
+    for len in [
+        0,
+        5,
+        8,
+        15,
+        16,
+        17,
+        100,
+        16 + 188,
+        16 + 236 + 8,
+        16 + 236 + 9,
+        n / 2,
+        n - 16,
+        n - 1,
+    ] {
+        let reason = invalid_reason(f.load_bytes(&f.bytes[..len]), &f.path);
+        assert!(reason.contains("truncated"), "truncated to {len}: {reason}");
+    }
+    let mut longer = f.bytes.clone();
+    longer.push(0);
+    let reason = invalid_reason(f.load_bytes(&longer), &f.path);
+    assert!(reason.contains("over-long"), "{reason}");
+}
+
+#[test]
+fn wrong_magic_and_other_version_are_refused() {
+    let f = fixture("magic");
+    let mut b = f.bytes.clone();
+    b[..8].copy_from_slice(b"NOTSPEC\n");
+    let reason = invalid_reason(f.load_bytes(&b), &f.path);
+    assert!(reason.contains("bad magic"), "{reason}");
+    let reason = invalid_reason(f.load_bytes(b"hello"), &f.path);
+    assert!(reason.contains("bad magic"), "{reason}");
+
+    let mut b = f.bytes.clone();
+    b[8..12].copy_from_slice(&(FORMAT_VERSION + 1).to_le_bytes());
+    let reason = invalid_reason(f.load_bytes(&b), &f.path);
+    assert_eq!(
+        reason,
+        format!(
+            "stale: written by format {}, this build reads {FORMAT_VERSION}",
+            FORMAT_VERSION + 1
+        )
+    );
+}
+
+#[test]
+fn renamed_entry_is_a_key_mismatch() {
+    let f = fixture("renamed");
+    let other = CacheKey::of(&volume(24), "another description");
+    std::fs::rename(&f.path, f.cache.path(other)).unwrap();
+    assert!(f.cache.load::<f32>(f.key, &f.expect).unwrap().is_none());
+    let reason = invalid_reason(f.cache.load::<f32>(other, &f.expect), &f.cache.path(other));
+    assert!(
+        reason.contains("key mismatch") && reason.contains(&f.key.hex()),
+        "{reason}"
+    );
+}
+
+#[test]
+fn entry_for_other_settings_is_stale() {
+    let f = fixture("stale");
+    let cases: [(&str, Expected); 5] = [
+        (
+            "kernel",
+            Expected {
+                kernel: Kernel::Trilinear,
+                ..f.expect
+            },
+        ),
+        (
+            "kernel",
+            Expected {
+                kernel: Kernel::exp_semicircle(4, 2.5),
+                ..f.expect
+            },
+        ),
+        ("sigma", Expected { sigma: 2.5, ..f.expect }),
+        ("terms", Expected { terms: 1, ..f.expect }),
+        (
+            "dimensions",
+            Expected {
+                dims: [24, 25, 24],
+                ..f.expect
+            },
+        ),
+    ];
+    for (what, expect) in cases {
+        let reason = invalid_reason(f.cache.load::<f32>(f.key, &expect), &f.path);
+        assert!(reason.starts_with("stale") && reason.contains(what), "{what}: {reason}");
+    }
+    let reason = invalid_reason(f.cache.load::<f64>(f.key, &f.expect), &f.path);
+    assert!(
+        reason.contains("stale") && reason.contains("precision f32 (want f64)"),
+        "{reason}"
+    );
+    // And the right settings still load.
+    assert!(f.cache.load::<f32>(f.key, &f.expect).unwrap().is_some());
+}
+
+/// Header bytes as the module docs lay them out, sealed with a valid
+/// header check (an encoder independent of the library's).
+struct Forge {
+    key: CacheKey,
+    scalar: u32,
+    dims: [u64; 3],
+    spacing: [f64; 3],
+    shift: [f64; 3],
+    sigma: f64,
+    kernel: (u32, u32, f64),
+    grid: [u64; 3],
+    band: [u64; 3],
+    halo: u64,
+    terms: Vec<(f64, f64)>,
+    data_len: u64,
+}
+
+impl Forge {
+    fn bytes(&self) -> Vec<u8> {
+        let mut h = Vec::new();
+        h.extend_from_slice(&self.key.0);
+        h.extend_from_slice(&self.scalar.to_le_bytes());
+        self.dims.iter().for_each(|x| h.extend_from_slice(&x.to_le_bytes()));
+        self.spacing.iter().for_each(|x| h.extend_from_slice(&x.to_le_bytes()));
+        self.shift.iter().for_each(|x| h.extend_from_slice(&x.to_le_bytes()));
+        h.extend_from_slice(&self.sigma.to_le_bytes());
+        h.extend_from_slice(&self.kernel.0.to_le_bytes());
+        h.extend_from_slice(&self.kernel.1.to_le_bytes());
+        h.extend_from_slice(&self.kernel.2.to_le_bytes());
+        self.grid.iter().for_each(|x| h.extend_from_slice(&x.to_le_bytes()));
+        self.band.iter().for_each(|x| h.extend_from_slice(&x.to_le_bytes()));
+        h.extend_from_slice(&self.halo.to_le_bytes());
+        h.extend_from_slice(&(self.terms.len() as u64).to_le_bytes());
+        for (b, s) in &self.terms {
+            h.extend_from_slice(&b.to_le_bytes());
+            h.extend_from_slice(&s.to_le_bytes());
+        }
+        h.extend_from_slice(&self.data_len.to_le_bytes());
+        let mut out = MAGIC.to_vec();
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&(h.len() as u32).to_le_bytes());
+        out.extend_from_slice(&h);
+        let check = xxhash_rust::xxh3::xxh3_64(&out);
+        out.extend_from_slice(&check.to_le_bytes());
+        out
+    }
+}
+
+/// The forged encoder reproduces the library's prefix byte for byte (so the
+/// format in the docs is the format on disk).
+#[test]
+fn the_format_is_as_documented() {
+    let f = fixture("format");
+    let s = &f.spectrum;
+    let sh = s.shape();
+    let (tag, width, beta) = match s.kernel() {
+        Kernel::ExpSemicircle { width, beta } => (3, width as u32, beta),
+        _ => unreachable!(),
+    };
+    let forged = Forge {
+        key: f.key,
+        scalar: 4,
+        dims: s.dims().map(|n| n as u64),
+        spacing: s.spacing(),
+        shift: s.center_shift(),
+        sigma: s.sigma(),
+        kernel: (tag, width, beta),
+        grid: sh.grid.map(|n| n as u64),
+        band: sh.band.map(|n| n as u64),
+        halo: sh.halo as u64,
+        terms: s.terms().iter().map(|t| (t.background, t.scale)).collect(),
+        data_len: s.data().len() as u64,
+    }
+    .bytes();
+    assert_eq!(&f.bytes[..forged.len()], &forged[..]);
+    let data_end = forged.len() + as_bytes(s).len();
+    assert_eq!(&f.bytes[forged.len()..data_end], as_bytes(s));
+    let sum = xxhash_rust::xxh3::xxh3_128(&f.bytes[..data_end]).to_le_bytes();
+    assert_eq!(&f.bytes[data_end..], &sum);
+}
+
+/// A consistent header for a 10000^3 volume (about 2.6e12 values, 21 TB
+/// of f32 spectrum) in a file of a few hundred bytes: refused as truncated
+/// without allocating (allocating that would abort the test process).
+/// Bound: within 1 s.
+#[test]
+fn huge_claim_in_tiny_file_is_refused_without_allocating() {
+    let dir = tmpdir("huge");
+    let cache = SpectralCache::new(&dir, u64::MAX);
+    let key = CacheKey([7; 16]);
+    let dims = [10_000usize; 3];
+    let k = Kernel::Trilinear;
+    let shape = SpectrumShape::new(dims, SIGMA, k.width(), 1);
+    let forged = Forge {
+        key,
+        scalar: 4,
+        dims: dims.map(|n| n as u64),
+        spacing: [1.0; 3],
+        shift: [0.5; 3],
+        sigma: SIGMA,
+        kernel: (1, 2, 0.0),
+        grid: shape.grid.map(|n| n as u64),
+        band: shape.band.map(|n| n as u64),
+        halo: shape.halo as u64,
+        terms: vec![(0.0, 1.0)],
+        data_len: shape.len(),
+    }
+    .bytes();
+    let mut file = forged.clone();
+    file.extend_from_slice(&[0u8; 64]);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(cache.path(key), &file).unwrap();
+    let expect = Expected {
+        dims,
+        spacing: [1.0; 3],
+        kernel: k,
+        sigma: SIGMA,
+        terms: 1,
+        band: [usize::MAX; 3],
+    };
+    let t = Instant::now();
+    let reason = invalid_reason(cache.load::<f32>(key, &expect), &cache.path(key));
+    assert!(t.elapsed() < Duration::from_secs(1));
+    assert!(reason.contains("truncated"), "{reason}");
+
+    // The same claim when the caller expects a small volume: stale, and
+    // a header whose data length disagrees with its own shape: inconsistent.
+    let small = Expected { dims: [8; 3], ..expect };
+    let reason = invalid_reason(cache.load::<f32>(key, &small), &cache.path(key));
+    assert!(reason.starts_with("stale"), "{reason}");
+    let lying = Forge {
+        key,
+        scalar: 4,
+        dims: dims.map(|n| n as u64),
+        spacing: [1.0; 3],
+        shift: [0.5; 3],
+        sigma: SIGMA,
+        kernel: (1, 2, 0.0),
+        grid: shape.grid.map(|n| n as u64),
+        band: shape.band.map(|n| n as u64),
+        halo: shape.halo as u64,
+        terms: vec![(0.0, 1.0)],
+        data_len: 1 << 62,
+    }
+    .bytes();
+    let mut file = lying;
+    file.extend_from_slice(&[0u8; 64]);
+    std::fs::write(cache.path(key), &file).unwrap();
+    let reason = invalid_reason(cache.load::<f32>(key, &expect), &cache.path(key));
+    assert!(reason.starts_with("inconsistent"), "{reason}");
+}
+
+/// Files with a valid checksum and header check whose parts still do not
+/// make a spectrum: refused by `from_parts`.
+#[test]
+fn sealed_but_inconsistent_parts_are_refused() {
+    let f = fixture("parts");
+    let s = &f.spectrum;
+    // Term 0's scale (header offset 188, after its background at 180) set
+    // to -1, then every checksum recomputed.
+    let scale_at = 16 + 180 + 8;
+    let mut b = f.bytes.clone();
+    b[scale_at..scale_at + 8].copy_from_slice(&(-1.0f64).to_le_bytes());
+    reseal(&mut b, s.terms().len());
+    let reason = invalid_reason(f.load_bytes(&b), &f.path);
+    assert!(
+        reason.starts_with("inconsistent") && reason.contains("scale"),
+        "{reason}"
+    );
+    // Centre shift of axis 0 (even axis: must be 0.5) set to 0.
+    let mut b = f.bytes.clone();
+    b[16 + 68..16 + 76].copy_from_slice(&0.0f64.to_le_bytes());
+    reseal(&mut b, s.terms().len());
+    let reason = invalid_reason(f.load_bytes(&b), &f.path);
+    assert!(
+        reason.starts_with("inconsistent") && reason.contains("centre shift"),
+        "{reason}"
+    );
+}
+
+/// Recomputes the header check and the trailing checksum of an entry.
+fn reseal(b: &mut [u8], terms: usize) {
+    let h = 16 + 188 + 16 * terms;
+    let check = xxhash_rust::xxh3::xxh3_64(&b[..h]).to_le_bytes();
+    b[h..h + 8].copy_from_slice(&check);
+    let n = b.len();
+    let sum = xxhash_rust::xxh3::xxh3_128(&b[..n - 16]).to_le_bytes();
+    b[n - 16..].copy_from_slice(&sum);
+}
+
+#[test]
+fn from_parts_checks_every_part() {
+    let v = volume(12);
+    let s = spectrum::<f32>(&v);
+    let good = || SpectrumParts {
+        dims: s.dims(),
+        spacing: s.spacing(),
+        center_shift: s.center_shift(),
+        kernel: s.kernel(),
+        sigma: s.sigma(),
+        band: s.shape().band,
+        terms: s.terms().to_vec(),
+        data: s.data().to_vec(),
+    };
+    let rebuilt = SpectralVolume::from_parts(good()).unwrap();
+    assert_same(&s, rebuilt);
+    let mut short = good();
+    short.data.pop();
+    let bad = [
+        short,
+        SpectrumParts { sigma: 4.5, ..good() },
+        SpectrumParts {
+            sigma: f64::NAN,
+            ..good()
+        },
+        SpectrumParts {
+            kernel: Kernel::ExpSemicircle { width: 17, beta: 9.0 },
+            ..good()
+        },
+        SpectrumParts {
+            kernel: Kernel::ExpSemicircle {
+                width: 4,
+                beta: f64::INFINITY,
+            },
+            ..good()
+        },
+        // A kernel whose halo changes the shape (a same-shaped kernel cannot
+        // be told from the parts; the cache's header and key catch that).
+        SpectrumParts {
+            kernel: Kernel::exp_semicircle(16, 2.0),
+            ..good()
+        },
+        SpectrumParts {
+            spacing: [1.0, 0.0, 1.0],
+            ..good()
+        },
+        SpectrumParts {
+            dims: [12, 13, 0],
+            ..good()
+        },
+        SpectrumParts {
+            dims: [usize::MAX - 1, 13, 11],
+            ..good()
+        },
+        SpectrumParts {
+            center_shift: [0.0; 3],
+            ..good()
+        },
+        SpectrumParts {
+            terms: vec![],
+            ..good()
+        },
+        SpectrumParts {
+            terms: vec![
+                TermSpectrum {
+                    background: f64::NAN,
+                    scale: 1.0,
+                };
+                2
+            ],
+            ..good()
+        },
+        SpectrumParts {
+            terms: vec![
+                TermSpectrum {
+                    background: 0.0,
+                    scale: 0.0,
+                };
+                2
+            ],
+            ..good()
+        },
+        SpectrumParts {
+            band: [3, 3, 3],
+            ..good()
+        },
+    ];
+    for (i, parts) in bad.into_iter().enumerate() {
+        match SpectralVolume::from_parts(parts) {
+            Ok(_) => panic!("case {i} must be refused"),
+            Err(e) => println!("case {i}: {e}"),
+        }
+    }
+}
+
+#[test]
+fn remove_deletes_the_entry() {
+    let f = fixture("remove");
+    assert!(f.cache.remove(f.key).unwrap());
+    assert!(!f.path.exists());
+    assert!(!f.cache.remove(f.key).unwrap());
+    assert!(f.cache.load::<f32>(f.key, &f.expect).unwrap().is_none());
+}
+
+/// Names in `dir` that are not entries (temporary files and the rest).
+fn non_entries(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.ends_with(".fvrspec"))
+        .collect()
+}
+
+/// A cache directory that is a file (works as root too): an Io error
+/// naming the directory.
+#[test]
+fn uncreatable_directory_is_an_io_error_naming_it() {
+    let base = tmpdir("not-a-dir");
+    let file = base.join("plain-file");
+    std::fs::write(&file, b"x").unwrap();
+    let dir = file.join("cache");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let v = volume(12);
+    let s = spectrum::<f32>(&v);
+    let e = cache.store(CacheKey::of(&v, "p"), &s).unwrap_err();
+    println!("{e}");
+    assert!(matches!(&e, CacheError::Io { path, .. } if path == &dir), "{e}");
+    assert!(e.to_string().contains(&dir.display().to_string()), "{e}");
+    assert_eq!(non_entries(&base), vec!["plain-file".to_string()]);
+}
+
+/// A read-only cache directory: an Io error naming it, and no temporary
+/// file left. Skipped when permissions are not enforced (running as root,
+/// which ignores them: the probe below creates a file despite the mode).
+#[cfg(unix)]
+#[test]
+fn read_only_directory_is_an_io_error_and_leaves_nothing() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tmpdir("read-only");
+    let set = |mode| std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(mode)).unwrap();
+    set(0o555);
+    let probe = dir.join("probe");
+    if std::fs::write(&probe, b"x").is_ok() {
+        let _ = std::fs::remove_file(&probe);
+        set(0o755);
+        println!("skipped: permissions are not enforced for this user (root?)");
+        return;
+    }
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let v = volume(12);
+    let s = spectrum::<f32>(&v);
+    let r = cache.store(CacheKey::of(&v, "p"), &s);
+    let listing = std::fs::read_dir(&dir).unwrap().count();
+    set(0o755);
+    let e = r.unwrap_err();
+    println!("{e}");
+    assert!(matches!(e, CacheError::Io { .. }), "{e}");
+    assert!(e.to_string().contains(&dir.display().to_string()), "{e}");
+    assert_eq!(listing, 0, "a temporary file was left behind");
+}
+
+fn set_mtime(path: &Path, ago: Duration) {
+    let f = std::fs::File::options().write(true).open(path).unwrap();
+    f.set_modified(SystemTime::now() - ago).unwrap();
+}
+
+/// Bound: the total of entries never exceeds `max_bytes` (2.5 entries)
+/// after a store; the least recently used (by mtime, refreshed by a load)
+/// goes first, the newest stays.
+#[test]
+fn eviction_keeps_the_total_under_the_limit_and_the_newest() {
+    let dir = tmpdir("evict");
+    let v = volume(12);
+    let s = spectrum::<f32>(&v);
+    let size = SpectralCache::entry_bytes(&s);
+    let max = size * 5 / 2;
+    let cache = SpectralCache::new(&dir, max);
+    let expect = Expected::of(&s);
+    let key = |name: &str| CacheKey::of(&v, name);
+    let total = || -> u64 {
+        std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap())
+            .filter(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.ends_with(".fvrspec") && n != "notes.fvrspec"
+            })
+            .map(|e| e.metadata().unwrap().len())
+            .sum()
+    };
+    // Leftovers: a stale temp file (2 h old), a fresh one (a store in
+    // progress), and a file that is not the cache's.
+    let stale_temp = dir.join(format!(".{}.fvrspec.tmp-1-0", key("crashed").hex()));
+    let fresh_temp = dir.join(format!(".{}.fvrspec.tmp-1-1", key("running").hex()));
+    let foreign = dir.join("notes.fvrspec");
+    for p in [&stale_temp, &fresh_temp, &foreign] {
+        std::fs::write(p, vec![0u8; size as usize]).unwrap();
+    }
+    set_mtime(&stale_temp, Duration::from_secs(7200));
+    set_mtime(&foreign, Duration::from_secs(9000));
+
+    for (i, name) in ["a", "b"].iter().enumerate() {
+        let Stored::Written {
+            evicted, removed_temps, ..
+        } = cache.store(key(name), &s).unwrap()
+        else {
+            panic!()
+        };
+        assert!(evicted.is_empty());
+        assert_eq!(removed_temps.len(), usize::from(i == 0));
+    }
+    assert!(!stale_temp.exists() && fresh_temp.exists() && foreign.exists());
+    set_mtime(&cache.path(key("a")), Duration::from_secs(300));
+    set_mtime(&cache.path(key("b")), Duration::from_secs(200));
+    let Stored::Written { evicted, .. } = cache.store(key("c"), &s).unwrap() else {
+        panic!()
+    };
+    assert_eq!(
+        evicted.iter().map(|e| e.path.clone()).collect::<Vec<_>>(),
+        vec![cache.path(key("a"))]
+    );
+    assert_eq!(evicted[0].bytes, size);
+    assert!(total() <= max, "{} > {max}", total());
+
+    // Use b: it becomes the most recent, so c (older) goes next.
+    set_mtime(&cache.path(key("c")), Duration::from_secs(100));
+    assert!(cache.load::<f32>(key("b"), &expect).unwrap().is_some());
+    let Stored::Written { evicted, .. } = cache.store(key("d"), &s).unwrap() else {
+        panic!()
+    };
+    assert_eq!(
+        evicted.iter().map(|e| e.path.clone()).collect::<Vec<_>>(),
+        vec![cache.path(key("c"))]
+    );
+    assert!(total() <= max, "{} > {max}", total());
+    for (name, present) in [("a", false), ("b", true), ("c", false), ("d", true)] {
+        assert_eq!(cache.path(key(name)).exists(), present, "entry {name}");
+    }
+    assert!(foreign.exists(), "a file that is not an entry was touched");
+
+    // An entry larger than the whole cache is skipped, and evicts nothing.
+    let tiny = SpectralCache::new(&dir, size - 1);
+    assert_eq!(
+        tiny.store(key("e"), &s).unwrap(),
+        Stored::Skipped {
+            bytes: size,
+            max_bytes: size - 1
+        }
+    );
+    assert!(!tiny.path(key("e")).exists());
+    assert!(cache.path(key("b")).exists() && cache.path(key("d")).exists());
+    // A limit of exactly one entry keeps only the one just written.
+    let one = SpectralCache::new(&dir, size);
+    let Stored::Written { evicted, .. } = one.store(key("f"), &s).unwrap() else {
+        panic!()
+    };
+    assert_eq!(evicted.len(), 2);
+    assert_eq!(total(), size);
+}
+
+/// Two threads storing the same key, several times each, leave one valid
+/// entry and no temporary file.
+#[test]
+fn concurrent_stores_of_one_key_leave_one_valid_entry() {
+    let dir = tmpdir("concurrent");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let v = volume(16);
+    let s = spectrum::<f32>(&v);
+    let key = CacheKey::of(&v, "p");
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                for _ in 0..5 {
+                    assert!(matches!(cache.store(key, &s).unwrap(), Stored::Written { .. }));
+                }
+            });
+        }
+    });
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, vec![format!("{}.fvrspec", key.hex())]);
+    let loaded = cache.load::<f32>(key, &Expected::of(&s)).unwrap().unwrap();
+    assert_eq!(as_bytes(&loaded), as_bytes(&s));
+}
+
+/// A small valid entry (8^3, one term, trilinear, f32) and its cache.
+fn small_entry(dir: &Path) -> (SpectralCache, CacheKey, Expected, Vec<u8>) {
+    let cache = SpectralCache::new(dir, 1 << 30);
+    let v = phantom::build(PhantomKind::Blobs, [8, 8, 8], [1.0; 3]).1;
+    let s = SpectralVolume::<f32>::build(&[&v], Kernel::Trilinear, 2.0, |_| {}).unwrap();
+    let key = CacheKey::of(&v, "prop");
+    cache.store(key, &s).unwrap();
+    let bytes = std::fs::read(cache.path(key)).unwrap();
+    (cache, key, Expected::of(&s), bytes)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// Any bytes at all: an error, never a panic and never a spectrum.
+    #[test]
+    fn random_bytes_are_never_a_spectrum(body in proptest::collection::vec(any::<u8>(), 0..600), magic in any::<bool>()) {
+        let dir = tmpdir("prop-bytes");
+        let (cache, key, expect, _) = small_entry(&dir);
+        let mut bytes = if magic { MAGIC.to_vec() } else { Vec::new() };
+        bytes.extend(body);
+        std::fs::write(cache.path(key), &bytes).unwrap();
+        prop_assert!(cache.load::<f32>(key, &expect).is_err());
+    }
+
+    /// Random damage to a valid entry: loads only if the bytes are unchanged.
+    #[test]
+    fn mutated_entries_load_only_when_intact(
+        edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..4),
+        cut in proptest::option::of(any::<prop::sample::Index>()),
+        tail in proptest::collection::vec(any::<u8>(), 0..3),
+    ) {
+        let dir = tmpdir("prop-mutate");
+        let (cache, key, expect, valid) = small_entry(&dir);
+        let mut bytes = valid.clone();
+        for (at, x) in &edits {
+            let i = at.index(bytes.len());
+            bytes[i] ^= x;
+        }
+        if let Some(c) = cut {
+            bytes.truncate(c.index(bytes.len()));
+        }
+        bytes.extend(&tail);
+        std::fs::write(cache.path(key), &bytes).unwrap();
+        match cache.load::<f32>(key, &expect) {
+            Ok(Some(_)) => prop_assert!(bytes == valid, "a damaged entry loaded"),
+            Ok(None) => prop_assert!(false, "the entry exists"),
+            Err(e) => prop_assert!(bytes != valid, "the intact entry failed: {e}"),
+        }
+    }
+}
+
+/// Store and load throughput of a 256^3 trilinear f32 spectrum (about
+/// 570 MB, zero data through `from_parts`). Ignored by default: it writes
+/// that much to the temp dir. Bound: loading from the page cache at over
+/// 300 MB/s (a plain copy plus hashing runs at several GB/s).
+#[test]
+#[ignore]
+fn load_throughput_of_a_large_entry() {
+    let dims = [256usize; 3];
+    let shape = SpectrumShape::new(dims, 2.0, 2, 1);
+    let s = SpectralVolume::<f32>::from_parts(SpectrumParts {
+        dims,
+        spacing: [1.0; 3],
+        center_shift: [0.5; 3],
+        kernel: Kernel::Trilinear,
+        sigma: 2.0,
+        band: [usize::MAX; 3],
+        terms: vec![TermSpectrum {
+            background: 0.0,
+            scale: 1.0,
+        }],
+        data: bytemuck::zeroed_vec(shape.len() as usize),
+    })
+    .unwrap();
+    let dir = tmpdir("throughput");
+    let cache = SpectralCache::new(&dir, u64::MAX);
+    let key = CacheKey([1; 16]);
+    let t = Instant::now();
+    cache.store(key, &s).unwrap();
+    let store = t.elapsed();
+    let mb = SpectralCache::entry_bytes(&s) as f64 / 1e6;
+    let expect = Expected::of(&s);
+    let _ = cache.load::<f32>(key, &expect).unwrap().unwrap(); // warm the page cache
+    let t = Instant::now();
+    let loaded = cache.load::<f32>(key, &expect).unwrap().unwrap();
+    let load = t.elapsed();
+    println!(
+        "{mb:.0} MB: store {store:?} ({:.0} MB/s, with fsync), load {load:?} ({:.0} MB/s)",
+        mb / store.as_secs_f64(),
+        mb / load.as_secs_f64()
+    );
+    assert_eq!(loaded.data().len(), s.data().len());
+    assert!(mb / load.as_secs_f64() > 300.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
