@@ -27,14 +27,19 @@ pub const NO_CACHE_ENV: &str = "FVR_NO_CACHE";
 /// when no directory can be found. A `--cache` that
 /// names something other than a directory is an error.
 pub fn resolve(args: &PlanArgs) -> Result<Option<SpectralCache>> {
-    if args.no_cache {
+    resolve_flags(args.cache.as_deref(), args.no_cache, args.cache_size)
+}
+
+/// [`resolve`] from the flags themselves (`fvr view` has them too).
+pub fn resolve_flags(cache: Option<&Path>, no_cache: bool, cache_size: u64) -> Result<Option<SpectralCache>> {
+    if no_cache {
         return Ok(None);
     }
     let off = std::env::var_os(NO_CACHE_ENV).is_some_and(|v| !v.is_empty() && v != "0");
-    let dir: PathBuf = match (&args.cache, std::env::var_os(CACHE_ENV)) {
+    let dir: PathBuf = match (cache, std::env::var_os(CACHE_ENV)) {
         (Some(d), _) => {
             check_dir(d, "--cache")?;
-            d.clone()
+            d.to_path_buf()
         }
         _ if off => return Ok(None),
         (None, Some(d)) if !d.is_empty() => {
@@ -50,7 +55,7 @@ pub fn resolve(args: &PlanArgs) -> Result<Option<SpectralCache>> {
             }
         },
     };
-    Ok(Some(SpectralCache::new(dir, args.cache_size)))
+    Ok(Some(SpectralCache::new(dir, cache_size)))
 }
 
 fn check_dir(dir: &Path, what: &str) -> Result<()> {
@@ -85,16 +90,9 @@ pub enum Outcome {
     NotStored,
 }
 
-/// The key of the spectrum of `terms` of `volume` with `plan`: the input's
-/// content and every parameter that changes the spectra (term set with
-/// its smoothing and baked lights, kernel with its shape, oversampling,
-/// band, precision).
+/// The key of the spectrum of `terms` of `volume` with `plan` (shared with the viewer).
 pub fn key(volume: &Volume, terms: &TermSet, plan: &RenderPlan) -> CacheKey {
-    let params = format!(
-        "terms={terms:?};kernel={:?};sigma={:?};band={:?};precision={}",
-        plan.kernel, plan.sigma, plan.shape.band, plan.precision
-    );
-    CacheKey::of(volume, &params)
+    CacheKey::of_scene(volume, terms, plan)
 }
 
 /// Looks the spectrum up. An invalid entry (corrupt, truncated, stale) is
@@ -107,7 +105,7 @@ pub fn lookup<T: Real>(
     plan: &RenderPlan,
     started: Instant,
 ) -> Option<(SpectralVolume<T>, Outcome)> {
-    let expect = Expected::new(volume, plan.kernel, plan.sigma, terms).with_band(plan.shape.band);
+    let expect = Expected::for_plan(volume, terms, plan);
     match cache.load::<T>(key, &expect) {
         Ok(Some(spectrum)) => {
             let path = cache.path(key);

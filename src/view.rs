@@ -46,6 +46,17 @@ pub(crate) struct ViewCmdArgs {
     /// dragging; the last frame refines at full resolution.
     #[arg(long, requires = "screenshot")]
     pub(crate) drag: bool,
+    /// Directory of the spectral cache the viewer reads and writes
+    /// [default: as `fvr render`: $FVR_CACHE_DIR, else the user's cache
+    /// directory + /fvr].
+    #[arg(long, value_name = "DIR")]
+    pub(crate) cache: Option<PathBuf>,
+    /// Neither read nor write the spectral cache.
+    #[arg(long, conflicts_with = "cache")]
+    pub(crate) no_cache: bool,
+    /// Most bytes the spectral cache may hold (binary suffixes K, M, G, T).
+    #[arg(long, value_name = "BYTES", value_parser = crate::parse::bytes, default_value = "16G")]
+    pub(crate) cache_size: u64,
     /// Window size in points: WxH.
     #[arg(long, value_name = "WxH", value_parser = crate::parse::image_size, default_value = "1100x720")]
     pub(crate) window: (usize, usize),
@@ -73,6 +84,7 @@ pub(crate) fn run(args: &ViewCmdArgs) -> Result<()> {
         frames: args.frames,
         drag: args.drag,
         window_size: [args.window.0 as f32, args.window.1 as f32],
+        cache: crate::cache::resolve_flags(args.cache.as_deref(), args.no_cache, args.cache_size)?,
     };
     fvr_viewer::run(options).context("fvr view")
 }

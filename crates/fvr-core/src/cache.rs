@@ -70,7 +70,9 @@ use xxhash_rust::xxh3::{xxh3_64, Xxh3};
 
 use crate::io::write_atomic_with;
 use crate::kernel::{Kernel, MAX_WIDTH};
+use crate::plan::RenderPlan;
 use crate::real::Real;
+use crate::shading::TermSet;
 use crate::spectrum::{SpectralVolume, SpectrumParts, SpectrumShape, TermSpectrum, SPECTRUM_REVISION};
 use crate::volume::Volume;
 
@@ -171,6 +173,19 @@ impl CacheKey {
         CacheKey(h.digest128().to_le_bytes())
     }
 
+    /// The key of the spectrum of `terms` built from `volume` with `plan`:
+    /// the volume's content and every parameter that changes the spectra
+    /// (the term set with its smoothing and baked lights, the kernel with
+    /// its shape, the oversampling, the band, the precision). Every front
+    /// end (the CLI, the viewer) keys its entries this way, so they share them.
+    pub fn of_scene(volume: &Volume, terms: &TermSet, plan: &RenderPlan) -> CacheKey {
+        let params = format!(
+            "terms={terms:?};kernel={:?};sigma={:?};band={:?};precision={}",
+            plan.kernel, plan.sigma, plan.shape.band, plan.precision
+        );
+        CacheKey::of(volume, &params)
+    }
+
     /// The key as 32 lowercase hex digits (the entry's file stem).
     pub fn hex(&self) -> String {
         self.0.iter().map(|b| format!("{b:02x}")).collect()
@@ -215,6 +230,12 @@ impl Expected {
             terms,
             band: [usize::MAX; 3],
         }
+    }
+
+    /// What the spectrum of `terms` term volumes of `volume` built with
+    /// `plan` holds (its kernel, oversampling and band).
+    pub fn for_plan(volume: &Volume, terms: usize, plan: &RenderPlan) -> Self {
+        Self::new(volume, plan.kernel, plan.sigma, terms).with_band(plan.shape.band)
     }
 
     /// The same, keeping only the band `band` (as

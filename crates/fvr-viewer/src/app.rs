@@ -480,7 +480,7 @@ impl ViewerApp {
             render_state,
             gpu,
             native: NativeTexture::default(),
-            worker: Worker::new(egui_ctx),
+            worker: Worker::new(egui_ctx, options.cache.clone()),
             generation: 0,
             requested: None,
             loading: None,

@@ -81,6 +81,9 @@ pub struct ViewerOptions {
     pub drag: bool,
     /// The window's inner size in points.
     pub window_size: [f32; 2],
+    /// Where spectra are looked up before they are built and written after
+    /// (`None`: always built). Entries are shared with `fvr render`.
+    pub cache: Option<fvr_core::cache::SpectralCache>,
 }
 
 impl Default for ViewerOptions {
@@ -94,6 +97,7 @@ impl Default for ViewerOptions {
             frames: 10,
             drag: false,
             window_size: [1100.0, 720.0],
+            cache: None,
         }
     }
 }

@@ -13,6 +13,7 @@ use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use fvr_core::cache::{CacheError, CacheKey, Expected, SpectralCache, Stored};
 use fvr_core::io::{self, LoadOptions};
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::plan::{PlanRequest, RenderPlan};
@@ -136,10 +137,12 @@ pub(crate) struct Worker {
     running: bool,
     pending: Option<Job>,
     repaint: egui::Context,
+    /// Where spectra are looked up before they are built and written after.
+    cache: Option<Arc<SpectralCache>>,
 }
 
 impl Worker {
-    pub fn new(repaint: egui::Context) -> Self {
+    pub fn new(repaint: egui::Context, cache: Option<SpectralCache>) -> Self {
         let (tx, rx) = mpsc::channel();
         Self {
             tx,
@@ -148,6 +151,7 @@ impl Worker {
             running: false,
             pending: None,
             repaint,
+            cache: cache.map(Arc::new),
         }
     }
 
@@ -183,6 +187,7 @@ impl Worker {
         let progress = Arc::clone(&self.progress);
         let repaint = self.repaint.clone();
         let generation = job.generation;
+        let cache = self.cache.clone();
         let spawned = std::thread::Builder::new()
             .name("fvr-viewer preprocess".into())
             .spawn(move || {
@@ -196,7 +201,7 @@ impl Worker {
                     }
                     repaint.request_repaint();
                 };
-                let result = run(job, report).map_err(|message| Failed { generation, message });
+                let result = run(job, cache.as_deref(), report).map_err(|message| Failed { generation, message });
                 let _ = tx.send(result);
                 repaint.request_repaint();
             });
@@ -219,11 +224,40 @@ impl Worker {
     }
 }
 
+/// The term volumes of `terms` for `volume` and their spectrum with `plan`.
+fn build_spectrum(
+    volume: &Volume,
+    terms: &TermSet,
+    plan: &RenderPlan,
+    report: &impl Fn(f64, &str),
+) -> Result<SpectralVolume<f32>, String> {
+    let built: Vec<Volume>;
+    let plain = terms.terms() == [Term::Density];
+    let refs: Vec<&Volume> = if plain {
+        vec![volume]
+    } else {
+        report(0.05, "shading terms");
+        built = terms
+            .build_volumes(volume, |f| report(0.05 + 0.35 * f, "shading terms"))
+            .map_err(|e| format!("cannot build the shading term volumes: {e}"))?;
+        built.iter().collect()
+    };
+    SpectralVolume::<f32>::build(&refs, plan.kernel, plan.sigma, |p| {
+        let stage = if p.terms > 1 {
+            format!("{} (term {}/{})", p.stage.name(), p.term + 1, p.terms)
+        } else {
+            p.stage.name().to_string()
+        };
+        report(0.4 + 0.53 * p.fraction, &stage);
+    })
+    .map_err(|e| format!("preprocessing failed: {e}"))
+}
+
 /// The job itself: load, plan (fitted to the GPU's 3D texture size when
 /// the oversampling is free, as `fvr render` does), term volumes, FFT,
 /// upload. Progress: loading 0-5 %, term volumes 5-40 %, FFT 40-95 %,
 /// upload 95-100 %.
-fn run(job: Job, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
+pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
     let t = Instant::now();
     let mut notes = Vec::new();
     let (volume, source, new_volume) = match job.volume {
@@ -268,27 +302,47 @@ fn run(job: Job, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
         }
     }
 
-    let built: Vec<Volume>;
-    let plain = terms.terms() == [Term::Density];
-    let refs: Vec<&Volume> = if plain {
-        vec![&*volume]
-    } else {
-        report(0.05, "shading terms");
-        built = terms
-            .build_volumes(&volume, |f| report(0.05 + 0.35 * f, "shading terms"))
-            .map_err(|e| format!("cannot build the shading term volumes: {e}"))?;
-        built.iter().collect()
+    let key = cache.map(|c| {
+        report(0.05, "spectral cache lookup");
+        (c, CacheKey::of_scene(&volume, &terms, &plan))
+    });
+    let cached = key.and_then(|(c, key)| {
+        let t = Instant::now();
+        match c.load::<f32>(key, &Expected::for_plan(&volume, n, &plan)) {
+            Ok(Some(s)) => {
+                notes.push(format!(
+                    "spectrum read from the cache in {:.0} ms",
+                    t.elapsed().as_secs_f64() * 1e3
+                ));
+                Some(s)
+            }
+            Ok(None) => None,
+            Err(CacheError::Invalid { path, reason }) => {
+                notes.push(format!("cache entry {} is invalid ({reason}): rebuilt", path.display()));
+                let _ = c.remove(key);
+                None
+            }
+            Err(e) => {
+                notes.push(format!("cannot read the spectral cache: {e}"));
+                None
+            }
+        }
+    });
+    let spectrum = match cached {
+        Some(s) => s,
+        None => {
+            let spectrum = build_spectrum(&volume, &terms, &plan, &report)?;
+            if let Some((c, key)) = key {
+                report(0.93, "writing the spectral cache");
+                match c.store(key, &spectrum) {
+                    Ok(Stored::Written { .. }) => {}
+                    Ok(Stored::Skipped { .. }) => notes.push("spectrum too large for the cache: not stored".into()),
+                    Err(e) => notes.push(format!("cannot write the spectral cache: {e}")),
+                }
+            }
+            spectrum
+        }
     };
-    let spectrum = SpectralVolume::<f32>::build(&refs, plan.kernel, plan.sigma, |p| {
-        let stage = if p.terms > 1 {
-            format!("{} (term {}/{})", p.stage.name(), p.term + 1, p.terms)
-        } else {
-            p.stage.name().to_string()
-        };
-        report(0.4 + 0.55 * p.fraction, &stage);
-    })
-    .map_err(|e| format!("preprocessing failed: {e}"))?;
-    drop(refs);
     let gpu_spectrum = job.gpu.as_ref().map(|gpu| {
         report(0.95, "uploading to the GPU");
         GpuSpectrum::upload(gpu, &spectrum).map_err(|e| e.to_string())
@@ -307,4 +361,62 @@ fn run(job: Job, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
         notes,
         elapsed: t.elapsed(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fvr_core::shading::ShadingModel;
+
+    fn job(volume: &Arc<Volume>) -> Job {
+        let view = fvr_core::defaults::view();
+        Job {
+            generation: 1,
+            volume: JobVolume::Loaded(
+                Arc::clone(volume),
+                VolumeSource::Phantom {
+                    kind: PhantomKind::Blobs,
+                    size: 24,
+                },
+            ),
+            scene: Scene {
+                model: ShadingModel::Hemispherical,
+                lights: vec![fvr_core::defaults::light(&view)],
+                ..Scene::unshaded(1.0)
+            },
+            smoothing_auto: true,
+            relightable: false,
+            request: PlanRequest::default(),
+            gpu: None,
+        }
+    }
+
+    #[test]
+    fn a_second_job_reads_the_spectrum_the_first_wrote() {
+        let dir = std::env::temp_dir().join(format!("fvr-viewer-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cache = SpectralCache::new(&dir, 1 << 30);
+        let (_, v) = phantom::build(PhantomKind::Blobs, [24, 24, 24], [1.0; 3]);
+        let volume = Arc::new(v);
+        let first = run(job(&volume), Some(&cache), |_, _| {}).expect("first job");
+        assert!(
+            !first.notes.iter().any(|n| n.contains("from the cache")),
+            "{:?}",
+            first.notes
+        );
+        let entries = std::fs::read_dir(&dir).expect("the cache dir").count();
+        assert_eq!(entries, 1, "one entry written");
+        let second = run(job(&volume), Some(&cache), |_, _| {}).expect("second job");
+        assert!(
+            second.notes.iter().any(|n| n.contains("spectrum read from the cache")),
+            "{:?}",
+            second.notes
+        );
+        assert_eq!(second.spectrum.data(), first.spectrum.data());
+        assert_eq!(second.spectrum.terms(), first.spectrum.terms());
+        // The entry is the one `fvr render` would key for the same scene.
+        let key = CacheKey::of_scene(&volume, &first.terms, &first.plan);
+        assert!(cache.path(key).exists());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
