@@ -85,6 +85,8 @@ pub enum Outcome {
         path: PathBuf,
         /// Its size.
         bytes: u64,
+        /// Writing it (and trimming the cache).
+        time: Duration,
     },
     /// Built and not stored (too large for the cache, or the write failed: noted).
     NotStored,
@@ -140,6 +142,7 @@ pub fn lookup<T: Real>(
 /// Writes `spectrum` under `key`, noting evictions and failures (a cache
 /// that cannot be written never fails the render).
 pub fn store<T: Real>(cache: &SpectralCache, key: CacheKey, spectrum: &SpectralVolume<T>) -> Outcome {
+    let t = Instant::now();
     match cache.store(key, spectrum) {
         Ok(Stored::Written {
             path, bytes, evicted, ..
@@ -154,7 +157,11 @@ pub fn store<T: Real>(cache: &SpectralCache, key: CacheKey, spectrum: &SpectralV
                     crate::render::mib(cache.max_bytes())
                 ));
             }
-            Outcome::Stored { path, bytes }
+            Outcome::Stored {
+                path,
+                bytes,
+                time: t.elapsed(),
+            }
         }
         Ok(Stored::Skipped { bytes, max_bytes }) => {
             note(&format!(

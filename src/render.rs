@@ -96,8 +96,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
                 || plan_args.tolerance.is_some()
                 || plan_args.precision.is_some()
                 || plan_args.memory.is_some()
+                || plan_args.band != crate::Band::Auto
+                || plan_args.cache.is_some()
             {
-                note("--kernel, --oversampling, --tolerance, --precision and --memory apply to --method fvr only");
+                note(
+                    "--kernel, --oversampling, --tolerance, --precision, --memory, --band and --cache apply to \
+                     --method fvr only",
+                );
             }
             if args.setup.scene.relightable {
                 note("--relightable applies to --method fvr only: the ray caster shades every voxel directly");
@@ -721,9 +726,12 @@ fn report(
                     mib(*bytes),
                     ms(*time)
                 ),
-                crate::cache::Outcome::Stored { path, bytes } => {
-                    say!("cache       spectrum written to {} ({})", path.display(), mib(*bytes))
-                }
+                crate::cache::Outcome::Stored { path, bytes, time } => say!(
+                    "cache       spectrum written to {} ({} in {})",
+                    path.display(),
+                    mib(*bytes),
+                    ms(*time)
+                ),
                 crate::cache::Outcome::NotStored => say!("cache       spectrum not stored (see the note)"),
             }
             say!("backend     {}", rendered.backend);
@@ -786,6 +794,9 @@ fn report(
         }
         if let Some(t) = stage_time(CACHE_STAGE) {
             line += &format!(", {CACHE_STAGE} {}", ms(t));
+        }
+        if let crate::cache::Outcome::Stored { time, .. } = &rendered.cache {
+            line += &format!(", spectral cache write {}", ms(*time));
         }
         match &rendered.gpu_wall {
             Some(wall) if wall.timestamps => {
