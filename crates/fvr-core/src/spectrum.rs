@@ -6,11 +6,12 @@
 //! The padded grid is `M = (mx, my, mz)` (even, 5-smooth, at least
 //! `sigma * n` per axis). Only `qx >= 0` of the real FFT is kept (the other
 //! half is `F(-q) = conj F(q)`). Storage covers the signed index ranges
-//! `qx in [-h, mx/2 + h]`, `qy in [-(my/2 + h), my/2 + h]`,
-//! `qz in [-(mz/2 + h), mz/2 + h]` with halo `h = ceil(w/2) + 1`, filled by
-//! periodicity and Hermitian symmetry, so a kernel stencil around any point
-//! inside the Nyquist box reads a plain 3D block. Terms are interleaved per
-//! cell, so one stencil serves every term. Cells are stored in bricks of
+//! `qx in [-h, Bx + h]`, `qy in [-(By + h), By + h]`,
+//! `qz in [-(Bz + h), Bz + h]` with halo `h = ceil(w/2) + 1` and band
+//! `B_a = M_a / 2` (the Nyquist box) or less ([`SpectrumShape::with_band`],
+//! [`image_band`]), filled by periodicity and Hermitian symmetry, so a
+//! kernel stencil around any point inside the band reads a plain 3D block.
+//! Terms are interleaved per cell, so one stencil serves every term. Cells are stored in bricks of
 //! `8^3` (Morton order inside a brick, bricks in `[z][y][x]` order): a
 //! slice plane at any orientation then touches compact blocks of memory
 //! (a 64-byte line holds a `2x2x2` cube of one term) instead of long x
@@ -24,6 +25,14 @@
 //! `1 / phi_hat(p / M)` stays within `|p/M| <= 1/(2 sigma)`. The world position
 //! of position `p` is `(p + eps) s` with `eps = 1/2` on even axes, 0 on odd
 //! ones; the slicer applies the matching phase.
+//!
+//! ## How it is computed
+//! Per z plane (read through [`PlaneSource`], so a volume can be streamed):
+//! background subtraction, normalisation, deapodization, zero padding, the
+//! real FFT of each x row and the FFT of each y column, keeping only the
+//! band's x and y values; then per kept y the FFT along z, keeping the
+//! band's z values; then the layout. Nothing of full resolution in the
+//! frequency domain is ever held unless the band is the whole box.
 
 use std::sync::Arc;
 
