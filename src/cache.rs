@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Result};
-use fvr_core::cache::{CacheError, CacheKey, Expected, SpectralCache, Stored};
+use fvr_core::cache::{CacheKey, Expected, Lookup, SpectralCache, Stored};
 use fvr_core::plan::RenderPlan;
 use fvr_core::shading::TermSet;
 use fvr_core::spectrum::SpectralVolume;
@@ -98,7 +98,7 @@ pub fn key(volume: &Volume, terms: &TermSet, plan: &RenderPlan) -> CacheKey {
 }
 
 /// Looks the spectrum up. An invalid entry (corrupt, truncated, stale) is
-/// reported, removed and `None` returned, so the caller rebuilds it.
+/// reported and removed and `None` returned, so the caller rebuilds it.
 pub fn lookup<T: Real>(
     cache: &SpectralCache,
     key: CacheKey,
@@ -107,13 +107,12 @@ pub fn lookup<T: Real>(
     plan: &RenderPlan,
     started: Instant,
 ) -> Option<(SpectralVolume<T>, Outcome)> {
-    let expect = Expected::for_plan(volume, terms, plan);
-    match cache.load::<T>(key, &expect) {
-        Ok(Some(spectrum)) => {
+    match cache.lookup::<T>(key, &Expected::for_plan(volume, terms, plan)) {
+        Lookup::Hit(spectrum) => {
             let path = cache.path(key);
             let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
             Some((
-                spectrum,
+                *spectrum,
                 Outcome::Hit {
                     path,
                     bytes,
@@ -121,18 +120,22 @@ pub fn lookup<T: Real>(
                 },
             ))
         }
-        Ok(None) => None,
-        Err(CacheError::Invalid { path, reason }) => {
+        Lookup::Miss => None,
+        Lookup::Invalid {
+            path,
+            reason,
+            not_removed,
+        } => {
             note(&format!(
                 "spectral cache entry {} is invalid ({reason}): rebuilding it",
                 path.display()
             ));
-            if let Err(e) = cache.remove(key) {
+            if let Some(e) = not_removed {
                 note(&format!("cannot remove the invalid entry: {e}"));
             }
             None
         }
-        Err(e) => {
+        Lookup::Failed(e) => {
             note(&format!("cannot read the spectral cache ({e}): building the spectrum"));
             None
         }

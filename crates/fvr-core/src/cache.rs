@@ -257,6 +257,27 @@ impl Expected {
     }
 }
 
+/// What [`SpectralCache::lookup`] found.
+#[derive(Debug)]
+pub enum Lookup<T: Real> {
+    /// A valid entry, loaded.
+    Hit(Box<SpectralVolume<T>>),
+    /// No entry.
+    Miss,
+    /// An invalid entry (corrupt, truncated, stale): removed, unless
+    /// removing it failed.
+    Invalid {
+        /// The entry.
+        path: PathBuf,
+        /// Why it is invalid.
+        reason: String,
+        /// Why it could not be removed, if it could not.
+        not_removed: Option<CacheError>,
+    },
+    /// The cache could not be read.
+    Failed(CacheError),
+}
+
 /// An entry removed to keep the cache within its limit.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Evicted {
@@ -347,6 +368,22 @@ impl SpectralCache {
         // Recency for eviction; a cache we may not write to still loads.
         let _ = file.set_modified(SystemTime::now());
         Ok(Some(spectrum))
+    }
+
+    /// [`SpectralCache::load`] as a front end wants it: an invalid entry
+    /// is removed (so the rebuilt spectrum can take its place) and
+    /// reported with why, never returned.
+    pub fn lookup<T: Real>(&self, key: CacheKey, expect: &Expected) -> Lookup<T> {
+        match self.load(key, expect) {
+            Ok(Some(spectrum)) => Lookup::Hit(Box::new(spectrum)),
+            Ok(None) => Lookup::Miss,
+            Err(CacheError::Invalid { path, reason }) => Lookup::Invalid {
+                path,
+                reason,
+                not_removed: self.remove(key).err(),
+            },
+            Err(e) => Lookup::Failed(e),
+        }
     }
 
     /// Removes the entry of `key`; `Ok(false)` if there was none.

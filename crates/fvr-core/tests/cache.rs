@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
-use fvr_core::cache::{CacheError, CacheKey, Expected, SpectralCache, Stored, FORMAT_VERSION, MAGIC};
+use fvr_core::cache::{CacheError, CacheKey, Expected, Lookup, SpectralCache, Stored, FORMAT_VERSION, MAGIC};
 use fvr_core::kernel::Kernel;
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::renderer::{Renderer, TermWeight};
@@ -946,4 +946,31 @@ fn load_throughput_of_a_large_entry() {
     assert_eq!(loaded.data().len(), s.data().len());
     assert!(mb / load.as_secs_f64() > 300.0);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn lookup_removes_an_invalid_entry_and_then_misses() {
+    let f = fixture("lookup");
+    assert!(matches!(f.cache.lookup::<f32>(f.key, &f.expect), Lookup::Hit(_)));
+    let mut b = f.bytes.clone();
+    let mid = b.len() / 2;
+    b[mid] ^= 1;
+    std::fs::write(&f.path, &b).unwrap();
+    match f.cache.lookup::<f32>(f.key, &f.expect) {
+        Lookup::Invalid {
+            path,
+            reason,
+            not_removed,
+        } => {
+            assert_eq!(path, f.path);
+            assert!(reason.contains("corrupt"), "{reason}");
+            assert!(not_removed.is_none(), "{not_removed:?}");
+        }
+        other => panic!("a corrupt entry must be invalid: {other:?}"),
+    }
+    assert!(!f.path.exists(), "the invalid entry is removed");
+    assert!(matches!(f.cache.lookup::<f32>(f.key, &f.expect), Lookup::Miss));
+    // Rebuilt and stored again, it hits.
+    f.cache.store(f.key, &f.spectrum).unwrap();
+    assert!(matches!(f.cache.lookup::<f32>(f.key, &f.expect), Lookup::Hit(_)));
 }

@@ -13,7 +13,7 @@ use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use fvr_core::cache::{CacheError, CacheKey, Expected, SpectralCache, Stored};
+use fvr_core::cache::{CacheKey, Expected, Lookup, SpectralCache, Stored};
 use fvr_core::io::{self, LoadOptions};
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::plan::{PlanRequest, RenderPlan};
@@ -308,21 +308,20 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
     });
     let cached = key.and_then(|(c, key)| {
         let t = Instant::now();
-        match c.load::<f32>(key, &Expected::for_plan(&volume, n, &plan)) {
-            Ok(Some(s)) => {
+        match c.lookup::<f32>(key, &Expected::for_plan(&volume, n, &plan)) {
+            Lookup::Hit(s) => {
                 notes.push(format!(
                     "spectrum read from the cache in {:.0} ms",
                     t.elapsed().as_secs_f64() * 1e3
                 ));
-                Some(s)
+                Some(*s)
             }
-            Ok(None) => None,
-            Err(CacheError::Invalid { path, reason }) => {
+            Lookup::Miss => None,
+            Lookup::Invalid { path, reason, .. } => {
                 notes.push(format!("cache entry {} is invalid ({reason}): rebuilt", path.display()));
-                let _ = c.remove(key);
                 None
             }
-            Err(e) => {
+            Lookup::Failed(e) => {
                 notes.push(format!("cannot read the spectral cache: {e}"));
                 None
             }
