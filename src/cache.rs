@@ -8,7 +8,6 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Result};
 use fvr_core::cache::{CacheKey, Expected, Lookup, SpectralCache, Stored};
 use fvr_core::plan::RenderPlan;
-use fvr_core::shading::TermSet;
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::{Real, Volume};
 
@@ -90,11 +89,6 @@ pub enum Outcome {
     },
     /// Built and not stored (too large for the cache, or the write failed: noted).
     NotStored,
-}
-
-/// The key of the spectrum of `terms` of `volume` with `plan` (shared with the viewer).
-pub fn key(volume: &Volume, terms: &TermSet, plan: &RenderPlan) -> CacheKey {
-    CacheKey::of_scene(volume, terms, plan)
 }
 
 /// Looks the spectrum up. An invalid entry (corrupt, truncated, stale) is

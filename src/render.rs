@@ -224,7 +224,7 @@ pub(crate) fn preprocess<T: Real>(
     let key = cache.map(|c| {
         let t = Instant::now();
         bar.set_message("spectral cache lookup");
-        let key = crate::cache::key(volume, terms, plan);
+        let key = fvr_core::cache::CacheKey::of_scene(volume, terms, plan);
         (c, key, t)
     });
     if let Some((c, key, t)) = key {

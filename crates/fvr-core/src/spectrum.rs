@@ -432,20 +432,7 @@ impl<T: Real> SpectralVolume<T> {
         // Zeroed by the allocator (calloc): untouched pages cost nothing, so
         // the layout pass is the first and only write of each page.
         let data: Vec<Complex<T>> = bytemuck::zeroed_vec(total as usize);
-        let center_shift = center_shift_of(dims);
-        let table = KernelTable::new(kernel);
-        let mut sv = Self {
-            shape,
-            index: BrickIndex::new(&shape),
-            dims,
-            spacing,
-            center_shift,
-            kernel,
-            table,
-            sigma,
-            terms: Vec::with_capacity(nt),
-            data,
-        };
+        let mut sv = Self::assemble(shape, dims, spacing, kernel, sigma, Vec::with_capacity(nt), data);
         let deapod = sv.deapodization();
         // Pass buffers reused by every term: allocating them per term costs
         // a page fault and a zeroing per page of each, every time.
@@ -547,18 +534,32 @@ impl<T: Real> SpectralVolume<T> {
                 need.map_or_else(|| "more than 2^128".to_string(), |n| n.to_string())
             ));
         }
-        Ok(Self {
+        Ok(Self::assemble(shape, dims, spacing, kernel, sigma, terms, data))
+    }
+
+    /// The volume of checked parts, with the index, kernel table and centre
+    /// shift derived from them (`build` and `from_parts` both end here).
+    fn assemble(
+        shape: SpectrumShape,
+        dims: [usize; 3],
+        spacing: [f64; 3],
+        kernel: Kernel,
+        sigma: f64,
+        terms: Vec<TermSpectrum>,
+        data: Vec<Complex<T>>,
+    ) -> Self {
+        Self {
             shape,
             index: BrickIndex::new(&shape),
             dims,
             spacing,
-            center_shift,
+            center_shift: center_shift_of(dims),
             kernel,
             table: KernelTable::new(kernel),
             sigma,
             terms,
             data,
-        })
+        }
     }
 
     /// Per-axis deapodization factors `1 / phi_hat((n - floor(n/2)) / M)`.

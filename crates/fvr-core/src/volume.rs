@@ -246,25 +246,11 @@ impl Volume {
     /// analytically), so a non-zero background does not wrap around.
     pub fn border_mean(&self) -> f64 {
         let [nx, ny, nz] = self.dims();
-        let mut sum = 0.0f64;
-        let mut count = 0usize;
-        for k in 0..nz {
-            for j in 0..ny {
-                let face_kj = k == 0 || k == nz - 1 || j == 0 || j == ny - 1;
-                if face_kj {
-                    for i in 0..nx {
-                        sum += self.get(i, j, k) as f64;
-                        count += 1;
-                    }
-                } else {
-                    sum += self.get(0, j, k) as f64;
-                    count += 1;
-                    if nx > 1 {
-                        sum += self.get(nx - 1, j, k) as f64;
-                        count += 1;
-                    }
-                }
-            }
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for (r, row) in self.as_slice().chunks_exact(nx).enumerate() {
+            let (s, c) = border_of_row(row, r % ny, r / ny, ny, nz);
+            sum += s;
+            count += c;
         }
         sum / count as f64
     }
@@ -281,6 +267,19 @@ impl Volume {
     /// Largest absolute value, in f64.
     pub fn max_abs(&self) -> f64 {
         self.as_slice().iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
+    }
+}
+
+/// The sum and count of the border voxels in x row `(j, k)` of a volume
+/// with `ny` rows and `nz` planes: the whole row on a y or z face, else its
+/// two ends (one when `nx == 1`).
+fn border_of_row(row: &[f32], j: usize, k: usize, ny: usize, nz: usize) -> (f64, usize) {
+    if k == 0 || k == nz - 1 || j == 0 || j == ny - 1 {
+        (row.iter().map(|&v| v as f64).sum(), row.len())
+    } else if row.len() > 1 {
+        (row[0] as f64 + row[row.len() - 1] as f64, 2)
+    } else {
+        (row[0] as f64, 1)
     }
 }
 
@@ -342,17 +341,9 @@ pub trait PlaneSource: Sync {
                     min = min.min(v as f64);
                     max = max.max(v as f64);
                 }
-                if k == 0 || k == nz - 1 || j == 0 || j == ny - 1 {
-                    sum += row.iter().map(|&v| v as f64).sum::<f64>();
-                    count += nx;
-                } else {
-                    sum += row[0] as f64;
-                    count += 1;
-                    if nx > 1 {
-                        sum += row[nx - 1] as f64;
-                        count += 1;
-                    }
-                }
+                let (s, c) = border_of_row(row, j, k, ny, nz);
+                sum += s;
+                count += c;
             }
         }
         Ok(PlaneStats {

@@ -467,7 +467,7 @@ fn huge_claim_in_tiny_file_is_refused_without_allocating() {
     let dims = [10_000usize; 3];
     let k = Kernel::Trilinear;
     let shape = SpectrumShape::new(dims, SIGMA, k.width(), 1);
-    let forged = Forge {
+    let claim = Forge {
         key,
         scalar: 4,
         dims: dims.map(|n| n as u64),
@@ -480,8 +480,8 @@ fn huge_claim_in_tiny_file_is_refused_without_allocating() {
         halo: shape.halo as u64,
         terms: vec![(0.0, 1.0)],
         data_len: shape.len(),
-    }
-    .bytes();
+    };
+    let forged = claim.bytes();
     let mut file = forged.clone();
     file.extend_from_slice(&[0u8; 64]);
     std::fs::create_dir_all(&dir).unwrap();
@@ -505,18 +505,8 @@ fn huge_claim_in_tiny_file_is_refused_without_allocating() {
     let reason = invalid_reason(cache.load::<f32>(key, &small), &cache.path(key));
     assert!(reason.starts_with("stale"), "{reason}");
     let lying = Forge {
-        key,
-        scalar: 4,
-        dims: dims.map(|n| n as u64),
-        spacing: [1.0; 3],
-        shift: [0.5; 3],
-        sigma: SIGMA,
-        kernel: (1, 2, 0.0),
-        grid: shape.grid.map(|n| n as u64),
-        band: shape.band.map(|n| n as u64),
-        halo: shape.halo as u64,
-        terms: vec![(0.0, 1.0)],
         data_len: 1 << 62,
+        ..claim
     }
     .bytes();
     let mut file = lying;
