@@ -62,6 +62,10 @@ struct Params {
     a1: f32,
     _pad0: u32,
     _pad1: u32,
+    // 2 / M_a: grid coordinates in units of the volume's Nyquist frequency.
+    inv_half: vec3<f32>,
+    // The band-edge window is 1 below this (fvr_core::window::PASS).
+    pass_band: f32,
 }
 
 struct Column {
@@ -102,6 +106,9 @@ override W: u32 = 4u;
 override DEG: u32 = 3u;
 override DEPTH: bool = false;
 override NT: u32 = 1u;
+// The band-edge taper (fvr_core::window): its centre X_C and 1 / (sqrt(2) SIGMA).
+override X_C: f32 = 0.85;
+override TAPER_K: f32 = 28.284271;
 
 const MAX_W: u32 = 16u;
 
@@ -367,6 +374,32 @@ fn in_box(col: Column, ls: i32) -> bool {
     return ls >= col.lo && ls <= col.hi;
 }
 
+// erfc to a relative error below 1.2e-7 for every x (the Chebyshev fit of
+// Numerical Recipes' erfcc): below f32 rounding of the window it feeds.
+fn erfc_f32(x: f32) -> f32 {
+    let z = abs(x);
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let p = -1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 + t * (-0.18628806
+        + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    let r = t * exp(-z * z + p);
+    return select(2.0 - r, r, x >= 0.0);
+}
+
+// The band-edge window's volume factor at grid coordinates u, as
+// fvr_core::window::volume_factor: the product over axes of the taper
+// T(x) = erfc((|x| - X_C) TAPER_K) / 2 beyond the pass band (its second
+// erfc term, erfc(> 42), is below the f32 range), 1 inside.
+fn volume_window(u: vec3<f32>) -> f32 {
+    let x = abs(u * params.inv_half);
+    var w = 1.0;
+    for (var a = 0u; a < 3u; a += 1u) {
+        if x[a] > params.pass_band {
+            w *= select(0.5 * erfc_f32((x[a] - X_C) * TAPER_K), 0.0, x[a] > 1.0);
+        }
+    }
+    return w;
+}
+
 // Halves a Nyquist bin's two-sided sum, applies the column phase, and
 // writes (the group's first dispatch) or adds it.
 fn store(b: Bin, col: Column, sum: vec2<f32>) {
@@ -407,7 +440,8 @@ fn slice_terms(
         if in_box(col, ls) {
             let row = rows[u32(ls + params.half_v)];
             let p = Point(b.k, ls, col.gauss * row.gauss);
-            var s = stencil(col.u0 + f32(ls) * params.step);
+            let u = col.u0 + f32(ls) * params.step;
+            var s = stencil(u);
             var v = term(0u, p, gather(t0, &s));
             if NT > 1u { v += term(1u, p, gather(t1, &s)); }
             if NT > 2u { v += term(2u, p, gather(t2, &s)); }
@@ -416,7 +450,7 @@ fn slice_terms(
             if NT > 5u { v += term(5u, p, gather(t5, &s)); }
             if NT > 6u { v += term(6u, p, gather(t6, &s)); }
             if NT > 7u { v += term(7u, p, gather(t7, &s)); }
-            sum += cmul(v, row.phase);
+            sum += cmul(v, row.phase) * volume_window(u);
         }
     }
     store(b, col, sum);
@@ -445,7 +479,8 @@ fn slice_pairs(
         if in_box(col, ls) {
             let row = rows[u32(ls + params.half_v)];
             let p = Point(b.k, ls, col.gauss * row.gauss);
-            let s = cell(col.u0 + f32(ls) * params.step);
+            let u = col.u0 + f32(ls) * params.step;
+            let s = cell(u);
             var v = pair(0u, p, gather_pair(t0, s));
             if NT > 1u { v += pair(1u, p, gather_pair(t1, s)); }
             if NT > 2u { v += pair(2u, p, gather_pair(t2, s)); }
@@ -454,7 +489,7 @@ fn slice_pairs(
             if NT > 5u { v += pair(5u, p, gather_pair(t5, s)); }
             if NT > 6u { v += pair(6u, p, gather_pair(t6, s)); }
             if NT > 7u { v += pair(7u, p, gather_pair(t7, s)); }
-            sum += cmul(v, row.phase);
+            sum += cmul(v, row.phase) * volume_window(u);
         }
     }
     store(b, col, sum);

@@ -414,11 +414,11 @@ const SIGMAS: [f64; 3] = [1.25, 1.5, 2.0];
 
 fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
     let view = bench_view();
-    // The exact-slice reference: a small volume, the band-limited projection by direct sums in f64.
+    // The exact reference: a small volume, the windowed projection by direct sums in f64.
     let (_, small) = blobs(sizes.exact);
     let small_geom = ImageGeometry::covering(2 * sizes.exact, 2 * sizes.exact, small.bounding_radius())?;
     let bar = labelled_progress_bar("exact slice (direct DFT, f64)");
-    let exact = fvr_core::reference::band_limited_projection(&small, &view, &small_geom);
+    let exact = fvr_core::reference::windowed_projection(&small, &view, &small_geom, 0.0);
     bar.finish_and_clear();
 
     let n = sizes.tradeoff;

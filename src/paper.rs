@@ -595,7 +595,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
         }
         let base = scene(ds, model, DEFAULT_AMBIENT, 0.0)?;
         let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
-        let plan: RenderPlan = match make_plan(&plan_args, ds.volume.dims(), &terms, None) {
+        let plan: RenderPlan = match make_plan(&plan_args, ds.volume.dims(), &terms, None, DEPTH_CUE) {
             Ok(p) => p,
             Err(e) if !(in_figures || timed) && model != DIFFUSE => {
                 let why = format!("{name} {model}: skipped: {e:#}");

@@ -61,6 +61,12 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
             "sigma": plan.sigma,
             "precision": plan.precision.to_string(),
             "predicted_error": plan.predicted_error,
+            "error_terms": {
+                "kernel": plan.errors.kernel,
+                "band_edge": plan.errors.band,
+                "float": plan.errors.float,
+                "table": plan.errors.table,
+            },
             "spectrum_grid": g,
             "spectral_bytes": plan.spectrum_bytes(),
             "band": plan.shape.band,
@@ -118,6 +124,14 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
         plan.sigma,
         plan.precision,
         plan.predicted_error
+    );
+    let e = plan.errors;
+    say!(
+        "error terms  kernel aliasing {:.2e}, band edge {:.2e} (the frame margin's share), rounding {:.2e}, table fit {:.2e}",
+        e.kernel,
+        e.band,
+        e.float,
+        e.table
     );
     say!(
         "spectrum     padded grid {}x{}x{}, {n} term{} interleaved: {} ({} bytes; limit {})",

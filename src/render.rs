@@ -230,7 +230,7 @@ pub(crate) fn preprocess<T: Real>(
     if let Some((c, key, t)) = key {
         if let Some((spectrum, outcome)) = crate::cache::lookup::<T>(c, key, volume, terms.terms().len(), plan, t) {
             return Ok(Preprocessed {
-                spectrum: Arc::new(spectrum),
+                spectrum: Arc::new(spectrum.with_band_tolerance(plan.band_error())),
                 t_terms: Duration::ZERO,
                 t_fft: t.elapsed(),
                 plain,
@@ -270,7 +270,9 @@ pub(crate) fn preprocess<T: Real>(
     drop(sources);
     drop(refs);
     drop(built);
-    let spectrum = spectrum.context("preprocessing failed")?;
+    let spectrum = spectrum
+        .context("preprocessing failed")?
+        .with_band_tolerance(plan.band_error());
     let t_fft = t.elapsed();
     let cache = match key {
         Some((c, key, _)) => {

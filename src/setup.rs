@@ -88,7 +88,7 @@ impl Setup {
                 always: args.band == Band::Image,
             }),
         };
-        make_plan(args, self.source.dims(), &self.terms, crop)
+        make_plan(args, self.source.dims(), &self.terms, crop, self.scene.depth_cue)
     }
 
     /// One line describing the scene: model, weights, smoothing, depth cue.
@@ -265,8 +265,15 @@ pub fn scene_error(e: ShadingError, args: &SceneArgs) -> anyhow::Error {
     }
 }
 
-/// The FVR plan for a volume of `dims` and the term volumes of `terms`.
-pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet, crop: Option<Crop>) -> Result<RenderPlan> {
+/// The FVR plan for a volume of `dims` and the term volumes of `terms`,
+/// for frames with `depth_cue`.
+pub fn make_plan(
+    args: &PlanArgs,
+    dims: [usize; 3],
+    terms: &TermSet,
+    crop: Option<Crop>,
+    depth_cue: f64,
+) -> Result<RenderPlan> {
     let limit = args.memory.unwrap_or(args.memory_limit.saturating_mul(1 << 20));
     let req = PlanRequest {
         kernel: args.kernel,
@@ -275,12 +282,15 @@ pub fn make_plan(args: &PlanArgs, dims: [usize; 3], terms: &TermSet, crop: Optio
         precision: args.precision,
         memory_limit: limit,
         crop,
+        depth_cue,
     };
     let n = terms.terms().len();
     RenderPlan::choose(dims, n, &req).map_err(|e| {
         let flag = match &e {
             PlanError::BadTolerance(t) => format!("--tolerance {t}"),
-            PlanError::Unreachable { tolerance, .. } => format!("--tolerance {tolerance:e}"),
+            PlanError::Unreachable { tolerance, .. } | PlanError::TooFine { tolerance, .. } => {
+                format!("--tolerance {tolerance:e}")
+            }
             PlanError::BadOversampling(s) => format!("--oversampling {s}"),
             PlanError::TooLarge { .. } => match args.memory {
                 Some(b) => format!("--memory {b}"),
@@ -358,7 +368,8 @@ impl FrameWork {
         depth_cue: f64,
     ) -> Self {
         let radius = crate::source::bounding_radius(dims, spacing);
-        let grid = FrameGrid::new(geom, radius);
+        let margin = fvr_core::window::frame_margin(plan.band_error(), spacing, geom.pixel_size);
+        let grid = FrameGrid::new(geom, radius, margin);
         let w = plan.kernel.width() as u64;
         Self {
             grid,
@@ -386,7 +397,7 @@ mod tests {
         // plane is the (x, y) plane, the box |w| <= 1/2, the image band too.
         let view = View::new(DVec3::Z, DVec3::Y).unwrap();
         let geom = ImageGeometry::new(64, 64, 1.0).unwrap();
-        let grid = FrameGrid::new(geom, 40.0);
+        let grid = FrameGrid::new(geom, 40.0, 0.0);
         let n = grid.slice_samples(&view, [1.0; 3]);
         // Every bin of the half plane: (mu/2 + 1) columns x (mv + 1) rows.
         assert_eq!(n, (grid.mu as u64 / 2 + 1) * (grid.mv as u64 + 1));

@@ -336,7 +336,7 @@ mod tests {
     #[test]
     fn table_derivatives_match_the_kernel() {
         fn check<const W: usize>(kernel: Kernel) -> f64 {
-            let table = KernelTable::new(kernel);
+            let table = KernelTable::new(kernel, 2.0);
             let mut worst = 0.0f64;
             for i in 0..400 {
                 let u = -3.0 + 6.0 * (i as f64 + 0.37) / 400.0;
@@ -436,6 +436,13 @@ mod tests {
     }
 }
 
+/// How much of a depth-cued sample the kernel derivative's error can
+/// reach, relative to the value's: the cue's derivative term is
+/// `C / (2 pi D)` times the derivative along the view in world frequency,
+/// `s M` per grid cell, so its weight is `C sigma n s / (2 pi D) <= sigma /
+/// (2 pi sqrt 3)`, 0.18 at sigma 2 and full cue `C = 1`; 0.2 covers it.
+pub const DERIVATIVE_WEIGHT: f64 = 0.2;
+
 /// Highest polynomial degree a [`KernelTable`] uses.
 pub const MAX_DEGREE: usize = 20;
 
@@ -457,25 +464,35 @@ pub struct KernelTable {
     coeffs: Vec<f64>,
     /// Largest fitting error seen on a fine check grid.
     fit_error: f64,
+    /// The relative error the fit puts into a sample of white data.
+    sample_error: f64,
+    /// The same for the taps' derivatives, against the analytic derivative.
+    derivative_error: f64,
 }
 
 impl KernelTable {
-    /// Fits the kernel's taps, raising the degree until the fit error is
-    /// below a twentieth of the kernel's own error at sigma = 2 (and at most
-    /// 1e-14 for the piecewise-polynomial kernels, which are fitted exactly),
-    /// or [`MAX_DEGREE`] is reached. The exponential of semicircle has a
-    /// square-root edge of height `exp(-beta)`, which is what limits its fit.
-    pub fn new(kernel: Kernel) -> Self {
+    /// Fits the kernel's taps, raising the degree until the error the fit
+    /// puts into a sample ([`KernelTable::sample_error`]) is below a
+    /// twentieth of the kernel's own error at the oversampling `sigma` the
+    /// spectrum uses (and at most 1e-14 for the piecewise-polynomial
+    /// kernels, which are fitted exactly), or [`MAX_DEGREE`] is reached. The
+    /// exponential of semicircle has a square-root edge of height
+    /// `exp(-beta)`, which is what limits its fit; the sample error is what
+    /// the plan's error model adds for it.
+    pub fn new(kernel: Kernel, sigma: f64) -> Self {
         let w = kernel.width();
         let target = match kernel {
-            Kernel::ExpSemicircle { .. } => (5e-2 * kernel.predicted_error(2.0)).max(1e-14),
+            Kernel::ExpSemicircle { .. } => (5e-2 * kernel.predicted_error(sigma)).max(1e-14),
             _ => 1e-14,
         };
         let mut best: Option<KernelTable> = None;
         for degree in 1..=MAX_DEGREE {
             let table = Self::fit(kernel, degree);
-            let good = table.fit_error < target;
-            if best.as_ref().is_none_or(|b| table.fit_error < b.fit_error) {
+            // Values only: the derivative's fit converges slowly at the
+            // square-root edge (es4 needs degree 19 for a fifth of its
+            // error), so the depth cue's share is a term of the error model.
+            let good = table.sample_error < target;
+            if best.as_ref().is_none_or(|b| table.sample_error < b.sample_error) {
                 best = Some(table);
             }
             if good || (w <= 2 && degree >= 1 && matches!(kernel, Kernel::Nearest | Kernel::Trilinear)) {
@@ -513,18 +530,51 @@ impl KernelTable {
             degree,
             coeffs,
             fit_error: 0.0,
+            sample_error: 0.0,
+            derivative_error: 0.0,
         };
-        let mut err: f64 = 0.0;
+        let (mut err, mut sq_err, mut sq_w) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut abs_derr, mut abs_d) = (0.0f64, 0.0f64);
         let mut ws = [0.0f64; MAX_WIDTH];
+        let mut ds = [0.0f64; MAX_WIDTH];
         for i in 1..=997 {
             let x = i as f64 / 997.0;
             table.eval_into(2.0 * x - 1.0, &mut ws[..w]);
-            for (t, &wt) in ws[..w].iter().enumerate() {
-                err = err.max((wt - kernel.eval(x + half - t as f64)).abs());
+            table.eval_derivative_into(2.0 * x - 1.0, &mut ds[..w]);
+            for (t, (&wt, &dt)) in ws[..w].iter().zip(&ds[..w]).enumerate() {
+                let exact = kernel.eval(x + half - t as f64);
+                err = err.max((wt - exact).abs());
+                sq_err += (wt - exact).powi(2);
+                sq_w += exact * exact;
+                let d_exact = kernel.derivative(x + half - t as f64);
+                abs_derr += (dt - d_exact).abs();
+                abs_d += d_exact.abs();
             }
         }
         table.fit_error = err;
+        // The analytic derivative is unbounded at the square-root edge (its
+        // square does not integrate), so the mean absolute error relative to
+        // the mean absolute derivative, times sqrt(3) for three axes.
+        table.derivative_error = 3f64.sqrt() * abs_derr / abs_d.max(1e-300);
+        // A weight error e_t on one axis changes a sample of white data by
+        // sqrt(sum_t e_t^2) against its sqrt(sum_t phi_t^2) (the other axes'
+        // weights scale both alike); three axes add in quadrature. RMS over
+        // the stencil position.
+        table.sample_error = (3.0 * sq_err / sq_w.max(1e-300)).sqrt();
         table
+    }
+
+    /// The derivatives with respect to `u` of the tap polynomials at `z`.
+    fn eval_derivative_into(&self, z: f64, out: &mut [f64]) {
+        let w = self.kernel.width();
+        for (t, o) in out.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for d in (1..=self.degree).rev() {
+                acc = acc * z + d as f64 * self.coeffs[d * w + t];
+            }
+            // dz/du = 2.
+            *o = 2.0 * acc;
+        }
     }
 
     fn eval_into(&self, z: f64, out: &mut [f64]) {
@@ -549,6 +599,22 @@ impl KernelTable {
     /// Largest absolute fitting error found when the table was built.
     pub fn fit_error(&self) -> f64 {
         self.fit_error
+    }
+    /// The relative error the fit puts into a sample of white data: the
+    /// taps' RMS weight error over their RMS weight, over the stencil
+    /// position, for three axes (before the deapodization's gain).
+    pub fn sample_error(&self) -> f64 {
+        self.sample_error
+    }
+    /// [`KernelTable::sample_error`] for the taps' derivatives (the depth
+    /// cue's), against [`Kernel::derivative`]: the mean absolute error of
+    /// the fitted polynomials' derivatives relative to the mean absolute
+    /// derivative, times `sqrt(3)`.
+    /// Near the exponential of semicircle's square-root edge the analytic
+    /// derivative has a singularity of height `exp(-beta)`, which a
+    /// polynomial follows worse than the kernel itself.
+    pub fn derivative_error(&self) -> f64 {
+        self.derivative_error
     }
 
     /// The first tap and the `W` weights around grid coordinate `u`.
@@ -672,7 +738,7 @@ mod table_tests {
             Kernel::exp_semicircle(8, 2.0),
             Kernel::exp_semicircle(12, 2.0),
         ] {
-            let t = KernelTable::new(k);
+            let t = KernelTable::new(k, 2.0);
             println!(
                 "{}: degree {} fit error {:.2e}",
                 k.describe(),
@@ -681,7 +747,103 @@ mod table_tests {
             );
             // Far below the kernel's own aliasing error.
             let bound = (5e-2 * k.predicted_error(2.0)).max(1e-14);
-            assert!(t.fit_error() < bound, "{k:?}: {} >= {bound}", t.fit_error());
+            assert!(t.sample_error() < bound, "{k:?}: {} >= {bound}", t.sample_error());
         }
+    }
+
+    /// The derivative tables against the analytic derivative
+    /// (`Kernel::derivative`): the depth cue's share of the error model
+    /// (`plan::rounding_terms`) is the cue times [`DERIVATIVE_WEIGHT`] times
+    /// the table's derivative error; that figure, recomputed here on other
+    /// positions, must agree with the table's to a factor 1.5, and the
+    /// maximum error is printed beside it.
+    #[test]
+    fn derivative_tables_match_the_analytic_derivative() {
+        for (w, sigma) in [(4, 2.0), (6, 2.0), (8, 2.0), (6, 1.25), (8, 4.0), (12, 2.0)] {
+            let k = Kernel::exp_semicircle(w, sigma);
+            let t = KernelTable::new(k, sigma);
+            let mut worst = 0.0f64;
+            let (mut abs_err, mut abs_ref) = (0.0f64, 0.0f64);
+            for i in 0..2000 {
+                let u = -3.0 + 6.0 * (i as f64 + 0.37) / 2000.0;
+                let (q, _, d) = match w {
+                    4 => {
+                        let (q, a, b) = t.weights_and_derivatives::<4>(u);
+                        (q, a.to_vec(), b.to_vec())
+                    }
+                    6 => {
+                        let (q, a, b) = t.weights_and_derivatives::<6>(u);
+                        (q, a.to_vec(), b.to_vec())
+                    }
+                    8 => {
+                        let (q, a, b) = t.weights_and_derivatives::<8>(u);
+                        (q, a.to_vec(), b.to_vec())
+                    }
+                    _ => {
+                        let (q, a, b) = t.weights_and_derivatives::<12>(u);
+                        (q, a.to_vec(), b.to_vec())
+                    }
+                };
+                for (tap, dv) in d.iter().enumerate() {
+                    let exact = k.derivative(u - (q + tap as i64) as f64);
+                    worst = worst.max((dv - exact).abs());
+                    abs_err += (dv - exact).abs();
+                    abs_ref += exact.abs();
+                }
+            }
+            let aliasing = k.predicted_error(sigma);
+            println!(
+                "es{w} sigma {sigma}: degree {}, derivative sample error {:.2e} (kernel error {aliasing:.2e}), max abs {worst:.2e} (peak |phi'| {:.2})",
+                t.degree(),
+                t.derivative_error(),
+                (0..1000).map(|i| k.derivative(i as f64 * w as f64 / 2000.0).abs()).fold(0.0, f64::max)
+            );
+            // The figure the error model uses, recomputed here on other
+            // positions (the test's own mean absolute tap error relative to
+            // the mean absolute derivative, three axes), must agree with the
+            // table's.
+            let own = 3f64.sqrt() * abs_err / abs_ref;
+            println!("    recomputed on 2000 positions: {own:.2e}");
+            assert!(
+                own < 1.5 * t.derivative_error() && own > t.derivative_error() / 1.5,
+                "{own:e}"
+            );
+        }
+    }
+
+    /// Each table is fitted for its own oversampling: at sigma 4 the
+    /// kernels' aliasing is far below sigma 2's, and so is the fit error
+    /// wherever the polynomial degree can reach it; where it cannot, the
+    /// fit error is what the error model adds.
+    #[test]
+    fn tables_follow_their_own_sigma() {
+        for (w, sigma) in [(6, 4.0), (8, 4.0), (6, 1.25), (12, 1.25), (8, 1.5)] {
+            let k = Kernel::exp_semicircle(w, sigma);
+            let t = KernelTable::new(k, sigma);
+            let aliasing = k.predicted_error(sigma);
+            let at_two = KernelTable::new(k, 2.0).sample_error();
+            println!(
+                "es{w} sigma {sigma}: degree {} sample error {:.2e}, max weight error {:.2e} (kernel error {aliasing:.2e}; fitted for sigma 2: {at_two:.2e})",
+                t.degree(),
+                t.sample_error(),
+                t.fit_error()
+            );
+            // Reaches its target (a twentieth of its own aliasing error), or
+            // the highest degree; above sigma 2 that is finer than the
+            // sigma-2 fit.
+            assert!(t.sample_error() < 5e-2 * aliasing || t.degree() == MAX_DEGREE);
+            if sigma > 2.0 {
+                assert!(t.sample_error() <= at_two);
+            }
+        }
+        // The case: es8 at sigma 4 predicts 7e-9; a sigma-2 target
+        // stopped at 1.9e-6.
+        let k = Kernel::exp_semicircle(8, 4.0);
+        let t = KernelTable::new(k, 4.0);
+        assert!(
+            t.sample_error() < 5e-2 * k.predicted_error(4.0),
+            "{:e}",
+            t.sample_error()
+        );
     }
 }

@@ -22,7 +22,14 @@
 //!   spectrum of the samples is `F(w) = V sum_n f[n] exp(-2 pi i w.x_n)` with `V`
 //!   the voxel volume, which is the transform of the band-limited (sinc)
 //!   interpolant of the samples inside the Nyquist box `|w_a| <= 1/(2 s_a)`.
-//!   FVR renders the projection of that band-limited volume.
+//! * **What a frame renders.** The slice of that spectrum times the
+//!   band-edge window of [`window`] (1 up to 0.64 of the volume's and the
+//!   image's Nyquist frequencies, a Gaussian-smoothed edge to 1e-9 at them),
+//!   inverse-transformed at the pixel centres: the projection of the samples
+//!   interpolated with the window's kernel. It is independent of the image
+//!   size to within the tolerance, and equal to the band-limited projection
+//!   on data without spectrum near Nyquist. [`reference::windowed_projection`]
+//!   computes it independently of the renderer.
 //!
 //! ## Rendering in ten lines
 //! ```
@@ -73,6 +80,7 @@ pub mod slice;
 pub mod spectrum;
 pub mod tonemap;
 pub mod volume;
+pub mod window;
 
 pub use geometry::{GeometryError, ImageGeometry, View};
 pub use image::Image;

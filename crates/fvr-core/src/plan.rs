@@ -12,14 +12,36 @@
 //! exponential-of-semicircle kernel gains about a decade per tap:
 //! w = 4: 1.3e-3, w = 6: 1.2e-5, w = 8: 2e-7; trilinear is 8.8e-2.
 //!
+//! The other terms ([`ErrorTerms`]), each a bound for its worst case:
+//! * **band edge**: the band-edge window's tails from the frame's
+//!   neighbouring copies ([`crate::window::band_edge_error`]); not a
+//!   property of the spectrum but of the frame margin, which every renderer
+//!   sizes for the share of the tolerance the plan leaves it
+//!   ([`RenderPlan::band_error`], carried by the spectrum as its band
+//!   tolerance);
+//! * **float**: rounding in the stored spectrum, its FFT and the frame.
+//!   The stored values are the spectrum of the *deapodized* volume, so
+//!   their rounding is multiplied by the deapodization's RMS gain over the
+//!   volume ([`deapodization_gain`]), and by the roundings of the 3D FFT
+//!   (`sqrt(log2 M)`) and of the tap sums (`sqrt(3 W)`, the gather is
+//!   separable);
+//! * **table**: the per-tap polynomials' fit
+//!   ([`crate::kernel::KernelTable::sample_error`]: the RMS weight error
+//!   relative to the RMS weight, three axes, plus the depth cue's share of
+//!   the derivatives' fit, the cue [`PlanRequest::depth_cue`] times
+//!   [`crate::kernel::DERIVATIVE_WEIGHT`] times
+//!   [`crate::kernel::KernelTable::derivative_error`]), times the same gain.
+//!
 //! ## Choosing
 //! With `--tolerance EPS` the planner tries oversampling 2, 1.5 and 1.25
-//! (or the one given), takes for each the narrowest kernel whose predicted
-//! error is at most `EPS`, and keeps the cheapest: frame cost grows with the
-//! `w^3` taps per sample, memory with `sigma^3`, so the widest sigma that
-//! fits the memory limit usually wins. Below 5e-7 the f32 floor would
-//! dominate, so the plan switches to f64. `--kernel` and `--oversampling`
-//! override the choice.
+//! (or the one given), takes for each the narrowest kernel whose kernel,
+//! float and table terms sum to at most 3/4 of `EPS` in f32 (or in f64 when
+//! f32's rounding cannot: the planner switches precision by the float term,
+//! not by a fixed threshold), and keeps the cheapest: frame cost grows with
+//! the `w^3` taps per sample, memory with `sigma^3`, so the widest sigma
+//! that fits the memory limit usually wins. What is left of `EPS` is the
+//! band-edge share. `--kernel` and `--oversampling` override the choice;
+//! then the band-edge share is the kernel's own error.
 
 use thiserror::Error;
 
@@ -74,8 +96,16 @@ pub enum PlanError {
     /// Oversampling outside [1, 4].
     #[error("oversampling factor {0} must be between 1 and 4 (2 is the usual choice)")]
     BadOversampling(f64),
+    /// The tolerance is below what the band-edge window allows.
+    #[error("tolerance {tolerance:e} is below {floor:e}, the finest the band-edge window supports (its 1e-9 jump at the Nyquist frequency would need frame margins of hundreds of samples)")]
+    TooFine {
+        /// Requested tolerance.
+        tolerance: f64,
+        /// The smallest tolerance a plan can meet.
+        floor: f64,
+    },
     /// No kernel reaches the tolerance.
-    #[error("no kernel up to {MAX_WIDTH} taps reaches tolerance {tolerance:e} at oversampling {sigma}; the best predicts {best:e}")]
+    #[error("no kernel up to {MAX_WIDTH} taps reaches tolerance {tolerance:e} at oversampling {sigma}; the best predicts {best:.2e}")]
     Unreachable {
         /// Requested tolerance.
         tolerance: f64,
@@ -119,6 +149,9 @@ pub struct PlanRequest {
     /// Crop the spectrum to the band images of a given pixel size show
     /// (`None`: keep the whole Nyquist box, for any zoom).
     pub crop: Option<Crop>,
+    /// The depth cue the frames will use (0 to 1): it weighs the kernel
+    /// derivative's error in the table term.
+    pub depth_cue: f64,
 }
 
 /// Cropping the spectrum to the band an image shows
@@ -158,8 +191,112 @@ impl Default for PlanRequest {
             precision: None,
             memory_limit: DEFAULT_MEMORY_LIMIT,
             crop: None,
+            depth_cue: 0.0,
         }
     }
+}
+
+/// The error model's terms for a plan, each a worst-case relative error
+/// (see the module docs); [`ErrorTerms::total`] is their sum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorTerms {
+    /// Kernel aliasing at the plan's oversampling ([`Kernel::predicted_error`]).
+    pub kernel: f64,
+    /// The band-edge window's periodization: the share the frame margin is sized for.
+    pub band: f64,
+    /// Rounding (spectrum, FFTs, frame), with the deapodization's gain.
+    pub float: f64,
+    /// The kernel table's polynomial fit.
+    pub table: f64,
+}
+
+impl ErrorTerms {
+    /// The sum of the terms.
+    pub fn total(&self) -> f64 {
+        self.kernel + self.band + self.float + self.table
+    }
+}
+
+/// The RMS over the volume of the deapodization `phi_hat(0) / phi_hat(x)`
+/// (per axis the mean square over the `n_a` sample positions, the product
+/// over the axes, the square root): how much larger the stored spectrum is
+/// than the volume's, and so how much its rounding and the table's fit
+/// error grow.
+pub fn deapodization_gain(kernel: &Kernel, dims: [usize; 3], grid: [usize; 3]) -> f64 {
+    deapodization_moments(kernel, dims, grid).0
+}
+
+/// `(RMS of phi_hat(0)/phi_hat(x), RMS of phi_hat(x)/phi_hat(0))` over the
+/// volume, per axis over at most 65 positions, multiplied over the axes.
+fn deapodization_moments(kernel: &Kernel, dims: [usize; 3], grid: [usize; 3]) -> (f64, f64) {
+    let centre = kernel.transform(0.0);
+    let per_axis: Vec<(f64, f64)> = (0..3)
+        .map(|a| {
+            let n = dims[a];
+            // At most 65 positions per axis: the factor is smooth in x.
+            let count = n.min(65);
+            let (mut acc, mut back) = (0.0, 0.0);
+            for i in 0..count {
+                let p = if count == n {
+                    i as f64 - (n / 2) as f64
+                } else {
+                    -((n / 2) as f64) + (n - 1) as f64 * i as f64 / (count - 1) as f64
+                };
+                let r = centre / kernel.transform(p / grid[a] as f64);
+                acc += r * r;
+                back += 1.0 / (r * r);
+            }
+            (acc / count as f64, back / count as f64)
+        })
+        .collect();
+    let gain = per_axis.iter().map(|m| m.0).product::<f64>().sqrt();
+    let rho = per_axis.iter().map(|m| m.1).product::<f64>().sqrt();
+    (gain, rho)
+}
+
+/// Unit roundoff of a precision.
+fn unit_roundoff(p: Precision) -> f64 {
+    match p {
+        Precision::F32 => f32::EPSILON as f64 / 2.0,
+        Precision::F64 => f64::EPSILON / 2.0,
+    }
+}
+
+/// The float and table terms of `kernel` at `sigma` in `precision` for a
+/// volume of `dims` on the padded `grid`.
+/// `depth_cue` weighs the kernel derivative's fit (0 without a cue).
+pub fn rounding_terms(
+    kernel: &Kernel,
+    sigma: f64,
+    precision: Precision,
+    dims: [usize; 3],
+    grid: [usize; 3],
+    depth_cue: f64,
+) -> (f64, f64) {
+    let (gain, rho) = deapodization_moments(kernel, dims, grid);
+    let w = kernel.width() as f64;
+    let u = unit_roundoff(precision);
+    let log_m = grid.iter().map(|&m| (m.max(2) as f64).log2()).sum::<f64>();
+    let padding = dims
+        .iter()
+        .zip(&grid)
+        .map(|(&n, &m)| n as f64 / m as f64)
+        .product::<f64>()
+        .sqrt();
+    // Storage and the 3D FFT (about sqrt(log2 M) roundings per value),
+    // then the W^3-tap sum of a sample (separable: sqrt(3 W)), all at the
+    // deapodized scale (gain); that noise is white over the padded grid, of
+    // which the volume keeps sqrt(n/M) per axis, weighted by the kernel's
+    // transform there (rho). The frame's 2D FFT is at the image's scale.
+    let float = u * (gain * rho * padding * (2.0 + log_m.sqrt() + (3.0 * w).sqrt()) + 2.0 * log_m.sqrt());
+    let table = crate::kernel::KernelTable::new(*kernel, sigma);
+    let cue = if depth_cue.is_finite() {
+        depth_cue.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let fit = table.sample_error() + cue * crate::kernel::DERIVATIVE_WEIGHT * table.derivative_error();
+    (float, gain * fit)
 }
 
 /// The decision: kernel, oversampling, precision, and what they cost.
@@ -171,13 +308,22 @@ pub struct RenderPlan {
     pub sigma: f64,
     /// Precision of spectra and frames.
     pub precision: Precision,
-    /// The error model's prediction (relative RMSE, worst case).
+    /// The error model's prediction (relative error, worst case): the sum of [`RenderPlan::errors`].
     pub predicted_error: f64,
+    /// Each term of the error model.
+    pub errors: ErrorTerms,
     /// Storage shape of the spectral volume.
     pub shape: SpectrumShape,
 }
 
 impl RenderPlan {
+    /// The band-edge share of the tolerance: what renderers size the frame
+    /// margin for (give it to the spectrum with
+    /// [`crate::spectrum::SpectralVolume::with_band_tolerance`]).
+    pub fn band_error(&self) -> f64 {
+        self.errors.band
+    }
+
     /// Bytes the spectral volume will take.
     pub fn spectrum_bytes(&self) -> u64 {
         self.shape.bytes(self.precision.bytes())
@@ -228,6 +374,11 @@ impl RenderPlan {
             if !(t.is_finite() && t > 0.0 && t < 1.0) {
                 return Err(PlanError::BadTolerance(t));
             }
+            // The band edge needs at least a quarter of it.
+            let floor = 4.0 * crate::window::MIN_TOLERANCE;
+            if t < floor {
+                return Err(PlanError::TooFine { tolerance: t, floor });
+            }
         }
         if let Some(c) = req.crop {
             if !(c.pixel_size.is_finite() && c.pixel_size > 0.0) {
@@ -243,13 +394,28 @@ impl RenderPlan {
                 }
                 _ => full,
             };
+            let kernel_error = kernel.predicted_error(sigma);
+            let (float, table) = rounding_terms(&kernel, sigma, precision, dims, full.grid, req.depth_cue);
+            let errors = ErrorTerms {
+                kernel: kernel_error,
+                band: kernel_error.clamp(1e-15, 1.0),
+                float,
+                table,
+            };
             RenderPlan {
                 kernel,
                 sigma,
                 precision,
-                predicted_error: kernel.predicted_error(sigma),
+                predicted_error: errors.total(),
+                errors,
                 shape,
             }
+        };
+        // A plan for a tolerance: the band edge gets what the other terms leave.
+        let with_band = |mut p: RenderPlan, tol: f64| {
+            p.errors.band = (tol - p.errors.kernel - p.errors.float - p.errors.table).max(1e-15);
+            p.predicted_error = p.errors.total();
+            p
         };
         let check_memory = |p: RenderPlan| {
             if p.spectrum_bytes() > req.memory_limit {
@@ -262,28 +428,47 @@ impl RenderPlan {
             }
         };
         if let Some(choice) = req.kernel {
-            let precision = req.precision.unwrap_or(match req.tolerance {
-                Some(t) if t < 5e-7 => Precision::F64,
-                _ => Precision::F32,
-            });
-            // A fixed kernel: sigma 2 unless given, or the largest smaller
-            // oversampling that fits the memory limit.
+            // A fixed kernel: f32 unless a given tolerance needs f64's
+            // rounding; the band edge gets what the tolerance leaves, or the
+            // kernel's own error.
+            let fixed = |sigma: f64| {
+                let kernel = choice.at(sigma);
+                let p = make(kernel, sigma, req.precision.unwrap_or(Precision::F32));
+                match req.tolerance {
+                    Some(t) => {
+                        let p = if req.precision.is_none() && p.errors.float > 0.25 * t {
+                            make(kernel, sigma, Precision::F64)
+                        } else {
+                            p
+                        };
+                        if p.errors.kernel + p.errors.float + p.errors.table < t {
+                            with_band(p, t)
+                        } else {
+                            p
+                        }
+                    }
+                    None => p,
+                }
+            };
+            // Sigma 2 unless given, or the largest smaller oversampling that
+            // fits the memory limit.
             if let Some(sigma) = req.oversampling {
-                return check_memory(make(choice.at(sigma), sigma, precision));
+                return check_memory(fixed(sigma));
             }
-            let first = check_memory(make(choice.at(2.0), 2.0, precision));
+            let first = check_memory(fixed(2.0));
             return first.or_else(|e| {
                 [1.5, 1.25]
                     .into_iter()
-                    .map(|sigma| make(choice.at(sigma), sigma, precision))
+                    .map(fixed)
                     .find(|p| p.spectrum_bytes() <= req.memory_limit)
                     .ok_or(e)
             });
         }
         let tol = req.tolerance.unwrap_or(DEFAULT_TOLERANCE);
-        let precision = req
-            .precision
-            .unwrap_or(if tol < 5e-7 { Precision::F64 } else { Precision::F32 });
+        let precisions: Vec<Precision> = match req.precision {
+            Some(p) => vec![p],
+            None => vec![Precision::F32, Precision::F64],
+        };
         let sigmas: Vec<f64> = match req.oversampling {
             Some(s) => vec![s],
             None => vec![2.0, 1.5, 1.25],
@@ -295,9 +480,22 @@ impl RenderPlan {
             let candidates =
                 std::iter::once(Kernel::Trilinear).chain((3..=MAX_WIDTH).map(|w| Kernel::exp_semicircle(w, sigma)));
             for kernel in candidates {
-                let plan = make(kernel, sigma, precision);
-                best_error = best_error.min(plan.predicted_error);
-                if plan.predicted_error <= tol {
+                // f32 unless its rounding (with the deapodization gain) is
+                // what keeps the kernel from the tolerance.
+                let fits = |p: &RenderPlan| {
+                    let rest = p.errors.kernel + p.errors.float + p.errors.table;
+                    rest <= 0.75 * tol && tol - rest >= crate::window::MIN_TOLERANCE
+                };
+                let mut tried = precisions.iter().map(|&pr| make(kernel, sigma, pr));
+                let first = tried.next().expect("at least one precision");
+                let plan = if fits(&first) {
+                    first
+                } else {
+                    tried.find(|p| fits(p)).unwrap_or(first)
+                };
+                let plan = with_band(plan, tol);
+                best_error = best_error.min(plan.errors.kernel + plan.errors.float + plan.errors.table);
+                if fits(&plan) {
                     if smallest_fit.is_none_or(|s| plan.spectrum_bytes() < s.spectrum_bytes()) {
                         smallest_fit = Some(plan);
                     }
@@ -320,7 +518,7 @@ impl RenderPlan {
             (None, None) => Err(PlanError::Unreachable {
                 tolerance: tol,
                 sigma: sigmas[0],
-                best: best_error,
+                best: best_error / 0.75,
             }),
         }
     }
@@ -333,7 +531,7 @@ mod tests {
     #[test]
     fn tolerance_picks_the_narrowest_kernel_that_meets_it() {
         let dims = [64, 64, 64];
-        for tol in [1e-1, 1e-2, 1e-3, 1e-5, 1e-7] {
+        for tol in [1e-1, 1e-2, DEFAULT_TOLERANCE, 1e-3, 1e-5, 1e-7] {
             let p = RenderPlan::choose(
                 dims,
                 1,
@@ -344,17 +542,26 @@ mod tests {
             )
             .unwrap();
             println!(
-                "tol {tol:e}: {} sigma {} {} predicted {:.2e}",
+                "tol {tol:e}: {} sigma {} {} predicted {:.2e} (kernel {:.2e}, band {:.2e}, float {:.2e}, table {:.2e})",
                 p.kernel.describe(),
                 p.sigma,
                 p.precision,
-                p.predicted_error
+                p.predicted_error,
+                p.errors.kernel,
+                p.errors.band,
+                p.errors.float,
+                p.errors.table
             );
-            assert!(p.predicted_error <= tol);
-            // The next narrower kernel at the same sigma would not meet it.
+            assert!(p.predicted_error <= tol * (1.0 + 1e-12));
+            let e = p.errors;
+            assert!(e.kernel + e.float + e.table <= 0.75 * tol && e.band > 0.0);
+            // The next narrower kernel at the same sigma would not meet its share.
             if let Kernel::ExpSemicircle { width, .. } = p.kernel {
                 if width > 3 {
-                    assert!(Kernel::exp_semicircle(width - 1, p.sigma).predicted_error(p.sigma) > tol);
+                    assert!(
+                        Kernel::exp_semicircle(width - 1, p.sigma).predicted_error(p.sigma)
+                            > 0.75 * tol - e.float - e.table
+                    );
                 }
             }
         }
@@ -373,13 +580,16 @@ mod tests {
     #[test]
     fn memory_limit_lowers_oversampling_or_refuses() {
         let dims = [256, 256, 256];
+        // Sigma 2 needs 545 MiB at 1e-5; under 520 MiB the plan drops to
+        // sigma 1.5 (in f64: the deapodization's gain there keeps f32's
+        // rounding above the tolerance's share).
         let req = PlanRequest {
             tolerance: Some(1e-5),
-            memory_limit: 400 << 20,
+            memory_limit: 520 << 20,
             ..Default::default()
         };
-        let p = RenderPlan::choose(dims, 1, &req).unwrap();
-        assert!(p.sigma < 2.0 && p.spectrum_bytes() <= 400 << 20);
+        let p = RenderPlan::choose(dims, 1, &req).unwrap_or_else(|e| panic!("{e}"));
+        assert!(p.sigma < 2.0 && p.spectrum_bytes() <= 520 << 20, "{p:?}");
         let req = PlanRequest {
             tolerance: Some(1e-5),
             memory_limit: 10 << 20,

@@ -6,17 +6,21 @@
 //! set; [`Renderer::render`] then allocates nothing.
 //!
 //! ## The frame
-//! The image FFT grid is `mu x mv` (even, 5-smooth) with pixel size `P`, so
-//! its period `mu P` exceeds the projected extent of the volume plus the
-//! image: no copy of the volume wraps into the image. Slice bin `(k, l)` is
-//! the frequency `k du right + l dv up'` with `du = 1/(mu P)`; only
-//! `k in [0, mu/2]` is sliced (the projection is real). Frequencies outside
-//! the volume's Nyquist box are zero (the band-limited volume), and the
-//! image Nyquist bins take the mean of both sides (trapezoid rule). The
-//! image is the projection of the band-limited volume, low-passed at the
-//! image Nyquist `1/(2P)` and sampled at the pixel centres: exact line
-//! integrals whenever the pixel is at most [`alias_free_pixel_size`], an
-//! ideally anti-aliased image when it is coarser.
+//! Slice bin `(k, l)` is the frequency `k du right + l dv up'` with
+//! `du = 1/(mu P)`; only `k in [0, mu/2]` is sliced (the projection is
+//! real). Frequencies outside the volume's Nyquist box are zero, and every
+//! sample is multiplied by the band-edge window ([`crate::window`]): the
+//! volume factor per sample, the image factor with the column and row
+//! phases. The image FFT grid is `mu x mv` (even, 5-smooth) with pixel size
+//! `P`; its period `mu P` holds the image, the projected volume and a margin
+//! ([`crate::window::frame_margin`]) that keeps the window's tails from the
+//! neighbouring copies below the spectrum's band tolerance, so a pixel does
+//! not depend on the image size beyond it. The image is the projection of
+//! the volume interpolated with the windowed-sinc kernel, filtered by the
+//! image factor of the window and sampled at the pixel centres; on data
+//! with no spectrum beyond 0.64 of either Nyquist frequency that is the
+//! band-limited projection itself ([`alias_free_pixel_size`] says when the
+//! image band holds the volume's).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -33,6 +37,7 @@ use crate::image::Image;
 use crate::real::Real;
 use crate::slice::{gather, gather_with_derivative, with_width, MAX_TERMS};
 use crate::spectrum::{next_fast_even, SpectralVolume};
+use crate::window;
 
 /// Errors from rendering a frame.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -211,12 +216,14 @@ pub struct FrameGrid {
 }
 
 impl FrameGrid {
-    /// The smallest fast grid whose period holds the image and the projected
-    /// volume (bounding sphere of `radius`) without wrap-around.
-    pub fn new(image: ImageGeometry, radius: f64) -> Self {
+    /// The smallest fast grid whose period holds the image, the projected
+    /// volume (bounding sphere of `radius`) and `margin` world units between
+    /// them and the nearest copy.
+    pub fn new(image: ImageGeometry, radius: f64, margin: f64) -> Self {
         let p = image.pixel_size;
+        let margin = if margin.is_finite() { margin.max(0.0) } else { 0.0 };
         let need = |side: usize| {
-            let r = (radius / p).ceil() as usize;
+            let r = ((radius + margin) / p).ceil() as usize;
             next_fast_even(side.max(r + side.div_ceil(2) + 2))
         };
         Self {
@@ -228,6 +235,22 @@ impl FrameGrid {
 }
 
 impl FrameGrid {
+    /// The grid of a spectrum's frames: the margin meets the spectrum's band
+    /// tolerance ([`SpectralVolume::band_tolerance`]) for its spacing and
+    /// the image's pixel size.
+    pub fn for_spectrum(image: ImageGeometry, facts: &SpectrumFacts) -> Self {
+        let margin = window::frame_margin(facts.band_tolerance, facts.spacing, image.pixel_size);
+        Self::new(image, facts.bounding_radius, margin)
+    }
+
+    /// The world distance between the image and the nearest copy of the
+    /// volume's bounding sphere on this grid (the smaller of the two axes).
+    pub fn gap(&self, radius: f64) -> f64 {
+        let p = self.image.pixel_size;
+        let side = |m: usize, n: usize| m as f64 * p - radius - n as f64 * p / 2.0;
+        side(self.mu, self.image.width).min(side(self.mv, self.image.height))
+    }
+
     /// Slice samples a frame of `view` computes for a volume of `spacing`:
     /// the bins of the half plane `k in [0, mu/2]` inside the volume's
     /// Nyquist box (the rest are zero), each one stencil gather.
@@ -265,6 +288,8 @@ pub struct SpectrumFacts {
     pub bounding_radius: f64,
     /// The largest term scale (coefficients are relative to it).
     pub scale_ref: f64,
+    /// [`SpectralVolume::band_tolerance`].
+    pub band_tolerance: f64,
 }
 
 impl SpectrumFacts {
@@ -277,6 +302,7 @@ impl SpectrumFacts {
             center_shift: spec.center_shift(),
             bounding_radius: spec.bounding_radius(),
             scale_ref: spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale)),
+            band_tolerance: spec.band_tolerance(),
         }
     }
 }
@@ -333,8 +359,12 @@ pub struct SliceConstants {
     pub dgrid: [f64; 3],
     /// Whether the depth cue is on.
     pub depth_cue: bool,
+    /// `2 / M_a`: grid coordinates to units of the volume's Nyquist
+    /// frequency, for the window's volume factor.
+    pub inv_half: [f64; 3],
     cue: f64,
     depth: f64,
+    pixel_size: f64,
     smoothing: f64,
     scale_ref: f64,
     right: DVec3,
@@ -375,14 +405,21 @@ impl SliceConstants {
             a1: -cue / (tau * depth),
             dgrid: [dir.x * to_grid[0], dir.y * to_grid[1], dir.z * to_grid[2]],
             depth_cue: cue > 0.0,
+            inv_half: g.map(|m| 2.0 / m as f64),
             cue,
             depth,
+            pixel_size: p,
             smoothing: emission.gradient_smoothing,
             scale_ref: facts.scale_ref,
             right,
             up,
             dir,
-            half_grid: facts.band.map(|b| b as f64),
+            // The in-box range stops where the window falls below its
+            // skip level (window::skip_edge), or at the stored band.
+            half_grid: {
+                let x = window::skip_edge(facts.band_tolerance);
+                std::array::from_fn(|a| (facts.band[a] as f64).min(x * g[a] as f64 / 2.0))
+            },
         }
     }
 
@@ -409,14 +446,23 @@ impl SliceConstants {
         (1.0 - self.cue / 2.0, self.cue / self.depth)
     }
 
-    /// Phase of slice column `k`.
+    /// Phase of slice column `k` times the window's image factor there,
+    /// `T(2 P k du) = T(2k / mu)`.
     pub fn phase_u(&self, k: usize) -> Complex<f64> {
-        Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * k as f64 * self.theta_u)
+        let w = window::taper(2.0 * k as f64 * self.du * self.pixel_size);
+        Complex::from_polar(w, 2.0 * std::f64::consts::PI * k as f64 * self.theta_u)
     }
 
-    /// Phase of signed slice row `l`.
+    /// Phase of signed slice row `l` times the window's image factor there.
     pub fn phase_v(&self, l: i64) -> Complex<f64> {
-        Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * l as f64 * self.theta_v)
+        let w = window::taper(2.0 * l as f64 * self.dv * self.pixel_size);
+        Complex::from_polar(w, 2.0 * std::f64::consts::PI * l as f64 * self.theta_v)
+    }
+
+    /// The window's volume factor at grid coordinates `u`.
+    #[inline(always)]
+    pub fn volume_window(&self, u: [f64; 3]) -> f64 {
+        window::volume_factor(u, self.inv_half)
     }
 
     /// Gradient smoothing factor of column `k`.
@@ -508,7 +554,7 @@ pub struct Renderer<T: Real> {
 impl<T: Real> Renderer<T> {
     /// A renderer for `spectrum` producing images of `image` geometry.
     pub fn new(spectrum: Arc<SpectralVolume<T>>, image: ImageGeometry) -> Self {
-        let grid = FrameGrid::new(image, spectrum.bounding_radius());
+        let grid = FrameGrid::for_spectrum(image, &SpectrumFacts::of(&*spectrum));
         Self {
             spectrum,
             frame: FrameBuffers::new(grid),
@@ -518,7 +564,7 @@ impl<T: Real> Renderer<T> {
     /// Changes the image geometry (reallocates the frame buffers if it differs).
     pub fn set_geometry(&mut self, image: ImageGeometry) {
         if image != self.frame.grid.image {
-            self.frame = FrameBuffers::new(FrameGrid::new(image, self.spectrum.bounding_radius()));
+            self.frame = FrameBuffers::new(FrameGrid::for_spectrum(image, &SpectrumFacts::of(&*self.spectrum)));
         }
     }
 
@@ -959,7 +1005,13 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
                 sa + Complex::new(-sg.im, sg.re) * gs
             }
         };
-        v * ctx.phase_v[li]
+        // The window's volume factor (1 over most of the slice).
+        let win = ctx.sc.volume_window(u);
+        if win != 1.0 {
+            v * (ctx.phase_v[li] * T::cast(win))
+        } else {
+            v * ctx.phase_v[li]
+        }
     };
     for l0 in (0..mv).step_by(L_BLOCK) {
         let l1 = (l0 + L_BLOCK).min(mv);

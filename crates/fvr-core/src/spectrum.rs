@@ -367,6 +367,7 @@ pub struct SpectralVolume<T: Real> {
     kernel: Kernel,
     table: KernelTable,
     sigma: f64,
+    band_tolerance: f64,
     terms: Vec<TermSpectrum>,
     data: Vec<Complex<T>>,
 }
@@ -555,8 +556,9 @@ impl<T: Real> SpectralVolume<T> {
             spacing,
             center_shift: center_shift_of(dims),
             kernel,
-            table: KernelTable::new(kernel),
+            table: KernelTable::new(kernel, sigma),
             sigma,
+            band_tolerance: default_band_tolerance(kernel, sigma),
             terms,
             data,
         }
@@ -774,6 +776,22 @@ impl<T: Real> SpectralVolume<T> {
     pub fn sigma(&self) -> f64 {
         self.sigma
     }
+    /// The error frames of this spectrum allow the band-edge window's
+    /// periodization ([`crate::window::band_edge_error`]): renderers size
+    /// their frame margin for it. Defaults to the kernel's predicted error
+    /// (so the window never dominates); a plan sets its share of the
+    /// tolerance with [`SpectralVolume::with_band_tolerance`].
+    pub fn band_tolerance(&self) -> f64 {
+        self.band_tolerance
+    }
+    /// The spectrum with frames held to `tolerance` for the band-edge term
+    /// (clamped to `[1e-15, 1]`; a NaN keeps the current value).
+    pub fn with_band_tolerance(mut self, tolerance: f64) -> Self {
+        if !tolerance.is_nan() {
+            self.band_tolerance = tolerance.clamp(1e-15, 1.0);
+        }
+        self
+    }
     /// Per-term background and scale.
     pub fn terms(&self) -> &[TermSpectrum] {
         &self.terms
@@ -822,6 +840,12 @@ impl<T: Real> SpectralVolume<T> {
             .sum::<f64>()
             .sqrt()
     }
+}
+
+/// The band-edge share of a spectrum's error when no plan sets one: the
+/// kernel's own predicted error.
+fn default_band_tolerance(kernel: Kernel, sigma: f64) -> f64 {
+    kernel.predicted_error(sigma).clamp(1e-15, 1.0)
 }
 
 /// Offset `eps` of padded position 0 from the world origin, in voxels:

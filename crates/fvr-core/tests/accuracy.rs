@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use fvr_core::kernel::Kernel;
-use fvr_core::reference::{band_limited_projection, dtft, in_nyquist_box};
+use fvr_core::reference::{dtft, in_nyquist_box, windowed_projection};
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::{DVec3, ImageGeometry, Real, View, Volume};
@@ -150,14 +150,14 @@ fn slice_matches_direct_dtft_on_smooth_data() {
 }
 
 #[test]
-fn image_matches_band_limited_projection() {
+fn image_matches_windowed_projection() {
     let vol = test_volume([20, 26, 15], [1.0, 0.8, 1.3], 0.25);
     for (view, (w, h)) in [
         (oblique(), (33, 28)),
         (View::looking(DVec3::new(1.0, 1.0, 1.0)).unwrap(), (32, 32)),
     ] {
         let geom = ImageGeometry::covering(w, h, vol.bounding_radius()).unwrap();
-        let exact = band_limited_projection(&vol, &view, &geom);
+        let exact = windowed_projection(&vol, &view, &geom, 0.0);
         for (kernel, bound) in [(Kernel::Trilinear, 3e-3), (Kernel::exp_semicircle(6, 2.0), 2e-6)] {
             let spec = Arc::new(SpectralVolume::<f64>::build(&[&vol], kernel, 2.0, |_| {}).unwrap());
             let mut r = Renderer::new(spec, geom);
@@ -165,7 +165,7 @@ fn image_matches_band_limited_projection() {
             r.render(&view, &[TermWeight::constant(1.0)], &mut img).unwrap();
             let e = fvr_core::image::relative_rmse(img.data(), exact.data());
             println!(
-                "{w}x{h} {}: image rel RMSE vs exact band-limited projection {e:.3e} (bound {bound:.0e})",
+                "{w}x{h} {}: image rel RMSE vs the windowed projection {e:.3e} (bound {bound:.0e})",
                 kernel.describe()
             );
             assert!(e <= bound);

@@ -11,7 +11,7 @@ use fvr_core::image::{relative_max_error, relative_rmse};
 use fvr_core::kernel::Kernel;
 use fvr_core::phantom::Phantom;
 use fvr_core::plan::{PlanRequest, RenderPlan};
-use fvr_core::reference::band_limited_projection;
+use fvr_core::reference::windowed_projection;
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::spectrum::{SpectralVolume, SpectrumError};
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
@@ -55,15 +55,18 @@ fn smooth(dims: [usize; 3], spacing: [f64; 3]) -> Volume {
 #[test]
 fn prime_non_cubic_anisotropic_every_view() {
     // 31x47x23 (primes), spacing (0.9, 0.6, 1.4): es6 must stay at its
-    // error level (bound 1e-5, the figure for w=6) on every view.
+    // error level on every view: its kernel error (1.3e-5 predicted, white
+    // noise) and its band-edge share (the same by default); smooth data
+    // measure far less, so the bound is the kernel's figure alone.
     let vol = smooth([31, 47, 23], [0.9, 0.6, 1.4]);
+    let bound = es6().predicted_error(2.0);
     for (name, view) in views() {
         let geom = ImageGeometry::covering(37, 30, vol.bounding_radius()).unwrap();
-        let exact = band_limited_projection(&vol, &view, &geom);
+        let exact = windowed_projection(&vol, &view, &geom, 0.0);
         let img = render(&vol, es6(), &view, geom);
         let e = relative_rmse(img.data(), exact.data());
-        println!("31x47x23 {name:>8}: es6 rel RMSE {e:.3e} (bound 1e-5)");
-        assert!(e <= 1e-5, "{name}: {e:e}");
+        println!("31x47x23 {name:>8}: es6 rel RMSE {e:.3e} (bound {bound:.2e})");
+        assert!(e <= bound, "{name}: {e:e}");
     }
 }
 
@@ -107,12 +110,13 @@ fn two_cubed_and_single_voxel_match_the_exact_projection() {
     impulse[(8 * 12 + 5) * 15 + 7] = 1.0;
     let v1 = Volume::from_vec([15, 12, 17], [1.0, 0.8, 1.1], impulse).unwrap();
     // Both have flat spectra (white), so the bound is the error model's
-    // worst-case prediction for es6 at sigma 2 (1.3e-5).
-    let bound = es6().predicted_error(2.0);
+    // worst-case prediction for es6 at sigma 2: its kernel error (1.3e-5)
+    // plus the band-edge share the spectrum defaults to (the same).
+    let bound = 2.0 * es6().predicted_error(2.0);
     for (label, vol) in [("2x2x2", &v2), ("impulse", &v1)] {
         for (name, view) in views() {
             let geom = ImageGeometry::covering(20, 18, vol.bounding_radius()).unwrap();
-            let exact = band_limited_projection(vol, &view, &geom);
+            let exact = windowed_projection(vol, &view, &geom, 0.0);
             let img = render(vol, es6(), &view, geom);
             let e = relative_rmse(img.data(), exact.data());
             println!("{label:>8} {name:>8}: es6 rel RMSE {e:.3e} (bound {bound:.2e})");
@@ -140,7 +144,7 @@ fn nyquist_checkerboard_matches_the_exact_projection() {
     let vol = Volume::from_vec(dims, [1.0, 1.0, 1.0], vals).unwrap();
     for (name, view) in views() {
         let geom = ImageGeometry::new(24, 24, 0.5).unwrap();
-        let exact = band_limited_projection(&vol, &view, &geom);
+        let exact = windowed_projection(&vol, &view, &geom, 0.0);
         let img = render(&vol, es6(), &view, geom);
         assert!(img.data().iter().all(|v| v.is_finite()));
         // Along an axis the exact projection vanishes (even sizes), so the

@@ -10,7 +10,7 @@ use num_complex::Complex;
 
 use crate::spectrum::SpectrumInfo;
 
-/// `Params` of `shaders/slice.wgsl` (a uniform, 64 bytes).
+/// `Params` of `shaders/slice.wgsl` (a uniform, 80 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
 pub(crate) struct Params {
@@ -23,6 +23,10 @@ pub(crate) struct Params {
     pub a0: f32,
     pub a1: f32,
     pub _pad: [u32; 2],
+    /// `2 / M_a`: grid coordinates in units of the Nyquist frequency (the window's volume factor).
+    pub inv_half: [f32; 3],
+    /// `fvr_core::window::PASS`.
+    pub pass: f32,
 }
 
 /// `Column` of `shaders/slice.wgsl` (32 bytes).
@@ -152,6 +156,8 @@ impl SliceFrame {
             a0: sc.a0 as f32,
             a1: sc.a1 as f32,
             _pad: [0; 2],
+            inv_half: sc.inv_half.map(|v| v as f32),
+            pass: fvr_core::window::PASS as f32,
         };
         self.depth = sc.depth_cue;
         Ok(())

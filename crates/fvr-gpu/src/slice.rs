@@ -124,7 +124,7 @@ impl GpuSlicer {
     /// allows, up to eight.
     pub fn new(ctx: &GpuContext, spectrum: &GpuSpectrum, image: ImageGeometry) -> Result<Self, GpuError> {
         let info = spectrum.info.clone();
-        let grid = FrameGrid::new(image, info.bounding_radius);
+        let grid = FrameGrid::for_spectrum(image, &info.facts());
         let (ku, mv) = (grid.mu / 2 + 1, grid.mv);
         let nt = info.shape.terms;
         let out_bytes = (ku * mv * 8) as u64;
@@ -230,6 +230,8 @@ impl GpuSlicer {
                             ("DEG", degree),
                             ("DEPTH", f64::from(u8::from(depth))),
                             ("NT", textures as f64),
+                            ("X_C", fvr_core::window::X_C),
+                            ("TAPER_K", 1.0 / (std::f64::consts::SQRT_2 * fvr_core::window::SIGMA)),
                         ],
                         zero_initialize_workgroup_memory: false,
                     },
@@ -386,7 +388,7 @@ impl GpuSlicer {
     /// Returns whether it did; on `false` nothing changed and a new slicer
     /// is needed.
     pub fn set_geometry(&mut self, image: ImageGeometry) -> bool {
-        let grid = FrameGrid::new(image, self.info.bounding_radius);
+        let grid = FrameGrid::for_spectrum(image, &self.info.facts());
         if (grid.mu, grid.mv) != (self.grid.mu, self.grid.mv) {
             return false;
         }

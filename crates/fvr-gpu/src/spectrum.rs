@@ -85,6 +85,8 @@ pub(crate) struct SpectrumInfo {
     pub kernel: Kernel,
     pub degree: usize,
     pub bounding_radius: f64,
+    /// The spectrum's band tolerance (the frame margin follows it).
+    pub band_tolerance: f64,
     /// Half-extent of the volume's cell box per axis (the background's chord).
     pub half_extent: [f64; 3],
     /// How the terms are stored (which gather the slice runs).
@@ -106,6 +108,7 @@ impl SpectrumInfo {
             center_shift: self.center_shift,
             bounding_radius: self.bounding_radius,
             scale_ref: self.terms.iter().fold(0.0f64, |m, t| m.max(t.scale)),
+            band_tolerance: self.band_tolerance,
         }
     }
 }
@@ -355,6 +358,7 @@ impl GpuSpectrum {
                 kernel,
                 degree: table.degree(),
                 bounding_radius: spectrum.bounding_radius(),
+                band_tolerance: spectrum.band_tolerance(),
                 half_extent: spectrum.half_extent(),
                 format,
                 storage_scales,
@@ -504,7 +508,7 @@ mod tests {
             Kernel::exp_semicircle(6, 2.0),
             Kernel::exp_semicircle(8, 2.0),
         ] {
-            let table = KernelTable::new(kernel);
+            let table = KernelTable::new(kernel, 2.0);
             let w = kernel.width();
             let deg = table.degree();
             let c = chebyshev_taps(&table);

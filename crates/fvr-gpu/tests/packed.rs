@@ -612,7 +612,7 @@ fn eight_bit_filter_weights_estimate() {
         let vols = term_volumes(dims, spacing, 1);
         let spec = SpectralVolume::<f32>::build(&[&vols[0]], Kernel::Trilinear, 2.0, |_| {}).expect("spectrum");
         let image = ImageGeometry::covering(64, 64, spec.bounding_radius()).expect("geometry");
-        let grid = FrameGrid::new(image, spec.bounding_radius());
+        let grid = FrameGrid::for_spectrum(image, &SpectrumFacts::of(&spec));
         let view = View::looking(view).expect("view");
         let w = [TermWeight::constant(1.0)];
         let emission = Emission::new(&w);
@@ -623,6 +623,7 @@ fn eight_bit_filter_weights_estimate() {
             center_shift: spec.center_shift(),
             bounding_radius: spec.bounding_radius(),
             scale_ref: spec.terms()[0].scale,
+            band_tolerance: spec.band_tolerance(),
         };
         let sc = SliceConstants::new(&facts, &grid, &view, &emission);
         let value = |u: [f64; 3], quantum: Option<f64>| -> Complex<f64> {

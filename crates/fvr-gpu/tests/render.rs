@@ -249,7 +249,7 @@ fn zoom_in_place_matches_a_new_renderer() {
         .rev()
         .map(|f| ImageGeometry::new(base.width, base.height, base.pixel_size * f).expect("geometry"))
         .find(|g| {
-            let new = fvr_core::renderer::FrameGrid::new(*g, spec.bounding_radius());
+            let new = fvr_core::renderer::FrameGrid::for_spectrum(*g, &fvr_core::renderer::SpectrumFacts::of(&spec));
             (new.mu, new.mv) == (grid.mu, grid.mv)
         })
         .expect("a small zoom keeps the grid");

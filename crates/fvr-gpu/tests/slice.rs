@@ -163,7 +163,10 @@ fn run_case(ctx: &GpuContext, case: &Case) -> f64 {
     slicer.slice(ctx, &view, &emission).expect("slice");
     let again = t2.elapsed();
     let grid = slicer.frame_grid();
-    assert_eq!(grid, FrameGrid::new(image, spec.bounding_radius()));
+    assert_eq!(
+        grid,
+        FrameGrid::for_spectrum(image, &fvr_core::renderer::SpectrumFacts::of(&spec))
+    );
     let want = reference_slice(&spec, &grid, &view, &emission);
     assert_eq!(got.len(), want.len());
     let (mut num, mut den, mut worst) = (0.0f64, 0.0f64, 0.0f64);

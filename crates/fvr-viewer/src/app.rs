@@ -197,6 +197,7 @@ impl Settings {
             tolerance: self.kernel.is_none().then_some(self.tolerance),
             // The GPU renders f32 plans, and the tolerances offered are all above f32's floor.
             precision: Some(Precision::F32),
+            depth_cue: self.depth_cue,
             ..PlanRequest::default()
         }
     }

@@ -250,6 +250,7 @@ fn build_spectrum(
         };
         report(0.4 + 0.53 * p.fraction, &stage);
     })
+    .map(|s| s.with_band_tolerance(plan.band_error()))
     .map_err(|e| format!("preprocessing failed: {e}"))
 }
 
@@ -328,7 +329,7 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
         }
     });
     let spectrum = match cached {
-        Some(s) => s,
+        Some(s) => s.with_band_tolerance(plan.band_error()),
         None => {
             let spectrum = build_spectrum(&volume, &terms, &plan, &report)?;
             if let Some((c, key)) = key {
