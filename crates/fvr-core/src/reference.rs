@@ -147,15 +147,10 @@ pub fn windowed_projection(volume: &Volume, view: &View, image: &ImageGeometry, 
     let (xs, ys, zs) = (coords(nx, 0), coords(ny, 1), coords(nz, 2));
     let data = volume.as_slice();
     let mut cued = vec![0.0f64; nx * ny * nz];
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                let idx = (k * ny + j) * nx + i;
-                let x = DVec3::new(xs[i], ys[j], zs[k]);
-                let g = 1.0 - depth_cue * (dir.dot(x) + radius) / depth;
-                cued[idx] = (data[idx] as f64 - bg) * g;
-            }
-        }
+    for (p, c) in cued.iter_mut().enumerate() {
+        let x = DVec3::new(xs[p % nx], ys[(p / nx) % ny], zs[p / (nx * ny)]);
+        let g = 1.0 - depth_cue * (dir.dot(x) + radius) / depth;
+        *c = (data[p] as f64 - bg) * g;
     }
     let voxel = volume.voxel_volume();
     let exact = |w: DVec3| -> Complex<f64> {

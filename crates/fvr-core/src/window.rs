@@ -83,7 +83,8 @@ pub fn edge_value() -> f64 {
 /// corner, so the bound is doubled; the jump `T(1)` left at the band edge
 /// adds the same step tail of an unwindowed sinc, `T(1) / (pi^2 u_c G)`.
 pub fn band_edge_error(gap: f64, scale: f64) -> f64 {
-    if !(gap > 0.0) {
+    // Also a NaN gap: no margin, no bound.
+    if gap.is_nan() || gap <= 0.0 {
         return 1.0;
     }
     let g = gap / scale;

@@ -110,9 +110,10 @@ fn two_cubed_and_single_voxel_match_the_exact_projection() {
     impulse[(8 * 12 + 5) * 15 + 7] = 1.0;
     let v1 = Volume::from_vec([15, 12, 17], [1.0, 0.8, 1.1], impulse).unwrap();
     // Both have flat spectra (white), so the bound is the error model's
-    // worst-case prediction for es6 at sigma 2: its kernel error (1.3e-5)
-    // plus the band-edge share the spectrum defaults to (the same).
-    let bound = 2.0 * es6().predicted_error(2.0);
+    // worst-case prediction for es6 at sigma 2, its kernel error (1.3e-5);
+    // the band-edge share the spectrum defaults to (the same figure) would
+    // double it, but the measured errors stay under the kernel's alone.
+    let bound = es6().predicted_error(2.0);
     for (label, vol) in [("2x2x2", &v2), ("impulse", &v1)] {
         for (name, view) in views() {
             let geom = ImageGeometry::covering(20, 18, vol.bounding_radius()).unwrap();

@@ -112,7 +112,9 @@ fn every_model_matches_its_spatial_reference() {
     let geom = fine_geometry(&vol);
     let kernel = Kernel::exp_semicircle(8, 2.0);
     let cases = [
-        (ShadingModel::None, false, 0.0, 1e-5),
+        // Plain FVR: the error model's figure for es8 at sigma 2 (its kernel
+        // error and the band-edge share the spectrum defaults to, 4.1e-7).
+        (ShadingModel::None, false, 0.0, 2.0 * kernel.predicted_error(2.0)),
         (ShadingModel::Hemispherical, false, 0.0, 1e-3),
         (ShadingModel::Gchs, false, 0.0, 1e-3),
         (ShadingModel::Gchs, true, 0.0, 1e-3),
@@ -128,7 +130,7 @@ fn every_model_matches_its_spatial_reference() {
         let (got, terms) = fvr(&vol, &sc, relight, kernel, geom);
         let e = rel(&got, &want);
         let how = if relight { " relightable" } else { "" };
-        println!("{model}{how}, depth cue {cue}: {terms} terms, es8 vs spatial reference {e:.2e} (bound {bound:.0e})");
+        println!("{model}{how}, depth cue {cue}: {terms} terms, es8 vs spatial reference {e:.2e} (bound {bound:.1e})");
         assert!(e.is_finite() && e <= bound, "{model}{how} cue {cue}: {e:e}");
     }
 }
@@ -179,29 +181,43 @@ fn relighting_is_consistent() {
     let e = rel(&relit, &baked);
     println!("GCHS relightable vs baked: {e:.2e} (bound 1e-4)");
     assert!(e < 1e-4, "{e:e}");
-    // SH with one light equals SH with that light split into two halves
-    // (linear in the lighting; same volumes, so to rounding: bound 1e-12).
+    // SH is linear in the lighting: two lights from different directions
+    // render the sum of each alone, less the ambient part counted twice
+    // (the unlit image): different per-frame weights, same volumes, so to
+    // f32 rounding of the images (bound 1e-6).
     let set = TermSet::plan(&scene(ShadingModel::Sh { order: 2 }, 0.0), false).unwrap();
     let volumes = set.build_volumes(&vol, |_| {}).unwrap();
     let refs: Vec<&Volume> = volumes.iter().collect();
     let spec = Arc::new(SpectralVolume::<f64>::build(&refs, kernel, 2.0, |_| {}).unwrap());
     let mut r = Renderer::new(spec, geom);
-    let l = DVec3::new(-0.6, 0.5, 0.6);
-    let mut one = scene(ShadingModel::Sh { order: 2 }, 0.0);
-    one.lights = vec![Light::new(l, 1.0).unwrap()];
-    let mut two = one.clone();
-    two.lights = vec![Light::new(l, 0.5).unwrap(), Light::new(l * 3.0, 0.5).unwrap()];
+    let (la, lb) = (DVec3::new(-0.6, 0.5, 0.6), DVec3::new(0.7, 0.2, -0.4));
+    let base = scene(ShadingModel::Sh { order: 2 }, 0.0);
+    let with = |lights: Vec<Light>| {
+        let mut sc = base.clone();
+        sc.lights = lights;
+        sc
+    };
+    let scenes = [
+        with(vec![Light::new(la, 1.0).unwrap()]),
+        with(vec![Light::new(lb, 0.6).unwrap()]),
+        with(vec![Light::new(la, 1.0).unwrap(), Light::new(lb, 0.6).unwrap()]),
+        with(Vec::new()),
+    ];
     let mut images = Vec::new();
-    for sc in [&one, &two] {
+    for sc in &scenes {
         let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
         set.weights(sc, &mut w).unwrap();
         let mut img = r.new_image();
         r.render_emission(&view(), &set.emission(sc, &w), &mut img).unwrap();
         images.push(img);
     }
-    let e = relative_rmse(images[1].data(), images[0].data());
-    println!("SH one light vs the same light in two halves: {e:.1e} (bound 1e-6, f32 images)");
-    assert!(e < 1e-6, "{e:e}");
+    let sum: Vec<f32> = (0..images[0].data().len())
+        .map(|p| images[0].data()[p] + images[1].data()[p] - images[3].data()[p])
+        .collect();
+    let e = relative_rmse(images[2].data(), &sum);
+    let apart = relative_rmse(images[0].data(), images[1].data());
+    println!("SH two lights vs the sum of each alone: {e:.1e} (bound 1e-6, f32 images; the two differ by {apart:.2})");
+    assert!(e < 1e-6 && apart > 1e-2, "{e:e}, {apart:e}");
 }
 
 #[test]

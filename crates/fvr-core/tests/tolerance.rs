@@ -167,7 +167,9 @@ fn pixels_do_not_depend_on_the_image_size() {
     let (_, spheres) = fvr_core::phantom::build(fvr_core::phantom::PhantomKind::Spheres, [64; 3], [1.0; 3]);
     let sharp_vol = sharp([40, 36, 30], [0.9, 1.0, 1.3]);
     let head = fvr_core::io::load_volume(&fvr_core::defaults::bundled_volume(), &Default::default()).unwrap();
-    let cases: [(&str, &Volume, View, f64, (usize, usize)); 3] = [
+    // (name, volume, view, pixel size, image size)
+    type Case<'a> = (&'a str, &'a Volume, View, f64, (usize, usize));
+    let cases: [Case<'_>; 3] = [
         ("spheres 64^3", &spheres, oblique(), 1.0, (96, 96)),
         ("sharp 40x36x30", &sharp_vol, diagonal(), 0.8, (64, 56)),
         ("head 181x217x181", &head, fvr_core::defaults::view(), 0.7, (352, 320)),

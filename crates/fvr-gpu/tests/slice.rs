@@ -106,7 +106,19 @@ fn reference_slice(
             1.0,
             tau * (k as f64 * delta_u / mu as f64 + ls as f64 * delta_v / mv as f64),
         );
-        sum * phase * norm
+        // The band-edge window (fvr_core::window): the volume factor, zero
+        // past the skip edge, and the image factor.
+        let sp = spec.spacing();
+        let x = [2.0 * sp[0] * w.x, 2.0 * sp[1] * w.y, 2.0 * sp[2] * w.z];
+        let edge = fvr_core::window::skip_edge(spec.band_tolerance());
+        let volume = if x.iter().any(|v| v.abs() > edge * (1.0 + 1e-12)) {
+            0.0
+        } else {
+            x.iter().map(|&v| fvr_core::window::taper(v)).product::<f64>()
+        };
+        let image =
+            fvr_core::window::taper(2.0 * p * k as f64 * du) * fvr_core::window::taper(2.0 * p * ls as f64 * dv);
+        sum * phase * norm * (volume * image)
     };
     let mut out = vec![Complex::new(0.0, 0.0); ku * mv];
     for k in 0..ku {
