@@ -250,7 +250,7 @@ pub(crate) struct PlanArgs {
     /// FVR target relative error (predicted, worst case) [default: 2e-3].
     #[arg(long, value_name = "EPS", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Method")]
     pub(crate) tolerance: Option<f64>,
-    /// FVR precision: f32 or f64 [default: f32, f64 below tolerance 5e-7].
+    /// FVR precision: f32 or f64 [default: f32, or f64 when f32's rounding cannot meet the tolerance].
     #[arg(long, value_name = "f32|f64", help_heading = "Method")]
     pub(crate) precision: Option<Precision>,
     /// Largest spectral volume FVR may allocate (all term volumes together), in MiB.

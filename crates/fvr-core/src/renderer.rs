@@ -243,14 +243,6 @@ impl FrameGrid {
         Self::new(image, facts.bounding_radius, margin)
     }
 
-    /// The world distance between the image and the nearest copy of the
-    /// volume's bounding sphere on this grid (the smaller of the two axes).
-    pub fn gap(&self, radius: f64) -> f64 {
-        let p = self.image.pixel_size;
-        let side = |m: usize, n: usize| m as f64 * p - radius - n as f64 * p / 2.0;
-        side(self.mu, self.image.width).min(side(self.mv, self.image.height))
-    }
-
     /// Slice samples a frame of `view` computes for a volume of `spacing`:
     /// the bins of the half plane `k in [0, mu/2]` inside the volume's
     /// Nyquist box (the rest are zero), each one stencil gather.
@@ -290,6 +282,8 @@ pub struct SpectrumFacts {
     pub scale_ref: f64,
     /// [`SpectralVolume::band_tolerance`].
     pub band_tolerance: f64,
+    /// [`SpectralVolume::skip_edge`].
+    pub skip_edge: f64,
 }
 
 impl SpectrumFacts {
@@ -303,6 +297,7 @@ impl SpectrumFacts {
             bounding_radius: spec.bounding_radius(),
             scale_ref: spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale)),
             band_tolerance: spec.band_tolerance(),
+            skip_edge: spec.skip_edge(),
         }
     }
 }
@@ -416,10 +411,7 @@ impl SliceConstants {
             dir,
             // The in-box range stops where the window falls below its
             // skip level (window::skip_edge), or at the stored band.
-            half_grid: {
-                let x = window::skip_edge(facts.band_tolerance);
-                std::array::from_fn(|a| (facts.band[a] as f64).min(x * g[a] as f64 / 2.0))
-            },
+            half_grid: std::array::from_fn(|a| (facts.band[a] as f64).min(facts.skip_edge * g[a] as f64 / 2.0)),
         }
     }
 

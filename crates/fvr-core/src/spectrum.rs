@@ -368,6 +368,7 @@ pub struct SpectralVolume<T: Real> {
     table: KernelTable,
     sigma: f64,
     band_tolerance: f64,
+    skip_edge: f64,
     terms: Vec<TermSpectrum>,
     data: Vec<Complex<T>>,
 }
@@ -559,6 +560,7 @@ impl<T: Real> SpectralVolume<T> {
             table: KernelTable::new(kernel, sigma),
             sigma,
             band_tolerance: default_band_tolerance(kernel, sigma),
+            skip_edge: crate::window::skip_edge(default_band_tolerance(kernel, sigma)),
             terms,
             data,
         }
@@ -789,8 +791,15 @@ impl<T: Real> SpectralVolume<T> {
     pub fn with_band_tolerance(mut self, tolerance: f64) -> Self {
         if !tolerance.is_nan() {
             self.band_tolerance = tolerance.clamp(1e-15, 1.0);
+            self.skip_edge = crate::window::skip_edge(self.band_tolerance);
         }
         self
+    }
+    /// Where frames stop slicing, in units of the Nyquist frequency
+    /// ([`crate::window::skip_edge`] of the band tolerance, solved once
+    /// here rather than per frame).
+    pub fn skip_edge(&self) -> f64 {
+        self.skip_edge
     }
     /// Per-term background and scale.
     pub fn terms(&self) -> &[TermSpectrum] {

@@ -13,7 +13,7 @@ mod common;
 use std::sync::Arc;
 
 use fvr_core::image::relative_rmse;
-use fvr_core::kernel::{Kernel, KernelChoice};
+use fvr_core::kernel::KernelChoice;
 use fvr_core::phantom::Ellipsoid;
 use fvr_core::plan::{PlanRequest, Precision, RenderPlan};
 use fvr_core::real::Real;
@@ -368,7 +368,6 @@ fn every_kernel_sigma_precision_and_pixel_size() {
             }
         }
     }
-    let _ = Kernel::Trilinear;
 }
 
 /// The f32 floor with the deapodization's gain: at sigma 1.25 a wide

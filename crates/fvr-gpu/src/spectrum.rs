@@ -87,6 +87,8 @@ pub(crate) struct SpectrumInfo {
     pub bounding_radius: f64,
     /// The spectrum's band tolerance (the frame margin follows it).
     pub band_tolerance: f64,
+    /// The spectrum's skip edge (where the slice stops).
+    pub skip_edge: f64,
     /// Half-extent of the volume's cell box per axis (the background's chord).
     pub half_extent: [f64; 3],
     /// How the terms are stored (which gather the slice runs).
@@ -109,6 +111,7 @@ impl SpectrumInfo {
             bounding_radius: self.bounding_radius,
             scale_ref: self.terms.iter().fold(0.0f64, |m, t| m.max(t.scale)),
             band_tolerance: self.band_tolerance,
+            skip_edge: self.skip_edge,
         }
     }
 }
@@ -359,6 +362,7 @@ impl GpuSpectrum {
                 degree: table.degree(),
                 bounding_radius: spectrum.bounding_radius(),
                 band_tolerance: spectrum.band_tolerance(),
+                skip_edge: spectrum.skip_edge(),
                 half_extent: spectrum.half_extent(),
                 format,
                 storage_scales,

@@ -624,6 +624,7 @@ fn eight_bit_filter_weights_estimate() {
             bounding_radius: spec.bounding_radius(),
             scale_ref: spec.terms()[0].scale,
             band_tolerance: spec.band_tolerance(),
+            skip_edge: spec.skip_edge(),
         };
         let sc = SliceConstants::new(&facts, &grid, &view, &emission);
         let value = |u: [f64; 3], quantum: Option<f64>| -> Complex<f64> {

@@ -110,7 +110,7 @@ fn reference_slice(
         // past the skip edge, and the image factor.
         let sp = spec.spacing();
         let x = [2.0 * sp[0] * w.x, 2.0 * sp[1] * w.y, 2.0 * sp[2] * w.z];
-        let edge = fvr_core::window::skip_edge(spec.band_tolerance());
+        let edge = spec.skip_edge();
         let volume = if x.iter().any(|v| v.abs() > edge * (1.0 + 1e-12)) {
             0.0
         } else {
