@@ -472,7 +472,7 @@ fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
         frame,
         exact_error: None,
         closed_form: errors(image.data(), closed.data()),
-        predicted: None,
+        predicted: Some(trilinear_bias(&closed, geom.pixel_size)),
         pareto: false,
     });
     mark_pareto(&mut points);
@@ -487,6 +487,28 @@ fn mark_pareto(points: &mut [TradeoffPoint]) {
         let (t, e) = key[i];
         p.pareto = !key.iter().any(|&(t2, e2)| t2 <= t && e2 <= e && (t2 < t || e2 < e));
     }
+}
+
+/// The ray caster's predicted error against the closed form, relative RMSE.
+/// Linear interpolation between samples a voxel apart overshoots a smooth
+/// `f` by `f'' t (1 - t) / 2`, `1/12 f''` on average over a cell; along an
+/// oblique ray the sample offsets are equidistributed, so the trilinear
+/// interpolant's line integral is the projection plus `1/12` of the
+/// integral of the Laplacian, whose along-ray part integrates to zero: the
+/// image's bias is `Delta_2 p / 12` (unit spacing), evaluated here by the
+/// five-point Laplacian of the closed-form image.
+fn trilinear_bias(closed: &Image, pixel: f64) -> f64 {
+    let (w, h) = (closed.width(), closed.height());
+    let p = |c: usize, r: usize| f64::from(closed.data()[r * w + c]);
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for r in 1..h.saturating_sub(1) {
+        for c in 1..w.saturating_sub(1) {
+            let lap = (p(c - 1, r) + p(c + 1, r) + p(c, r - 1) + p(c, r + 1) - 4.0 * p(c, r)) / (pixel * pixel);
+            num += (lap / 12.0).powi(2);
+            den += p(c, r).powi(2);
+        }
+    }
+    (num / den.max(f64::MIN_POSITIVE)).sqrt()
 }
 
 fn tradeoff_markdown(points: &[TradeoffPoint], n: usize, exact: usize) -> String {

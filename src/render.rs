@@ -320,7 +320,7 @@ fn choose_backend(plan: RenderPlan, setup: &Setup, args: &RenderArgs) -> Result<
     };
     if plan.precision == Precision::F64 {
         return refuse(
-            "the plan is f64 (asked for with --precision f64, or by a --tolerance below 5e-7); \
+            "the plan is f64 (asked for with --precision f64, or by a --tolerance that f32 rounding cannot meet); \
              the GPU renders f32 plans"
                 .into(),
         );

@@ -155,10 +155,21 @@ fn colormaps_write_grey_or_rgb_pngs() {
         assert_eq!(img.color(), colour, "{map}");
         assert_eq!((img.width(), img.height()), (48, 40));
     }
-    // Inverted is grey upside down: the corners (no volume) are white.
+    // Inverted is grey upside down, pixel for pixel (within the rounding
+    // to 8 bits), and the display window spans the levels.
     let inv = image::open(dir.join("inverted.png")).expect("decode").to_luma8();
     let grey = image::open(dir.join("grey.png")).expect("decode").to_luma8();
-    assert!(inv.get_pixel(0, 0)[0] >= 250 && grey.get_pixel(0, 0)[0] <= 5);
+    let worst = inv
+        .pixels()
+        .zip(grey.pixels())
+        .map(|(a, b)| (i32::from(a[0]) + i32::from(b[0]) - 255).abs())
+        .max()
+        .unwrap();
+    let (lo, hi) = grey.pixels().fold((255u8, 0u8), |(l, h), p| (l.min(p[0]), h.max(p[0])));
+    assert!(
+        worst <= 1 && lo == 0 && hi == 255,
+        "inverted + grey off 255 by {worst}; grey {lo}..{hi}"
+    );
     let run = fvr(&render_args(
         dir.join("x.png").to_str().unwrap(),
         &["--colormap", "jet"],

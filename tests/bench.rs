@@ -95,10 +95,15 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
     assert!(points.iter().any(|p| p["pareto"] == true));
     let ray = points.last().unwrap();
     assert!(ray["kernel"].is_null() && ray["name"].as_str().unwrap().contains("ray caster"));
-    // The ray caster samples the trilinear interpolant: its error against
-    // the closed form is that of a sampled volume (1.7e-2 on 64^3 blobs).
+    // The ray caster integrates the trilinear interpolant: its error
+    // against the closed form is the interpolant's bias, Laplacian / 12 of
+    // the projection (the bench's prediction, from the closed-form image).
+    // Measured on 64^3 blobs: 1.661e-2 against 1.652e-2 predicted (0.5 %);
+    // the bound, 10 %, leaves room for the O(h^4) terms and the 0.5-voxel steps.
     let ray_err = number(&ray["relative_rmse_vs_closed_form"], "ray");
-    assert!(ray_err > 0.0 && ray_err < 0.1, "{ray_err}");
+    let ray_pred = number(&ray["predicted_error"], "ray predicted");
+    println!("ray caster vs closed form: {ray_err:.3e}, predicted {ray_pred:.3e} (bound: within 10 %)");
+    assert!((ray_err / ray_pred - 1.0).abs() < 0.1, "{ray_err:e} vs {ray_pred:e}");
 
     let scaling = doc["scaling"]["rows"].as_array().unwrap();
     let ns: Vec<u64> = scaling.iter().map(|r| r["n"].as_u64().unwrap()).collect();

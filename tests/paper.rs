@@ -16,6 +16,8 @@ fn temp_dir_paper(name: &str) -> PathBuf {
 /// The paper's frame rates: spheres (no cue, cue) per model, then the brain.
 const PAPER_SPHERES: [[f64; 2]; 4] = [[116.0, 79.0], [98.0, 64.0], [98.0, 64.0], [21.0, 13.0]];
 const PAPER_BRAIN: [[f64; 2]; 4] = [[27.0, 17.0], [21.0, 14.0], [21.0, 14.0], [5.0, 3.0]];
+/// The paper's models in its table's order (plain, linear, cubic, SH).
+const MODEL_PREFIXES: [&str; 4] = ["none", "hemispherical", "gchs", "sh"];
 
 /// A small head-like stand-in for the brain: a bright shell around a
 /// dimmer ellipsoid with an off-centre blob, smooth enough to shade.
@@ -101,8 +103,17 @@ fn check_tables(md: &str, datasets: &[(&str, [[f64; 2]; 4])]) {
             for (c, &want) in pair.iter().enumerate() {
                 let row = &rows[8 * d + 2 * m + c];
                 assert_eq!(row[0], *name, "{row:?}");
+                // The paper's rates are quoted beside ours: the row's model
+                // and cue are the paper's (its rate is the one for them).
                 let got: f64 = row[4].parse().unwrap_or_else(|_| panic!("paper fps in {row:?}"));
-                assert_eq!(got, want, "{row:?}");
+                assert_eq!(got, want, "{row:?}: not the paper's rate for this model and cue");
+                assert!(row[1].to_lowercase().starts_with(MODEL_PREFIXES[m]), "{row:?}");
+                assert_eq!(row[2], if c == 0 { "no" } else { "0.5" }, "{row:?}");
+                // The depth cue is a kernel change, not a term volume: both
+                // rows of a model slice the same number of volumes.
+                let terms: usize = row[3].parse().unwrap_or_else(|_| panic!("term volumes in {row:?}"));
+                let other: usize = rows[8 * d + 2 * m + (1 - c)][3].parse().unwrap();
+                assert!(terms >= 1 && terms == other, "{row:?}");
                 // Two timed sizes: the panel size and 512x512, each fps and ratio.
                 assert_eq!(row.len(), 9, "{row:?}");
                 for i in [5, 7] {

@@ -366,6 +366,9 @@ pub struct SliceConstants {
     up: DVec3,
     dir: DVec3,
     half_grid: [f64; 3],
+    /// Half-widths of the window's pass box in grid cells (`PASS M_a / 2`):
+    /// inside it the volume factor is 1.
+    pass_grid: [f64; 3],
 }
 
 impl SliceConstants {
@@ -412,6 +415,7 @@ impl SliceConstants {
             // The in-box range stops where the window falls below its
             // skip level (window::skip_edge), or at the stored band.
             half_grid: std::array::from_fn(|a| (facts.band[a] as f64).min(facts.skip_edge * g[a] as f64 / 2.0)),
+            pass_grid: g.map(|m| window::PASS * m as f64 / 2.0),
         }
     }
 
@@ -479,6 +483,12 @@ impl SliceConstants {
         let u0 = [w.x * self.to_grid[0], w.y * self.to_grid[1], w.z * self.to_grid[2]];
         let (lo, hi) = inside_range(u0, self.step, self.half_grid, self.half_v);
         (u0, lo, hi)
+    }
+
+    /// The signed row range of the column from `u0` inside the window's pass
+    /// box, where the volume factor is 1 (empty when `lo > hi`).
+    pub fn pass_range(&self, u0: [f64; 3]) -> (i64, i64) {
+        inside_range(u0, self.step, self.pass_grid, self.half_v)
     }
 }
 
@@ -956,60 +966,70 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
     let mut acc = [zero; MAX_TERMS];
     let mut u0s = [[0.0f64; 3]; K_BLOCK];
     let mut ranges = [(1i64, 0i64); K_BLOCK];
+    let mut passes = [(1i64, 0i64); K_BLOCK];
     for kk in 0..rows_here {
         let (u0, lo, hi) = ctx.sc.column(k0 + kk);
         u0s[kk] = u0;
         ranges[kk] = (lo, hi);
+        // Rows strictly inside the pass box skip the window (inside_range
+        // widens by 1e-12, so the edges are taken at the full test).
+        let (plo, phi) = ctx.sc.pass_range(u0);
+        passes[kk] = (plo + 1, phi - 1);
     }
     let mut dacc = [zero; MAX_TERMS];
-    let mut sample = |u0: [f64; 3], k: usize, ls: i64, acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
-        let lf = ls as f64;
-        let li = (ls + half_v) as usize;
-        let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
-        let (kt, lt) = (T::cast(k as f64), T::cast(lf));
-        // sum_t c_t X_t + i G sum_t (k ck_t + l cl_t) X_t (+ G sum_t beta_t I_t).
-        let v = if ctx.sc.depth_cue {
-            let dt = ctx.sc;
-            gather_with_derivative::<T, W, NT>(spec, table, u, dt.dgrid, acc, &mut dacc);
-            let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
-            let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
-            let (mut sa, mut sg, mut sb) = (zero, zero, zero);
-            for t in 0..nt {
-                let (a, da) = (acc[t], dacc[t]);
-                // a0 I + i a1 J
-                let b = Complex::new(a0 * a.re - a1 * da.im, a0 * a.im + a1 * da.re);
-                sa = sa + b * cc[t];
-                sg = sg + b * (ck[t] * kt + cl[t] * lt);
-                sb = sb + a * cb[t];
-            }
-            sa + (Complex::new(-sg.im, sg.re) + sb) * gs
-        } else {
-            gather::<T, W, NT>(spec, table, u, acc);
-            if single {
-                acc[0] * c0
-            } else {
+    let mut sample =
+        |u0: [f64; 3], k: usize, ls: i64, pass: (i64, i64), acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
+            let lf = ls as f64;
+            let li = (ls + half_v) as usize;
+            let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
+            let (kt, lt) = (T::cast(k as f64), T::cast(lf));
+            // sum_t c_t X_t + i G sum_t (k ck_t + l cl_t) X_t (+ G sum_t beta_t I_t).
+            let v = if ctx.sc.depth_cue {
+                let dt = ctx.sc;
+                gather_with_derivative::<T, W, NT>(spec, table, u, dt.dgrid, acc, &mut dacc);
                 let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
-                let (mut sa, mut sg) = (zero, zero);
+                let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
+                let (mut sa, mut sg, mut sb) = (zero, zero, zero);
                 for t in 0..nt {
-                    sa = sa + acc[t] * cc[t];
-                    sg = sg + acc[t] * (ck[t] * kt + cl[t] * lt);
+                    let (a, da) = (acc[t], dacc[t]);
+                    // a0 I + i a1 J
+                    let b = Complex::new(a0 * a.re - a1 * da.im, a0 * a.im + a1 * da.re);
+                    sa = sa + b * cc[t];
+                    sg = sg + b * (ck[t] * kt + cl[t] * lt);
+                    sb = sb + a * cb[t];
                 }
-                sa + Complex::new(-sg.im, sg.re) * gs
+                sa + (Complex::new(-sg.im, sg.re) + sb) * gs
+            } else {
+                gather::<T, W, NT>(spec, table, u, acc);
+                if single {
+                    acc[0] * c0
+                } else {
+                    let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
+                    let (mut sa, mut sg) = (zero, zero);
+                    for t in 0..nt {
+                        sa = sa + acc[t] * cc[t];
+                        sg = sg + acc[t] * (ck[t] * kt + cl[t] * lt);
+                    }
+                    sa + Complex::new(-sg.im, sg.re) * gs
+                }
+            };
+            // The window's volume factor (1 inside the pass box).
+            if ls >= pass.0 && ls <= pass.1 {
+                return v * ctx.phase_v[li];
+            }
+            let win = ctx.sc.volume_window(u);
+            if win != 1.0 {
+                v * (ctx.phase_v[li] * T::cast(win))
+            } else {
+                v * ctx.phase_v[li]
             }
         };
-        // The window's volume factor (1 over most of the slice).
-        let win = ctx.sc.volume_window(u);
-        if win != 1.0 {
-            v * (ctx.phase_v[li] * T::cast(win))
-        } else {
-            v * ctx.phase_v[li]
-        }
-    };
     for l0 in (0..mv).step_by(L_BLOCK) {
         let l1 = (l0 + L_BLOCK).min(mv);
         for kk in 0..rows_here {
             let k = k0 + kk;
             let (lo, hi) = ranges[kk];
+            let pass = passes[kk];
             let u0 = u0s[kk];
             let pu = ctx.phase_u[k];
             let row = &mut chunk[kk * mv + l0..kk * mv + l1];
@@ -1021,14 +1041,14 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
                     l as i64
                 };
                 let mut v = if ls >= lo && ls <= hi {
-                    sample(u0, k, ls, &mut acc)
+                    sample(u0, k, ls, pass, &mut acc)
                 } else {
                     zero
                 };
                 if ls == -half_v {
                     // Image Nyquist row: the mean of both sides.
                     let vp = if half_v >= lo && half_v <= hi {
-                        sample(u0, k, half_v, &mut acc)
+                        sample(u0, k, half_v, pass, &mut acc)
                     } else {
                         zero
                     };

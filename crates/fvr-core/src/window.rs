@@ -168,16 +168,63 @@ pub fn skip_edge(tolerance: f64) -> f64 {
     hi
 }
 
+/// The derivative of the taper on `(PASS, 1]` (for `x > 0`).
+fn taper_slope(a: f64) -> f64 {
+    let k = 1.0 / (SQRT_2 * SIGMA);
+    let (p, q) = ((a - X_C) * k, (a + X_C) * k);
+    -k / PI.sqrt() * ((-p * p).exp() - (-q * q).exp())
+}
+
+/// Intervals of the taper's table on `[PASS, 1]`.
+const TABLE_STEPS: usize = 4096;
+
+/// The taper and its slope (times the node spacing) at `TABLE_STEPS + 1`
+/// nodes of `[PASS, 1]`, for cubic Hermite interpolation: the volume factor
+/// is taken at half of a frame's slice samples, where two `erfc` per axis
+/// cost the frame a fifth of its time.
+static TABLE: std::sync::LazyLock<Vec<[f64; 2]>> = std::sync::LazyLock::new(|| {
+    let h = (1.0 - PASS) / TABLE_STEPS as f64;
+    (0..=TABLE_STEPS)
+        .map(|i| {
+            let x = PASS + i as f64 * h;
+            [taper(x), taper_slope(x) * h]
+        })
+        .collect()
+});
+
+/// [`taper`] by cubic Hermite interpolation of a table: the error is at
+/// most `h^4 / 384 max |T^(4)| = 5.5e-13` with `h = 0.36 / 4096` and
+/// `max |T^(4)| = 1.38 / SIGMA^4` (the Gaussian's third derivative).
+#[inline(always)]
+pub fn taper_fast(x: f64) -> f64 {
+    let a = x.abs();
+    if a <= PASS {
+        return 1.0;
+    }
+    if a > 1.0 {
+        return 0.0;
+    }
+    let t = (a - PASS) * (TABLE_STEPS as f64 / (1.0 - PASS));
+    let i = (t as usize).min(TABLE_STEPS - 1);
+    let f = t - i as f64;
+    let table = &*TABLE;
+    let ([y0, d0], [y1, d1]) = (table[i], table[i + 1]);
+    // The Hermite basis on [0, 1]; the slopes are already scaled by h.
+    let f2 = f * f;
+    let f3 = f2 * f;
+    (2.0 * f3 - 3.0 * f2 + 1.0) * y0 + (f3 - 2.0 * f2 + f) * d0 + (3.0 * f2 - 2.0 * f3) * y1 + (f3 - f2) * d1
+}
+
 /// The volume factor `prod_a T(x_a)` of the window at grid coordinates `u`
 /// (cells of the padded grid) with `inv_half[a] = 2 / M_a`: 1 when every
-/// axis is inside the pass band, which is most of the slice.
+/// axis is inside the pass band.
 #[inline(always)]
 pub fn volume_factor(u: [f64; 3], inv_half: [f64; 3]) -> f64 {
     let x = [u[0] * inv_half[0], u[1] * inv_half[1], u[2] * inv_half[2]];
     let mut w = 1.0;
     for xa in x {
         if xa.abs() > PASS {
-            w *= taper(xa);
+            w *= taper_fast(xa);
         }
     }
     w
@@ -186,6 +233,26 @@ pub fn volume_factor(u: [f64; 3], inv_half: [f64; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_table_matches_the_taper() {
+        // Bound 6e-13: the Hermite bound, 5.5e-13, and the erfc's rounding.
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = 0.6 + 0.42 * i as f64 / 200_000.0;
+            worst = worst
+                .max((taper_fast(x) - taper(x)).abs())
+                .max((taper_fast(-x) - taper(-x)).abs());
+        }
+        println!("taper table: max error {worst:.1e} (bound 6e-13)");
+        assert!(worst < 6e-13, "{worst:e}");
+        // The slope against a central difference of the taper.
+        for x in [0.7, 0.8, 0.85, 0.9, 0.97] {
+            let h = 1e-6;
+            let fd = (taper(x + h) - taper(x - h)) / (2.0 * h);
+            assert!((taper_slope(x) - fd).abs() < 1e-6 * fd.abs().max(1.0), "{x}");
+        }
+    }
 
     #[test]
     fn taper_shape() {

@@ -10,6 +10,7 @@ use std::sync::Arc;
 
 use fvr_core::phantom::{Blob, Phantom};
 use fvr_core::plan::{Crop, PlanError, PlanRequest, RenderPlan};
+use fvr_core::reference::taper_by_quadrature;
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::volume::PlaneSource;
@@ -140,26 +141,58 @@ fn a_512_cubed_volume_renders_in_the_image_band_under_a_1_gib_budget() {
     assert_eq!(spectrum.bytes(), plan.spectrum_bytes());
     let mut renderer = Renderer::new(Arc::new(spectrum), geom);
     let mut image = renderer.new_image();
-    let mut worst = 0.0f64;
+    // The reference's sums, window off, on the blobs whose spectra the
+    // image's band holds (every std at least 9 voxels), against the
+    // closed-form line integrals.
+    let wide = Phantom {
+        ellipsoids: Vec::new(),
+        blobs: source
+            .phantom
+            .blobs
+            .iter()
+            .filter(|b| b.sigmas.min_element() >= 9.0)
+            .cloned()
+            .collect(),
+    };
+    let check_view = View::looking(DVec3::new(1.0, -0.5, -0.3)).unwrap();
+    let sums = windowed_blobs(&wide.blobs, &check_view, &geom, false);
+    let lines = wide.project(&check_view, &geom);
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for (&a, &b) in sums.iter().zip(lines.data()) {
+        num += (a - f64::from(b)).powi(2);
+        den += f64::from(b).powi(2);
+    }
+    let self_check = (num / den).sqrt();
+    println!("reference check: the sums without the window vs the line integrals of {} wide blobs: {self_check:.1e} (bound 1e-7, f32 line integrals)", wide.blobs.len());
+    assert!(self_check < 1e-7, "{self_check:e}");
+    let (mut worst, mut window_share) = (0.0f64, 0.0f64);
     for d in [[1.0, -0.5, -0.3], [0.2, 0.9, -0.4], [0.0, 0.0, 1.0]] {
         let view = View::looking(DVec3::from_array(d)).unwrap();
         renderer
             .render(&view, &[TermWeight::constant(1.0)], &mut image)
             .unwrap();
-        let exact = source.phantom.project(&view, &geom);
+        let exact = windowed_blobs(&source.phantom.blobs, &view, &geom, true);
         let (mut num, mut den) = (0.0f64, 0.0f64);
-        for (&a, &b) in image.data().iter().zip(exact.data()) {
-            num += (a as f64 - b as f64).powi(2);
-            den += (b as f64).powi(2);
+        for (&a, &b) in image.data().iter().zip(&exact) {
+            num += (a as f64 - b).powi(2);
+            den += b * b;
         }
         worst = worst.max((num / den).sqrt());
+        // The window's share: the plain projection differs from the target.
+        let plain = source.phantom.project(&view, &geom);
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        for (&a, &b) in plain.data().iter().zip(&exact) {
+            num += (a as f64 - b).powi(2);
+            den += b * b;
+        }
+        window_share = window_share.max((num / den).sqrt());
     }
     let peak = peak_rss();
     let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
     println!(
         "512^3 -> 256^2, {} at sigma {}: band {:?} of {:?}; spectrum {:.0} MiB, predicted peak {:.0} MiB \
          (whole spectrum {:.0} MiB, budget {:.0} MiB); built in {:.1} s; peak RSS {} (before the build {}); \
-         worst relative RMSE vs the closed form {worst:.2e}",
+         worst relative RMSE vs the windowed closed form {worst:.2e} (the unwindowed projection differs from it by {window_share:.2e})",
         plan.kernel.describe(),
         plan.sigma,
         plan.shape.band,
@@ -172,13 +205,108 @@ fn a_512_cubed_volume_renders_in_the_image_band_under_a_1_gib_budget() {
         peak.map_or("unknown".into(), |p| format!("{:.0} MiB", mib(p))),
         before.map_or("unknown".into(), |p| format!("{:.0} MiB", mib(p))),
     );
-    // The predicted worst case of the plan's kernel (white noise) bounds smooth blobs.
+    // The plan's predicted error bounds the frame against its exact target.
+    // The blobs are not smooth at the band's scale: the cropped band samples
+    // them at 512/210 = 2.4 voxels, so the narrowest are 2.5 samples wide and
+    // the kernel's white-noise figure is the right bound (measured 8.0e-4
+    // against 1.39e-3; the window changes the image by only 1.0e-6 here).
     assert!(worst <= plan.predicted_error, "{worst:e} > {:e}", plan.predicted_error);
     if let Some(p) = peak {
         // Everything this process ever held stays below half the whole
         // spectrum: the full-resolution spectrum never existed.
         assert!(p < need / 2, "peak {:.0} MiB", mib(p));
     }
+}
+
+/// What the frame renders for axis-aligned blobs, in closed form: each
+/// blob's projection spectrum (a Gaussian, `a (2 pi)^{3/2} s_x s_y s_z
+/// exp(-2 pi^2 sum s_a^2 w_a^2)` at `w = u right + v up`, phase `-2 pi i w.c`)
+/// times the band-edge window (`T(2 P u) T(2 P v) prod_a T(2 w_a)` from the
+/// taper's definition), inverted by midpoint sums over `|u|, |v| <= 1/(2P)`
+/// in f64. The integrand is smooth, so the sums converge fast; their
+/// period, four image widths, leaves the window's tails (a Gaussian
+/// envelope of std `P / (pi SIGMA)`, 44 voxels here) far outside the image.
+/// The pixel coordinates along `right` and `up` are separable, so the sums
+/// are two matrix products.
+fn windowed_blobs(blobs: &[Blob], view: &View, geom: &ImageGeometry, windowed: bool) -> Vec<f64> {
+    use num_complex::Complex;
+    use std::f64::consts::PI;
+    let p = geom.pixel_size;
+    let (right, up) = (view.right(), view.up());
+    let band = 0.5 / p;
+    let period = 4.0 * p * geom.width.max(geom.height) as f64;
+    let n = (band * period).ceil() as i64;
+    let step = band / n as f64;
+    let freqs: Vec<f64> = (-n..n).map(|i| (i as f64 + 0.5) * step).collect();
+    let image_factor: Vec<f64> = freqs
+        .iter()
+        .map(|&u| {
+            if windowed {
+                taper_by_quadrature(2.0 * p * u)
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let volume_factor = |w: DVec3| -> f64 {
+        // Unit spacing: the factor is 1 (to 1e-60) while every |2 w_a| < 0.5.
+        w.to_array()
+            .iter()
+            .map(|&x| {
+                if !windowed || (2.0 * x).abs() < 0.5 {
+                    1.0
+                } else {
+                    taper_by_quadrature(2.0 * x)
+                }
+            })
+            .product()
+    };
+    let m = freqs.len();
+    // S[i][j]: the windowed spectrum at (u_i, v_j).
+    let mut spectrum = vec![Complex::new(0.0, 0.0); m * m];
+    for (i, &u) in freqs.iter().enumerate() {
+        for (j, &v) in freqs.iter().enumerate() {
+            let w = u * right + v * up;
+            let mut sum = Complex::new(0.0, 0.0);
+            for b in blobs {
+                let s = b.sigmas;
+                let mag =
+                    b.amplitude * (2.0 * PI).powf(1.5) * s.x * s.y * s.z * (-2.0 * PI * PI * (s * s).dot(w * w)).exp();
+                sum += Complex::from_polar(mag, -2.0 * PI * w.dot(b.center));
+            }
+            spectrum[i * m + j] = sum * (image_factor[i] * image_factor[j] * volume_factor(w) * step * step);
+        }
+    }
+    // Pixel coordinates along right (per column) and up (per row).
+    let xs: Vec<f64> = (0..geom.width)
+        .map(|c| geom.pixel_center(view, c, 0).dot(right))
+        .collect();
+    let ys: Vec<f64> = (0..geom.height)
+        .map(|r| geom.pixel_center(view, 0, r).dot(up))
+        .collect();
+    // G[c][j] = sum_i e^{2 pi i u_i x_c} S[i][j].
+    let mut g = vec![Complex::new(0.0, 0.0); geom.width * m];
+    for (c, &x) in xs.iter().enumerate() {
+        let row = &mut g[c * m..(c + 1) * m];
+        for (i, &u) in freqs.iter().enumerate() {
+            let e = Complex::from_polar(1.0, 2.0 * PI * u * x);
+            for (o, &sv) in row.iter_mut().zip(&spectrum[i * m..(i + 1) * m]) {
+                *o += e * sv;
+            }
+        }
+    }
+    let mut out = vec![0.0; geom.len()];
+    for (r, &y) in ys.iter().enumerate() {
+        let ev: Vec<Complex<f64>> = freqs
+            .iter()
+            .map(|&v| Complex::from_polar(1.0, 2.0 * PI * v * y))
+            .collect();
+        for c in 0..geom.width {
+            let gc = &g[c * m..(c + 1) * m];
+            out[r * geom.width + c] = gc.iter().zip(&ev).map(|(a, b)| (a * b).re).sum();
+        }
+    }
+    out
 }
 
 impl BlobVolume {
