@@ -53,6 +53,12 @@
 //! # Ok(()) }
 //! ```
 //!
+//! ## Entry point
+//! [`Fvr`] prepares a volume and a shading scene once (term volumes, plan,
+//! spectrum in the plan's precision, spectral cache) and gives a
+//! [`FrameRenderer`] per image geometry; every error is [`Error`](enum@Error). See
+//! [`pipeline`].
+//!
 //! ## Data flow
 //! `Volume` -> (terms) -> [`spectrum::SpectralVolume`] (background,
 //! deapodization, padding, real 3D FFT, haloed half spectrum) ->
@@ -63,12 +69,14 @@
 
 pub mod cache;
 pub mod defaults;
+pub mod error;
 pub mod geometry;
 pub mod gradient;
 pub mod image;
 pub mod io;
 pub mod kernel;
 pub mod phantom;
+pub mod pipeline;
 pub mod plan;
 pub mod raycast;
 pub mod real;
@@ -82,8 +90,10 @@ pub mod tonemap;
 pub mod volume;
 pub mod window;
 
+pub use error::{Error, Result};
 pub use geometry::{GeometryError, ImageGeometry, View};
 pub use image::Image;
+pub use pipeline::{FrameRenderer, Fvr, Prepared};
 pub use real::Real;
 pub use volume::{Volume, VolumeError};
 

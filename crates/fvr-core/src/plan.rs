@@ -116,7 +116,7 @@ pub enum PlanError {
     },
     /// The spectrum would exceed the memory limit.
     #[error(
-        "the spectral volume would need {} MiB, above the limit of {} MiB; try a smaller --oversampling or a narrower kernel",
+        "the spectral volume would need {}, above the limit of {}; a smaller oversampling factor or a narrower kernel needs less",
         mib(*need), mib(*limit)
     )]
     TooLarge {
@@ -174,9 +174,17 @@ pub struct Crop {
 /// exact (0.2 % of the signal, worst case) with a 4-tap kernel at sigma = 2.
 pub const DEFAULT_TOLERANCE: f64 = 2e-3;
 
-/// Bytes as MiB with one decimal (so small sizes do not read as 0).
-fn mib(bytes: u64) -> String {
-    format!("{:.1}", bytes as f64 / (1u64 << 20) as f64)
+/// Bytes with a unit: MiB with one decimal from 0.1 MiB, KiB below, bytes
+/// below 1 KiB (so small sizes do not read as 0).
+pub(crate) fn mib(bytes: u64) -> String {
+    let b = bytes as f64;
+    if b >= 0.1 * (1u64 << 20) as f64 {
+        format!("{:.1} MiB", b / (1u64 << 20) as f64)
+    } else if bytes >= 1024 {
+        format!("{:.1} KiB", b / 1024.0)
+    } else {
+        format!("{bytes} bytes")
+    }
 }
 
 /// Default limit on spectral memory: 8 GiB.

@@ -974,7 +974,7 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
         // Rows strictly inside the pass box skip the window (inside_range
         // widens by 1e-12, so the edges are taken at the full test).
         let (plo, phi) = ctx.sc.pass_range(u0);
-        passes[kk] = (plo + 1, phi - 1);
+        passes[kk] = (plo.saturating_add(1), phi.saturating_sub(1));
     }
     let mut dacc = [zero; MAX_TERMS];
     let mut sample =

@@ -198,6 +198,17 @@ impl Light {
             intensity,
         })
     }
+
+    /// A light of intensity 1 from the scene towards `(x, y, z)`. A zero or
+    /// non-finite direction is kept as given and refused where the scene is
+    /// validated ([`Scene::validate`], which every renderer calls).
+    pub fn towards(x: f64, y: f64, z: f64) -> Self {
+        let d = DVec3::new(x, y, z);
+        Self::new(d, 1.0).unwrap_or(Self {
+            direction: d,
+            intensity: 1.0,
+        })
+    }
 }
 
 /// Everything that decides the emission of a frame.
@@ -220,6 +231,57 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// A scene of `model` with ambient 0.3, diffuse 1, gradient smoothing of
+    /// one world unit, no depth cue and no lights (add them with
+    /// [`Scene::light`]).
+    pub fn shaded(model: ShadingModel) -> Self {
+        Self {
+            model,
+            ..Self::unshaded(1.0)
+        }
+    }
+
+    /// Spherical-harmonic shading of `order` (2 or 4).
+    pub fn sh(order: usize) -> Self {
+        Self::shaded(ShadingModel::Sh { order })
+    }
+
+    /// Gamma-corrected hemispherical shading.
+    pub fn gchs() -> Self {
+        Self::shaded(ShadingModel::Gchs)
+    }
+
+    /// The scene with `light` added.
+    pub fn light(mut self, light: Light) -> Self {
+        self.lights.push(light);
+        self
+    }
+
+    /// The scene with depth cue `cue` (0: none, 1: the far side black).
+    pub fn depth_cue(mut self, cue: f64) -> Self {
+        self.depth_cue = cue;
+        self
+    }
+
+    /// The scene with ambient weight `ka`.
+    pub fn ambient(mut self, ka: f64) -> Self {
+        self.ambient = ka;
+        self
+    }
+
+    /// The scene with diffuse weight `kd`.
+    pub fn diffuse(mut self, kd: f64) -> Self {
+        self.diffuse = kd;
+        self
+    }
+
+    /// The scene with gradient smoothing `s` (std of the Gaussian applied
+    /// before the gradient, world units).
+    pub fn smoothing(mut self, s: f64) -> Self {
+        self.smoothing = s;
+        self
+    }
+
     /// Plain FVR (`e = f`) with smoothing `s`.
     pub fn unshaded(smoothing: f64) -> Self {
         Self {

@@ -1,0 +1,512 @@
+//! The library's entry point: a volume and a shading scene in, renderers
+//! for any image geometry out.
+//!
+//! [`Fvr`] gathers what the preprocessing needs (the scene, the plan's
+//! request, an optional spectral cache) and [`Fvr::prepare`] runs it once:
+//! the term set, the plan, the term volumes, their spectrum in the plan's
+//! precision (or the cache's copy), the frame margin's share of the
+//! tolerance. The [`Prepared`] scene then gives a [`FrameRenderer`] per
+//! image geometry; a frame is one call, relighting another.
+//!
+//! ```no_run
+//! use fvr_core::pipeline::Fvr;
+//! use fvr_core::shading::{Light, Scene};
+//! use fvr_core::{DVec3, ImageGeometry, View};
+//! # fn main() -> fvr_core::Result<()> {
+//! let volume = fvr_core::io::load_volume("head.nii.gz".as_ref(), &Default::default())?;
+//! let scene = Scene::sh(2).light(Light::towards(1.0, 1.0, 1.0)).depth_cue(0.25);
+//! let prepared = Fvr::new(&volume).scene(scene).tolerance(1e-3).prepare(|p| eprintln!("{p}"))?;
+//! let mut renderer = prepared.renderer(ImageGeometry::covering(512, 512, volume.bounding_radius())?)?;
+//! let image = renderer.render(&View::looking(DVec3::new(0.5, -1.0, -0.45))?)?;
+//! # let _ = image; Ok(()) }
+//! ```
+
+use std::fmt;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crate::cache::{CacheKey, Evicted, Expected, Lookup, SpectralCache, Stored};
+use crate::error::Result;
+use crate::geometry::{ImageGeometry, View};
+use crate::image::Image;
+use crate::kernel::KernelChoice;
+use crate::plan::{Crop, PlanRequest, Precision, RenderPlan};
+use crate::real::Real;
+use crate::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
+use crate::shading::{Scene, Term, TermSet};
+use crate::spectrum::{self, SpectralVolume};
+use crate::volume::{PlaneSource, Volume};
+
+/// What a scene needs before its first frame, gathered by builder calls;
+/// [`Fvr::prepare`] does the work.
+#[derive(Debug, Clone)]
+pub struct Fvr<'a> {
+    volume: &'a Volume,
+    scene: Scene,
+    relightable: bool,
+    request: PlanRequest,
+    cache: Option<SpectralCache>,
+}
+
+impl<'a> Fvr<'a> {
+    /// Plain FVR of `volume` (the X-ray image of its values) with the
+    /// default plan (relative error 2e-3, see [`crate::plan`]).
+    pub fn new(volume: &'a Volume) -> Self {
+        let s = volume.spacing();
+        Self {
+            volume,
+            scene: Scene::unshaded(s[0].min(s[1]).min(s[2])),
+            relightable: false,
+            request: PlanRequest::default(),
+            cache: None,
+        }
+    }
+
+    /// The shading scene (model, lights, weights, depth cue).
+    pub fn scene(mut self, scene: Scene) -> Self {
+        self.scene = scene;
+        self
+    }
+
+    /// GCHS with term volumes that serve any light (18 instead of one baked
+    /// volume); other models are relightable anyway.
+    pub fn relightable(mut self, on: bool) -> Self {
+        self.relightable = on;
+        self
+    }
+
+    /// The relative error the plan must meet.
+    pub fn tolerance(mut self, tolerance: f64) -> Self {
+        self.request.tolerance = Some(tolerance);
+        self
+    }
+
+    /// A fixed kernel instead of the tolerance's choice.
+    pub fn kernel(mut self, kernel: KernelChoice) -> Self {
+        self.request.kernel = Some(kernel);
+        self
+    }
+
+    /// A fixed oversampling factor.
+    pub fn oversampling(mut self, sigma: f64) -> Self {
+        self.request.oversampling = Some(sigma);
+        self
+    }
+
+    /// A fixed precision instead of the tolerance's choice.
+    pub fn precision(mut self, precision: Precision) -> Self {
+        self.request.precision = Some(precision);
+        self
+    }
+
+    /// The most bytes the spectrum may take.
+    pub fn memory_limit(mut self, bytes: u64) -> Self {
+        self.request.memory_limit = bytes;
+        self
+    }
+
+    /// Keep only the band images of a pixel size show ([`Crop`]).
+    pub fn crop(mut self, crop: Option<Crop>) -> Self {
+        self.request.crop = crop;
+        self
+    }
+
+    /// The whole plan request at once (its depth cue is the scene's).
+    pub fn request(mut self, request: PlanRequest) -> Self {
+        self.request = request;
+        self
+    }
+
+    /// Read the spectrum from `cache` when it holds a valid entry for this
+    /// scene and plan, and store it there otherwise (`None`: no cache).
+    pub fn cache(mut self, cache: impl Into<Option<SpectralCache>>) -> Self {
+        self.cache = cache.into();
+        self
+    }
+
+    /// The term volumes the scene needs.
+    pub fn terms(&self) -> Result<TermSet> {
+        Ok(TermSet::plan(&self.scene, self.relightable)?)
+    }
+
+    /// The term set and the plan, without building anything.
+    pub fn plan(&self) -> Result<(TermSet, RenderPlan)> {
+        let terms = self.terms()?;
+        let request = PlanRequest {
+            depth_cue: self.scene.depth_cue,
+            ..self.request
+        };
+        let plan = RenderPlan::choose(self.volume.dims(), terms.terms().len(), &request)?;
+        Ok((terms, plan))
+    }
+
+    /// Plans, then builds the term volumes and their spectrum (or reads it
+    /// from the cache), reporting each step to `progress` from this thread.
+    pub fn prepare(self, mut progress: impl FnMut(Progress)) -> Result<Prepared> {
+        let (terms, plan) = self.plan()?;
+        let mut report = PrepareReport::default();
+        let spectrum = match plan.precision {
+            Precision::F32 => Spectrum::F32(Arc::new(build::<f32>(
+                self.volume,
+                &terms,
+                &plan,
+                self.cache.as_ref(),
+                &mut progress,
+                &mut report,
+            )?)),
+            Precision::F64 => Spectrum::F64(Arc::new(build::<f64>(
+                self.volume,
+                &terms,
+                &plan,
+                self.cache.as_ref(),
+                &mut progress,
+                &mut report,
+            )?)),
+        };
+        Ok(Prepared {
+            scene: self.scene,
+            terms,
+            plan,
+            spectrum,
+            report,
+        })
+    }
+}
+
+/// The term volumes' spectrum for `plan`, from the cache or built.
+fn build<T: Real>(
+    volume: &Volume,
+    terms: &TermSet,
+    plan: &RenderPlan,
+    cache: Option<&SpectralCache>,
+    progress: &mut impl FnMut(Progress),
+    report: &mut PrepareReport,
+) -> Result<SpectralVolume<T>> {
+    let key = cache.map(|c| {
+        progress(Progress::at(Step::CacheLookup, 0.0));
+        let t = Instant::now();
+        (c, CacheKey::of_scene(volume, terms, plan), t)
+    });
+    if let Some((c, key, t)) = key {
+        match c.lookup::<T>(key, &Expected::for_plan(volume, terms.terms().len(), plan)) {
+            Lookup::Hit(spectrum) => {
+                let path = c.path(key);
+                let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                report.spectrum = t.elapsed();
+                report.cache = CacheOutcome::Hit { path, bytes };
+                return Ok((*spectrum).with_band_tolerance(plan.band_error()));
+            }
+            Lookup::Miss => {}
+            Lookup::Invalid {
+                path,
+                reason,
+                not_removed,
+            } => {
+                report.notes.push(format!(
+                    "spectral cache entry {} is invalid ({reason}): rebuilt",
+                    path.display()
+                ));
+                if let Some(e) = not_removed {
+                    report.notes.push(format!("cannot remove the invalid entry: {e}"));
+                }
+            }
+            Lookup::Failed(e) => report
+                .notes
+                .push(format!("cannot read the spectral cache ({e}): built")),
+        }
+    }
+    // Plain FVR transforms the volume itself; shaded models their term volumes.
+    let t = Instant::now();
+    let built: Vec<Volume> = if terms.terms() == [Term::Density] {
+        Vec::new()
+    } else {
+        progress(Progress::at(Step::TermVolumes, 0.0));
+        terms.build_volumes(volume, |f| progress(Progress::at(Step::TermVolumes, f)))?
+    };
+    report.term_volumes = t.elapsed();
+    let t = Instant::now();
+    let sources: Vec<&dyn PlaneSource> = if built.is_empty() {
+        vec![volume as &dyn PlaneSource]
+    } else {
+        built.iter().map(|v| v as &dyn PlaneSource).collect()
+    };
+    let spectrum = SpectralVolume::<T>::build_band(&sources, plan.kernel, plan.sigma, plan.shape.band, |p| {
+        progress(Progress::at(
+            Step::Spectrum {
+                stage: p.stage,
+                term: p.term,
+                terms: p.terms,
+            },
+            p.fraction,
+        ))
+    })?
+    .with_band_tolerance(plan.band_error());
+    drop(sources);
+    drop(built);
+    report.spectrum = t.elapsed();
+    if let Some((c, key, _)) = key {
+        progress(Progress::at(Step::CacheStore, 0.0));
+        report.cache = match c.store(key, &spectrum) {
+            Ok(Stored::Written {
+                path, bytes, evicted, ..
+            }) => CacheOutcome::Stored { path, bytes, evicted },
+            Ok(Stored::Skipped { bytes, max_bytes }) => CacheOutcome::NotStored {
+                reason: format!(
+                    "the entry's {} exceeds the cache's limit of {}",
+                    crate::plan::mib(bytes),
+                    crate::plan::mib(max_bytes)
+                ),
+            },
+            Err(e) => CacheOutcome::NotStored { reason: e.to_string() },
+        };
+    }
+    Ok(spectrum)
+}
+
+/// A step of [`Fvr::prepare`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Step {
+    /// Hashing the volume and looking the spectrum up in the cache.
+    CacheLookup,
+    /// Building the shading term volumes (gradients, normals, harmonics).
+    TermVolumes,
+    /// The 3D FFT of term `term` of `terms`.
+    Spectrum {
+        /// The FFT's stage.
+        stage: spectrum::Stage,
+        /// The term being transformed.
+        term: usize,
+        /// How many terms.
+        terms: usize,
+    },
+    /// Writing the spectrum to the cache.
+    CacheStore,
+}
+
+/// Where [`Fvr::prepare`] is: the step and how far into it (0 to 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// The step.
+    pub step: Step,
+    /// The fraction of the step done.
+    pub fraction: f64,
+}
+
+impl Progress {
+    fn at(step: Step, fraction: f64) -> Self {
+        Self { step, fraction }
+    }
+}
+
+impl fmt::Display for Progress {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.step {
+            Step::CacheLookup => write!(f, "spectral cache lookup"),
+            Step::TermVolumes => write!(f, "shading term volumes, {:.0} %", 100.0 * self.fraction),
+            Step::Spectrum { stage, term, terms } if terms > 1 => write!(
+                f,
+                "{} (term {}/{terms}), {:.0} %",
+                stage.name(),
+                term + 1,
+                100.0 * self.fraction
+            ),
+            Step::Spectrum { stage, .. } => write!(f, "{}, {:.0} %", stage.name(), 100.0 * self.fraction),
+            Step::CacheStore => write!(f, "writing the spectral cache"),
+        }
+    }
+}
+
+/// What the spectral cache did for one [`Fvr::prepare`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum CacheOutcome {
+    /// No cache was given.
+    #[default]
+    Off,
+    /// The spectrum was read from this entry.
+    Hit {
+        /// The entry.
+        path: PathBuf,
+        /// Its size.
+        bytes: u64,
+    },
+    /// The spectrum was built and written to this entry.
+    Stored {
+        /// The entry.
+        path: PathBuf,
+        /// Its size.
+        bytes: u64,
+        /// Older entries removed to stay within the cache's limit.
+        evicted: Vec<Evicted>,
+    },
+    /// The spectrum was built and not stored (a failure never fails the
+    /// preparation).
+    NotStored {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// What [`Fvr::prepare`] did and how long it took.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PrepareReport {
+    /// Building the term volumes (zero for plain FVR or a cache hit).
+    pub term_volumes: Duration,
+    /// The FFT preprocessing, or the cache lookup that replaced it.
+    pub spectrum: Duration,
+    /// The cache's part.
+    pub cache: CacheOutcome,
+    /// Things worth telling the user (an invalid cache entry replaced, a
+    /// cache that could not be read).
+    pub notes: Vec<String>,
+}
+
+/// A spectral volume in the plan's precision.
+#[derive(Debug, Clone)]
+pub enum Spectrum {
+    /// f32 spectra and frames.
+    F32(Arc<SpectralVolume<f32>>),
+    /// f64 spectra and frames.
+    F64(Arc<SpectralVolume<f64>>),
+}
+
+impl Spectrum {
+    /// Bytes the spectral data takes.
+    pub fn bytes(&self) -> u64 {
+        match self {
+            Spectrum::F32(s) => s.bytes(),
+            Spectrum::F64(s) => s.bytes(),
+        }
+    }
+}
+
+/// A scene ready to render: its term set, plan and spectrum.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    scene: Scene,
+    terms: TermSet,
+    plan: RenderPlan,
+    spectrum: Spectrum,
+    report: PrepareReport,
+}
+
+impl Prepared {
+    /// A renderer of frames of `geometry`, shading them with the prepared
+    /// scene (change its lights with [`FrameRenderer::set_scene`]).
+    pub fn renderer(&self, geometry: ImageGeometry) -> Result<FrameRenderer> {
+        let frames = match &self.spectrum {
+            Spectrum::F32(s) => Frames::F32(Renderer::new(Arc::clone(s), geometry)),
+            Spectrum::F64(s) => Frames::F64(Renderer::new(Arc::clone(s), geometry)),
+        };
+        let mut weights = vec![TermWeight::constant(0.0); self.terms.terms().len()];
+        self.terms.weights(&self.scene, &mut weights)?;
+        Ok(FrameRenderer {
+            frames,
+            terms: self.terms.clone(),
+            scene: self.scene.clone(),
+            weights,
+        })
+    }
+
+    /// The scene it was prepared for.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Its term volumes.
+    pub fn terms(&self) -> &TermSet {
+        &self.terms
+    }
+
+    /// The plan the spectrum was built with.
+    pub fn plan(&self) -> &RenderPlan {
+        &self.plan
+    }
+
+    /// The spectrum (f32 or f64, as planned).
+    pub fn spectrum(&self) -> &Spectrum {
+        &self.spectrum
+    }
+
+    /// What the preparation did.
+    pub fn report(&self) -> &PrepareReport {
+        &self.report
+    }
+}
+
+/// The renderer of one precision.
+enum Frames {
+    F32(Renderer<f32>),
+    F64(Renderer<f64>),
+}
+
+/// Frames of one image geometry from a [`Prepared`] scene.
+pub struct FrameRenderer {
+    frames: Frames,
+    terms: TermSet,
+    scene: Scene,
+    weights: Vec<TermWeight>,
+}
+
+impl fmt::Debug for FrameRenderer {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("FrameRenderer")
+            .field("frame_grid", &self.frame_grid())
+            .field("terms", &self.terms)
+            .field("scene", &self.scene)
+            .finish_non_exhaustive()
+    }
+}
+
+impl FrameRenderer {
+    /// A new image of `view`.
+    pub fn render(&mut self, view: &View) -> Result<Image> {
+        let mut image = self.new_image();
+        self.render_into(view, &mut image)?;
+        Ok(image)
+    }
+
+    /// Renders `view` into `out` (of the renderer's geometry). Allocates
+    /// nothing.
+    pub fn render_into(&mut self, view: &View, out: &mut Image) -> Result<FrameTimings> {
+        let emission = self.terms.emission(&self.scene, &self.weights);
+        Ok(match &mut self.frames {
+            Frames::F32(r) => r.render_emission(view, &emission, out)?,
+            Frames::F64(r) => r.render_emission(view, &emission, out)?,
+        })
+    }
+
+    /// Shades the next frames with `scene`: new lights, weights or depth
+    /// cue. The scene must be one the term volumes serve (the same model and
+    /// smoothing, and the baked lights for baked GCHS); otherwise an error
+    /// says what was built.
+    pub fn set_scene(&mut self, scene: Scene) -> Result<()> {
+        self.terms.weights(&scene, &mut self.weights)?;
+        self.scene = scene;
+        Ok(())
+    }
+
+    /// The scene the frames are shaded with.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// A zero image of the renderer's geometry.
+    pub fn new_image(&self) -> Image {
+        let g = self.geometry();
+        Image::new(g.width, g.height)
+    }
+
+    /// The image geometry.
+    pub fn geometry(&self) -> ImageGeometry {
+        self.frame_grid().image
+    }
+
+    /// The frame's FFT grid.
+    pub fn frame_grid(&self) -> FrameGrid {
+        match &self.frames {
+            Frames::F32(r) => r.frame_grid(),
+            Frames::F64(r) => r.frame_grid(),
+        }
+    }
+}

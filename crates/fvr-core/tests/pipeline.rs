@@ -1,0 +1,190 @@
+//! The entry point (`fvr_core::pipeline`): a prepared scene's frames
+//! against the closed form, the precision the plan picks, relighting, the
+//! cache, and the errors a caller meets.
+
+mod common;
+
+use fvr_core::cache::SpectralCache;
+use fvr_core::image::relative_rmse;
+use fvr_core::phantom::Phantom;
+use fvr_core::pipeline::{CacheOutcome, Fvr, Spectrum};
+use fvr_core::renderer::{Renderer, TermWeight};
+use fvr_core::shading::{Light, Scene};
+use fvr_core::spectrum::SpectralVolume;
+use fvr_core::{DVec3, Error, ImageGeometry, View};
+
+/// Wide blobs (std 3 to 3.5 voxels, 6.5 std from every face): their
+/// spectra fall below 1e-11 before the window's pass band ends (0.64 of the
+/// volume's Nyquist frequency, and of the image's for pixels up to 0.9
+/// voxels), so the frame's target is the plain line integral, known in
+/// closed form.
+fn wide_blobs() -> (Phantom, fvr_core::Volume) {
+    let ph = Phantom::blobs_with_sigmas([23.5, 23.0, 23.0], 4, 7, [3.0, 3.5]);
+    let vol = ph.sample([47, 46, 46], [1.0; 3], 1);
+    (ph, vol)
+}
+
+fn view() -> View {
+    View::looking(DVec3::new(0.6, -0.7, -0.4)).unwrap()
+}
+
+#[test]
+fn frames_meet_the_tolerance_in_the_planned_precision() {
+    let (ph, vol) = wide_blobs();
+    let geom = ImageGeometry::covering(96, 96, vol.bounding_radius()).unwrap();
+    assert!(geom.pixel_size < 0.9);
+    let exact = ph.project(&view(), &geom);
+    // Bound: the tolerance asked for. At 1e-8 the planner leaves f32.
+    for (tol, f64_plan) in [(2e-3, false), (1e-5, false), (1e-8, true)] {
+        let prepared = Fvr::new(&vol).tolerance(tol).prepare(|_| {}).unwrap();
+        assert_eq!(matches!(prepared.spectrum(), Spectrum::F64(_)), f64_plan, "{tol:e}");
+        let mut renderer = prepared.renderer(geom).unwrap();
+        let image = renderer.render(&view()).unwrap();
+        let e = relative_rmse(image.data(), exact.data());
+        println!(
+            "tolerance {tol:.0e}: {} sigma {} {}: {e:.2e} against the closed form (bound {tol:.0e})",
+            prepared.plan().kernel.describe(),
+            prepared.plan().sigma,
+            prepared.plan().precision
+        );
+        // The f64 plan's image is f32 pixels: they round to 6e-8.
+        assert!(e <= tol.max(1.2e-7), "{e:e}");
+    }
+}
+
+#[test]
+fn the_entry_point_renders_what_the_parts_render() {
+    // The prepared scene's frame against the same plan assembled by hand:
+    // the same numbers, bit for bit.
+    let (_, vol) = wide_blobs();
+    let geom = ImageGeometry::covering(40, 36, vol.bounding_radius()).unwrap();
+    let prepared = Fvr::new(&vol).prepare(|_| {}).unwrap();
+    let plan = *prepared.plan();
+    let spec = SpectralVolume::<f32>::build(&[&vol], plan.kernel, plan.sigma, |_| {})
+        .unwrap()
+        .with_band_tolerance(plan.band_error());
+    let mut by_hand = Renderer::new(std::sync::Arc::new(spec), geom);
+    let mut want = by_hand.new_image();
+    by_hand
+        .render(&view(), &[TermWeight::constant(1.0)], &mut want)
+        .unwrap();
+    let got = prepared.renderer(geom).unwrap().render(&view()).unwrap();
+    assert_eq!(got.data(), want.data());
+}
+
+#[test]
+fn relighting_equals_preparing_for_the_new_light() {
+    let (_, vol) = wide_blobs();
+    let geom = ImageGeometry::covering(32, 32, vol.bounding_radius()).unwrap();
+    let first = Scene::sh(2).light(Light::towards(1.0, 1.0, 1.0)).depth_cue(0.25);
+    let second = Scene::sh(2).light(Light::towards(-1.0, 0.2, 0.5)).depth_cue(0.25);
+    let prepared = Fvr::new(&vol).scene(first.clone()).prepare(|_| {}).unwrap();
+    let mut renderer = prepared.renderer(geom).unwrap();
+    let lit_first = renderer.render(&view()).unwrap();
+    renderer.set_scene(second.clone()).unwrap();
+    let relit = renderer.render(&view()).unwrap();
+    let fresh = Fvr::new(&vol).scene(second).prepare(|_| {}).unwrap();
+    let direct = fresh.renderer(geom).unwrap().render(&view()).unwrap();
+    // The same spectrum and weights: the same numbers, bit for bit.
+    assert_eq!(relit.data(), direct.data());
+    let apart = relative_rmse(lit_first.data(), direct.data());
+    println!("relit equals prepared for the new light; the two lights' images differ by {apart:.2}");
+    assert!(apart > 1e-2, "{apart:e}");
+    // A scene the term volumes do not serve is refused and changes nothing.
+    let err = renderer
+        .set_scene(Scene::gchs().light(Light::towards(0.0, 0.0, 1.0)))
+        .unwrap_err();
+    assert!(matches!(err, Error::Shading(_)), "{err}");
+    let again = renderer.render(&view()).unwrap();
+    assert_eq!(again.data(), relit.data());
+}
+
+#[test]
+fn the_cache_serves_the_second_preparation() {
+    let (_, vol) = wide_blobs();
+    let dir = common::temp_dir("pipeline", "cache");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let geom = ImageGeometry::covering(32, 32, vol.bounding_radius()).unwrap();
+    let scene = Scene::gchs().light(Light::towards(0.3, 0.4, 1.0));
+    let mut steps = Vec::new();
+    let built = Fvr::new(&vol)
+        .scene(scene.clone())
+        .cache(cache.clone())
+        .prepare(|p| steps.push(p.step))
+        .unwrap();
+    assert!(
+        matches!(built.report().cache, CacheOutcome::Stored { .. }),
+        "{:?}",
+        built.report()
+    );
+    assert!(steps
+        .iter()
+        .any(|s| matches!(s, fvr_core::pipeline::Step::Spectrum { .. })));
+    let read = Fvr::new(&vol).scene(scene).cache(cache).prepare(|_| {}).unwrap();
+    let CacheOutcome::Hit { bytes, .. } = read.report().cache else {
+        panic!("{:?}", read.report())
+    };
+    assert!(bytes > 0);
+    let a = built.renderer(geom).unwrap().render(&view()).unwrap();
+    let b = read.renderer(geom).unwrap().render(&view()).unwrap();
+    assert_eq!(a.data(), b.data());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_parameters_are_errors_that_name_them() {
+    let (_, vol) = wide_blobs();
+    let err = Fvr::new(&vol).tolerance(2.0).prepare(|_| {}).unwrap_err();
+    assert!(
+        matches!(err, Error::Plan(_)) && err.to_string().contains("tolerance 2"),
+        "{err}"
+    );
+    let err = Fvr::new(&vol).oversampling(9.0).prepare(|_| {}).unwrap_err();
+    assert!(err.to_string().contains("oversampling factor 9"), "{err}");
+    let err = Fvr::new(&vol)
+        .scene(Scene::sh(2).light(Light::towards(0.0, 0.0, 0.0)))
+        .prepare(|_| {})
+        .unwrap_err();
+    assert!(matches!(err, Error::Shading(_)), "{err}");
+    let err = Fvr::new(&vol).scene(Scene::sh(3)).prepare(|_| {}).unwrap_err();
+    assert!(
+        matches!(err, Error::Shading(_)) && err.to_string().contains('3'),
+        "{err}"
+    );
+    // No flag names in the library's messages.
+    for e in [
+        Fvr::new(&vol).tolerance(2.0).prepare(|_| {}).unwrap_err(),
+        Fvr::new(&vol).memory_limit(1024).prepare(|_| {}).unwrap_err(),
+    ] {
+        assert!(!e.to_string().contains("--"), "{e}");
+    }
+}
+
+#[test]
+fn views_a_hair_off_an_axis_render_like_their_neighbours() {
+    // Slice steps of 1e-19 along an axis put the in-box row bounds at the
+    // ends of i64; the frame must stay continuous in the view there. A
+    // sharp volume, so the window's volume factor matters at the box edges.
+    let (_, vol) = fvr_core::phantom::build(fvr_core::phantom::PhantomKind::Spheres, [24; 3], [1.0; 3]);
+    let geom = ImageGeometry::covering(32, 32, vol.bounding_radius()).unwrap();
+    let prepared = Fvr::new(&vol).prepare(|_| {}).unwrap();
+    let mut renderer = prepared.renderer(geom).unwrap();
+    let mut at = |z: f64| {
+        renderer
+            .render(&View::new(DVec3::new(1.0, 0.0, z), DVec3::Z).unwrap())
+            .unwrap()
+    };
+    let (hair, near, axis) = (at(1e-19), at(1e-9), at(0.0));
+    // Bound: the plan's error (the views differ by 1e-9 radians). Measured
+    // 1.6e-5 and, for the exact axis view (its zero-step branches of the
+    // in-box ranges), 1.1e-5: samples on the skip edge or the box faces
+    // flip in or out as the view moves (not yet traced to one of them).
+    let bound = prepared.plan().predicted_error;
+    let e = relative_rmse(hair.data(), near.data());
+    let on_axis = relative_rmse(axis.data(), near.data());
+    println!(
+        "view 1e-19 off the x axis vs 1e-9 off: {e:.1e}; the axis view vs 1e-9 off: {on_axis:.1e} (bound {bound:.1e})"
+    );
+    assert!(hair.data().iter().all(|v| v.is_finite()));
+    assert!(e < bound && on_axis < bound, "{e:e} {on_axis:e}");
+}
