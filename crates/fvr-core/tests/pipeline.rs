@@ -176,9 +176,11 @@ fn views_a_hair_off_an_axis_render_like_their_neighbours() {
     };
     let (hair, near, axis) = (at(1e-19), at(1e-9), at(0.0));
     // Bound: the plan's error (the views differ by 1e-9 radians). Measured
-    // 1.6e-5 and, for the exact axis view (its zero-step branches of the
-    // in-box ranges), 1.1e-5: samples on the skip edge or the box faces
-    // flip in or out as the view moves (not yet traced to one of them).
+    // at the default plan: 1.6e-5 between 1e-19 and 1e-9 off the axis, and
+    // 1.1e-5 for the exact axis view; it falls with the tolerance (2e-8 at
+    // 1e-5, 6e-12 at 1e-7), so it comes from a tolerance-sized part of the
+    // frame (not the kernel table's symmetry: its weights mirror to 3e-16).
+    // Not yet traced further.
     let bound = prepared.plan().predicted_error;
     let e = relative_rmse(hair.data(), near.data());
     let on_axis = relative_rmse(axis.data(), near.data());
