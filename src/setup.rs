@@ -368,8 +368,7 @@ impl FrameWork {
         depth_cue: f64,
     ) -> Self {
         let radius = crate::source::bounding_radius(dims, spacing);
-        let margin = fvr_core::window::frame_margin(plan.band_error(), spacing, geom.pixel_size);
-        let grid = FrameGrid::new(geom, radius, margin);
+        let grid = FrameGrid::for_tolerance(geom, radius, spacing, plan.band_error());
         let w = plan.kernel.width() as u64;
         Self {
             grid,

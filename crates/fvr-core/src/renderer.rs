@@ -239,8 +239,15 @@ impl FrameGrid {
     /// tolerance ([`SpectralVolume::band_tolerance`]) for its spacing and
     /// the image's pixel size.
     pub fn for_spectrum(image: ImageGeometry, facts: &SpectrumFacts) -> Self {
-        let margin = window::frame_margin(facts.band_tolerance, facts.spacing, image.pixel_size);
-        Self::new(image, facts.bounding_radius, margin)
+        Self::for_tolerance(image, facts.bounding_radius, facts.spacing, facts.band_tolerance)
+    }
+
+    /// The grid whose margin meets `band_tolerance` for a volume of
+    /// `spacing` and bounding sphere `radius` (what [`FrameGrid::for_spectrum`]
+    /// gives, from a plan before any spectrum exists).
+    pub fn for_tolerance(image: ImageGeometry, radius: f64, spacing: [f64; 3], band_tolerance: f64) -> Self {
+        let margin = window::frame_margin(band_tolerance, spacing, image.pixel_size);
+        Self::new(image, radius, margin)
     }
 
     /// Slice samples a frame of `view` computes for a volume of `spacing`:

@@ -246,7 +246,7 @@ fn flat_regions_and_awkward_lights_stay_finite() {
     // Constant volume: no gradient, so every model is ka x f x the
     // (depth-cued) chord through the volume's box. The Fourier path is
     // exactly zero here (the volume equals its border mean), so this checks
-    // the background's chord integral against a ray-box clip written here.
+    // the background's chord integral against the ray caster's slab clip.
     for cue in [0.0, 0.5] {
         let sc = scene(ShadingModel::Gchs, cue);
         let (img, _) = fvr(&constant, &sc, true, Kernel::exp_semicircle(4, 2.0), geom);
@@ -254,34 +254,23 @@ fn flat_regions_and_awkward_lights_stay_finite() {
         let want: Vec<f64> = exact.iter().map(|c| 0.3 * 0.8 * c).collect();
         let e = rel(&img, &want);
         let lit = exact.iter().filter(|&&c| c > 0.0).count();
-        println!("constant volume, GCHS, cue {cue}: vs ka f x chord (ray-box clip) {e:.1e} (bound 2.4e-7, two f32 ulps; {lit} of {} pixels hit the box)", exact.len());
+        println!("constant volume, GCHS, cue {cue}: vs ka f x chord (slab clip) {e:.1e} (bound 2.4e-7, two f32 ulps; {lit} of {} pixels hit the box)", exact.len());
         assert!(e < 2.4e-7 && lit > exact.len() / 4, "{e:e}, {lit}");
     }
 }
 
 /// Per pixel, the integral of the depth cue `1 - cue (t + r) / (2 r)` over
-/// the ray's chord through the box `|x_a| <= h_a`: the ray clipped against
-/// each slab in turn (Liang-Barsky), the cue linear so its integral is the
-/// chord times its midpoint value.
+/// the ray's chord through the box `|x_a| <= h_a`
+/// ([`fvr_core::geometry::box_interval`], the slab clip the ray caster
+/// uses, not the renderer's run-wise chord): the cue is linear, so its
+/// integral is the chord times its midpoint value.
 fn cued_chords(geom: &ImageGeometry, h: [f64; 3], r: f64, cue: f64) -> Vec<f64> {
     let v = view();
-    let d = v.direction().to_array();
+    let d = v.direction();
     let mut out = Vec::with_capacity(geom.len());
     for row in 0..geom.height {
         for col in 0..geom.width {
-            let o = geom.pixel_center(&v, col, row).to_array();
-            let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
-            for a in 0..3 {
-                if d[a] == 0.0 {
-                    if o[a].abs() > h[a] {
-                        t1 = t0;
-                    }
-                    continue;
-                }
-                let (p, q) = ((-h[a] - o[a]) / d[a], (h[a] - o[a]) / d[a]);
-                t0 = t0.max(p.min(q));
-                t1 = t1.min(p.max(q));
-            }
+            let (t0, t1) = fvr_core::geometry::box_interval(geom.pixel_center(&v, col, row), d, h);
             let len = (t1 - t0).max(0.0);
             let mid = 0.5 * (t0 + t1);
             out.push(if len > 0.0 {
