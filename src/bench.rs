@@ -20,7 +20,6 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
@@ -28,14 +27,14 @@ use clap::Args;
 use fvr_core::image::relative_rmse;
 use fvr_core::kernel::{Kernel, KernelChoice};
 use fvr_core::phantom::{Phantom, PhantomKind};
+use fvr_core::pipeline::{Fvr, Prepared};
+use fvr_core::plan::{Crop, Precision};
 use fvr_core::raycast::{Interpolation, RayCaster};
-use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::shading::{Scene, ShadingModel, TermSet};
-use fvr_core::spectrum::SpectralVolume;
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 use serde_json::{json, Value};
 
-use crate::render::labelled_progress_bar;
+use crate::common::{prepare_progress, progress_bar, set_fraction};
 use crate::say;
 
 /// Options of `fvr bench`.
@@ -143,18 +142,12 @@ fn time_median(frames: usize, mut f: impl FnMut() -> Result<()>) -> Result<Durat
 
 /// The median frame time of the density alone (weight 1) from `spectrum`
 /// at `geom`, and the last frame.
-fn time_plain(
-    spectrum: Arc<SpectralVolume<f32>>,
-    geom: ImageGeometry,
-    view: &View,
-    frames: usize,
-) -> Result<(Duration, Image)> {
-    let mut renderer = Renderer::new(spectrum, geom);
+fn time_plain(prepared: &Prepared, geom: ImageGeometry, view: &View, frames: usize) -> Result<(Duration, Image)> {
+    let mut renderer = prepared.renderer(geom)?;
     let mut image = renderer.new_image();
-    let w = [TermWeight::constant(1.0)];
     let frame = time_median(frames, || {
         renderer
-            .render(view, &w, &mut image)
+            .render_into(view, &mut image)
             .map(|_| ())
             .context("rendering failed")
     })?;
@@ -204,11 +197,20 @@ fn machine() -> Value {
     })
 }
 
-/// A spectrum of `volumes` with `kernel` at `sigma` (f32).
-fn spectrum(volumes: &[&Volume], kernel: Kernel, sigma: f64) -> Result<Arc<SpectralVolume<f32>>> {
-    Ok(Arc::new(
-        SpectralVolume::<f32>::build(volumes, kernel, sigma, |_| {}).context("cannot build the spectrum")?,
-    ))
+/// `fvr` with a fixed kernel and oversampling in f32, without a memory
+/// limit (the benchmark's configurations, whatever the default plan).
+fn fixed(fvr: Fvr<'_>, kernel: KernelChoice, sigma: f64) -> Fvr<'_> {
+    fvr.kernel(kernel)
+        .oversampling(sigma)
+        .precision(Precision::F32)
+        .memory_limit(u64::MAX)
+}
+
+/// Plain FVR of `volume` prepared with `kernel` at `sigma` (f32, the whole band).
+fn plain(volume: &Volume, kernel: KernelChoice, sigma: f64) -> Result<Prepared> {
+    fixed(Fvr::new(volume), kernel, sigma)
+        .prepare(|_| {})
+        .context("cannot build the spectrum")
 }
 
 /// The seeded Gaussian-blob phantom on an n^3 grid of unit spacing (the
@@ -279,9 +281,11 @@ fn paper_table(
     memory: &mut Vec<MemoryRow>,
 ) -> Result<()> {
     let (_, spheres) = fvr_core::phantom::build(PhantomKind::Spheres, [sizes.spheres; 3], [1.0; 3]);
-    let head_path = input.map_or_else(fvr_core::defaults::bundled_volume, Path::to_path_buf);
-    let head = fvr_core::io::load_volume(&head_path, &Default::default())
-        .with_context(|| format!("cannot read the brain volume {}", head_path.display()))?;
+    let head = match input {
+        Some(p) => fvr_core::io::load_volume(p, &Default::default())
+            .with_context(|| format!("cannot read the brain volume {}", p.display()))?,
+        None => fvr_core::defaults::bundled_volume().context("cannot read the bundled brain volume")?,
+    };
     let brain = head
         .resampled([sizes.brain; 3])
         .context("cannot resample the brain volume")?;
@@ -292,47 +296,34 @@ fn paper_table(
         let geom = ImageGeometry::covering(side, side, volume.bounding_radius()).context("image geometry")?;
         for (model, spheres_fps, brain_fps) in PAPER_FPS {
             let paper = if paper_index == 0 { spheres_fps } else { brain_fps };
-            let base = paper_scene(model, 0.0, volume.spacing());
+            // Prepared with the cued frames' depth cue (the plan's error budget).
+            let base = paper_scene(model, PAPER_CUE, volume.spacing());
             let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
-            let bar = labelled_progress_bar(&format!("{name} {model}"));
+            let bar = progress_bar(&format!("{name} {model}"));
             reset_peak_rss();
             let t = Instant::now();
-            let built: Vec<Volume>;
-            let refs: Vec<&Volume> = if terms.terms() == [fvr_core::shading::Term::Density] {
-                vec![volume]
-            } else {
-                built = terms
-                    .build_volumes(volume, |f| crate::render::set_fraction(&bar, 0.4 * f))
-                    .context("cannot build the term volumes")?;
-                built.iter().collect()
-            };
-            let spec = Arc::new(
-                SpectralVolume::<f32>::build(&refs, Kernel::Trilinear, PAPER_SIGMA, |p| {
-                    crate::render::set_fraction(&bar, 0.4 + 0.6 * p.fraction)
-                })
-                .context("cannot build the spectrum")?,
-            );
+            let prepared = fixed(Fvr::new(volume).scene(base), KernelChoice::Trilinear, PAPER_SIGMA)
+                .prepare(prepare_progress(&bar))
+                .context("cannot build the spectrum")?;
             let preprocess = t.elapsed();
             bar.finish_and_clear();
             memory.push(MemoryRow {
                 dataset: name,
                 model,
                 terms: terms.terms().len(),
-                spectrum_bytes: spec.bytes(),
+                spectrum_bytes: prepared.spectrum().bytes(),
                 peak_rss: peak_rss(),
                 preprocess,
             });
-            drop(refs);
-            let mut renderer = Renderer::new(spec, geom);
+            let mut renderer = prepared.renderer(geom)?;
             let mut image = renderer.new_image();
             for (i, cue) in [0.0, PAPER_CUE].into_iter().enumerate() {
-                let scene = paper_scene(model, cue, volume.spacing());
-                let mut w = vec![TermWeight::constant(0.0); terms.terms().len()];
-                terms.weights(&scene, &mut w).context("cannot weight the terms")?;
-                let emission = terms.emission(&scene, &w);
+                renderer
+                    .set_scene(paper_scene(model, cue, volume.spacing()))
+                    .context("cannot weight the terms")?;
                 let frame = time_median(sizes.frames, || {
                     renderer
-                        .render_emission(&view, &emission, &mut image)
+                        .render_into(&view, &mut image)
                         .map(|_| ())
                         .context("rendering failed")
                 })?;
@@ -417,7 +408,7 @@ fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
     // The exact reference: a small volume, the windowed projection by direct sums in f64.
     let (_, small) = blobs(sizes.exact);
     let small_geom = ImageGeometry::covering(2 * sizes.exact, 2 * sizes.exact, small.bounding_radius())?;
-    let bar = labelled_progress_bar("exact slice (direct DFT, f64)");
+    let bar = progress_bar("exact slice (direct DFT, f64)");
     let exact = fvr_core::reference::windowed_projection(&small, &view, &small_geom, 0.0);
     bar.finish_and_clear();
 
@@ -430,20 +421,16 @@ fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
         .iter()
         .flat_map(|&k| SIGMAS.iter().map(move |&s| (k, s)))
         .collect();
-    let bar = labelled_progress_bar("speed against error");
+    let bar = progress_bar("speed against error");
     for (i, &(choice, sigma)) in configs.iter().enumerate() {
-        crate::render::set_fraction(&bar, i as f64 / configs.len() as f64);
+        set_fraction(&bar, i as f64 / configs.len() as f64);
         let kernel = choice.at(sigma);
         bar.set_message(format!("{} sigma {sigma}", kernel.describe()));
         // Error of the interpolation alone, on the small volume.
-        let spec_small = spectrum(&[&small], kernel, sigma)?;
-        let mut r_small = Renderer::new(spec_small, small_geom);
-        let mut img_small = r_small.new_image();
-        r_small.render(&view, &[TermWeight::constant(1.0)], &mut img_small)?;
+        let img_small = plain(&small, choice, sigma)?.renderer(small_geom)?.render(&view)?;
         let exact_error = relative_rmse(img_small.data(), exact.data());
-        drop(r_small);
         // Time and closed-form error at the benchmark size.
-        let (frame, image) = time_plain(spectrum(&[&volume], kernel, sigma)?, geom, &view, sizes.frames)?;
+        let (frame, image) = time_plain(&plain(&volume, choice, sigma)?, geom, &view, sizes.frames)?;
         points.push(TradeoffPoint {
             name: format!("FVR {} sigma {sigma}", kernel.describe()),
             kernel: Some(kernel),
@@ -632,18 +619,16 @@ fn scaling(sizes: &Sizes) -> Result<Vec<ScalingRow>> {
     let view = bench_view();
     let mut rows = Vec::new();
     for &n in &sizes.scaling {
-        let bar = labelled_progress_bar(&format!("scaling {n}^3"));
+        let bar = progress_bar(&format!("scaling {n}^3"));
         let (_, volume) = blobs(n);
         let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius())?;
         let t = Instant::now();
-        let spec = Arc::new(
-            SpectralVolume::<f32>::build(&[&volume], Kernel::Trilinear, 2.0, |p| {
-                crate::render::set_fraction(&bar, p.fraction)
-            })
-            .context("cannot build the spectrum")?,
-        );
+        let prepared = fixed(Fvr::new(&volume), KernelChoice::Trilinear, 2.0)
+            .prepare(prepare_progress(&bar))
+            .context("cannot build the spectrum")?;
         let preprocess = t.elapsed();
-        let (frame, mut image) = time_plain(spec, geom, &view, sizes.frames)?;
+        let (frame, mut image) = time_plain(&prepared, geom, &view, sizes.frames)?;
+        drop(prepared);
         bar.set_message("ray caster");
         let caster = RayCaster::new(0.5, Interpolation::Trilinear);
         let t = Instant::now();
@@ -778,7 +763,7 @@ struct BandRow {
 /// spectrum against the band the image shows.
 fn band_rows(sizes: &Sizes) -> Result<Vec<BandRow>> {
     let view = bench_view();
-    let kernel = Kernel::exp_semicircle(4, 2.0);
+    let kernel = KernelChoice::ExpSemicircle(4);
     let mut rows = Vec::new();
     for &n in &sizes.band {
         let (phantom, volume) = blobs(n);
@@ -787,27 +772,26 @@ fn band_rows(sizes: &Sizes) -> Result<Vec<BandRow>> {
         let exact = phantom.project(&view, &geom);
         let mut whole_image: Option<Image> = None;
         for cropped in [false, true] {
-            let bar = labelled_progress_bar(&format!(
+            let bar = progress_bar(&format!(
                 "image band {n}^3 -> {image}^2, {}",
                 if cropped { "cropped" } else { "whole" }
             ));
-            let grid = fvr_core::spectrum::SpectrumShape::new(volume.dims(), 2.0, kernel.width(), 1).grid;
-            let band = if cropped {
-                fvr_core::spectrum::image_band(grid, volume.spacing(), geom.pixel_size)
-            } else {
-                [usize::MAX; 3]
-            };
+            let crop = cropped.then_some(Crop {
+                pixel_size: geom.pixel_size,
+                spacing: volume.spacing(),
+                always: true,
+            });
             reset_peak_rss();
             let t = Instant::now();
-            let sources: [&dyn fvr_core::volume::PlaneSource; 1] = [&volume];
-            let spec = SpectralVolume::<f32>::build_band(&sources, kernel, 2.0, band, |p| {
-                crate::render::set_fraction(&bar, p.fraction)
-            })
-            .context("cannot build the spectrum")?;
+            let prepared = fixed(Fvr::new(&volume), kernel, 2.0)
+                .crop(crop)
+                .prepare(prepare_progress(&bar))
+                .context("cannot build the spectrum")?;
             let preprocess = t.elapsed();
             let peak = peak_rss();
-            let (spectrum_bytes, band) = (spec.bytes(), spec.shape().band);
-            let (frame, img) = time_plain(Arc::new(spec), geom, &view, sizes.frames)?;
+            let (spectrum_bytes, band) = (prepared.spectrum().bytes(), prepared.plan().shape.band);
+            let (frame, img) = time_plain(&prepared, geom, &view, sizes.frames)?;
+            drop(prepared);
             bar.finish_and_clear();
             let closed_form = relative_rmse(img.data(), exact.data());
             let vs_whole = whole_image.as_ref().map(|w| relative_rmse(img.data(), w.data()));
@@ -879,7 +863,7 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
         let geom = ImageGeometry::covering(256, 256, volume.bounding_radius())?;
         let reference = phantom.project(&view, &geom);
         let mut fvr = Vec::new();
-        let bar = labelled_progress_bar(&format!("peer case {name}"));
+        let bar = progress_bar(&format!("peer case {name}"));
         for (choice, sigma) in [
             (KernelChoice::Trilinear, 2.0),
             (KernelChoice::Trilinear, 1.25),
@@ -889,7 +873,7 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
         ] {
             let kernel = choice.at(sigma);
             bar.set_message(kernel.describe());
-            let (frame, image) = time_plain(spectrum(&[&volume], kernel, sigma)?, geom, &view, frames)?;
+            let (frame, image) = time_plain(&plain(&volume, choice, sigma)?, geom, &view, frames)?;
             let (rel, over_peak) = errors(image.data(), reference.data());
             fvr.push(json!({
                 "name": format!("fvr {} sigma {sigma}", kernel.describe()),
@@ -912,13 +896,11 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
         for (choice, sigma) in [(KernelChoice::Trilinear, 2.0), (KernelChoice::ExpSemicircle(4), 2.0)] {
             let kernel = choice.at(sigma);
             bar.set_message(format!("{} point samples", kernel.describe()));
-            let spec = spectrum(&[&volume], kernel, sigma)?;
-            let mut r = Renderer::new(spec, fine);
+            let mut r = plain(&volume, choice, sigma)?.renderer(fine)?;
             let mut image = r.new_image();
             let mut points = Image::new(geom.width, geom.height);
-            let w = [TermWeight::constant(1.0)];
             let frame = time_median(frames, || {
-                r.render(&view, &w, &mut image).context("rendering failed")?;
+                r.render_into(&view, &mut image).context("rendering failed")?;
                 let (src, fw) = (image.data(), fine.width);
                 for (row, out) in points.data_mut().chunks_exact_mut(geom.width).enumerate() {
                     let line = &src[(k * row + k / 2) * fw..][..fw];

@@ -9,6 +9,7 @@
 //! * `fvr info FILE` describes a volume file and what rendering it costs.
 //! * `fvr paper --out DIR` reproduces the paper's figures 3 to 7 and frame-rate table.
 //! * `fvr view [PATH]` opens the interactive viewer (`fvr_viewer`).
+//! * `fvr cache list|clear|path` shows, empties or locates the spectral cache.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -22,9 +23,12 @@ use fvr_core::plan::Precision;
 use fvr_core::raycast::Interpolation;
 use fvr_core::shading::{Light, ShadingModel};
 use fvr_core::tonemap::Colormap;
+use fvr_gpu::Backend;
 
 mod bench;
 mod cache;
+mod cache_cmd;
+mod common;
 mod info;
 mod paper;
 mod parse;
@@ -71,6 +75,9 @@ enum Command {
     /// table, every kernel and oversampling against exact references, the
     /// scaling with N against the ray caster, and memory.
     Bench(Box<bench::BenchArgs>),
+    /// List, clear or locate the spectral cache (`list`, `clear`, `path`):
+    /// the spectra `render` and `view` keep so a volume is preprocessed once.
+    Cache(cache_cmd::CacheArgs),
 }
 
 /// How the projection is computed.
@@ -94,18 +101,6 @@ pub(crate) enum Band {
     /// Only the band the image shows (the same image; less memory and
     /// preprocessing when the volume is finer than the image).
     Image,
-}
-
-/// Where FVR's frames are computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
-pub(crate) enum Backend {
-    /// The GPU when an adapter is found and the plan fits it, else the CPU.
-    #[default]
-    Auto,
-    /// The CPU renderer (rayon threads).
-    Cpu,
-    /// The GPU (wgpu compute); an error when no adapter is found or the plan does not fit.
-    Gpu,
 }
 
 /// How the GPU stores the term spectra.
@@ -210,9 +205,12 @@ pub(crate) struct SceneArgs {
     /// Ambient weight ka of the density [default: 0.3].
     #[arg(long, value_name = "KA", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Shading")]
     pub(crate) ambient: Option<f64>,
-    /// Diffuse weight kd [default: 1].
-    #[arg(long, value_name = "KD", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Shading")]
-    pub(crate) diffuse: Option<f64>,
+    /// Diffuse weight kd, or auto: the volume's mean density over its mean
+    /// smoothed gradient magnitude, so the diffuse part weighs about as much
+    /// as the density whatever the volume's size and units (kd = 1 leaves
+    /// a head's diffuse part at a tenth of the image) [default: auto].
+    #[arg(long, value_name = "KD|auto", value_parser = parse::diffuse, allow_hyphen_values = true, help_heading = "Shading")]
+    pub(crate) diffuse: Option<parse::Diffuse>,
     /// Gradient smoothing: std of the Gaussian applied before the gradient, in
     /// world units [default: the smallest voxel spacing].
     #[arg(long, value_name = "S", value_parser = parse::number, allow_hyphen_values = true, help_heading = "Shading")]
@@ -273,7 +271,7 @@ pub(crate) struct PlanArgs {
     pub(crate) no_cache: bool,
     /// Most bytes the spectral cache may hold (binary suffixes K, M, G, T);
     /// the least recently used entries are removed beyond it.
-    #[arg(long, value_name = "BYTES", value_parser = parse::bytes, default_value = "16G", help_heading = "Method")]
+    #[arg(long, value_name = "BYTES", value_parser = parse::bytes, default_value = crate::cache_cmd::DEFAULT_CACHE_SIZE, help_heading = "Method")]
     pub(crate) cache_size: u64,
 }
 
@@ -303,7 +301,7 @@ pub(crate) struct RenderArgs {
     /// Where FVR's frames run: auto (the GPU when an adapter is found and the
     /// plan fits, else the CPU), cpu or gpu. WGPU_ADAPTER_NAME and
     /// WGPU_BACKEND pick the adapter, as in wgpu's own tools.
-    #[arg(long, value_enum, default_value_t = Backend::Auto, help_heading = "Method")]
+    #[arg(long, value_parser = crate::parse::backend(), default_value_t = Backend::Auto, help_heading = "Method")]
     pub(crate) backend: Backend,
     /// How the GPU stores the term spectra: f32 (rg32float, every kernel) or
     /// f16 (rgba16float through the hardware trilinear filter; --kernel trilinear).
@@ -364,6 +362,7 @@ pub(crate) struct InfoArgs {
 }
 
 fn main() -> ExitCode {
+    quiet_vulkan_device_select();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render::run(&args),
@@ -372,6 +371,7 @@ fn main() -> ExitCode {
         Command::Paper(args) => paper::run(&args),
         Command::View(args) => view::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Cache(args) => cache_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -379,6 +379,25 @@ fn main() -> ExitCode {
             let _ = writeln!(std::io::stderr().lock(), "fvr: error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Without a Wayland session (neither `XDG_RUNTIME_DIR` nor
+/// `WAYLAND_DISPLAY` set), turns off Mesa's implicit Vulkan layer
+/// `VK_LAYER_MESA_device_select` through its `NODEVICE_SELECT=1` switch,
+/// unless the user set that variable. The layer asks the display server
+/// which GPU drives the screen so it can list that one first; without a
+/// session its Wayland connection prints `error: XDG_RUNTIME_DIR is invalid
+/// or not set in the environment.` on every adapter probe, on renders that
+/// then run on the CPU. Nothing is lost: there is no display to order the
+/// devices for, and wgpu ranks the adapters itself.
+fn quiet_vulkan_device_select() {
+    let unset = |name: &str| std::env::var_os(name).is_none_or(|v| v.is_empty());
+    if unset("XDG_RUNTIME_DIR") && unset("WAYLAND_DISPLAY") && std::env::var_os("NODEVICE_SELECT").is_none() {
+        // Sound: this runs first in `main`, before any thread is started
+        // (none of ours, and no library's), so nothing reads or writes the
+        // environment concurrently, in Rust or in C.
+        std::env::set_var("NODEVICE_SELECT", "1");
     }
 }
 

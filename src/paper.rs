@@ -14,7 +14,6 @@ use std::fmt::Write as _;
 use std::fs;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
@@ -23,13 +22,14 @@ use fvr_core::image::relative_rmse;
 use fvr_core::io::{percentile_window, save_image, SaveOptions};
 use fvr_core::kernel::KernelChoice;
 use fvr_core::phantom::PhantomKind;
-use fvr_core::plan::{Precision, RenderPlan};
-use fvr_core::renderer::{Renderer, TermWeight};
-use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
+use fvr_core::pipeline::{FrameRenderer, Fvr};
+use fvr_core::plan::Precision;
+use fvr_core::shading::{AutoDiffuse, Light, Scene, ShadingModel, TermSet};
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 
-use crate::render::{labelled_progress_bar, mib, ms, preprocess, set_fraction};
-use crate::setup::{make_geometry, make_plan, make_scene, make_view, note, DEFAULT_AMBIENT};
+use crate::common::{mib, ms, prepare_progress, progress_bar, set_fraction};
+use crate::parse::Diffuse;
+use crate::setup::{make_geometry, make_plan, make_scene, make_view, note, plan_request, DEFAULT_AMBIENT};
 use crate::source::Source;
 use crate::{say, InputArgs, PlanArgs, RawArgs, SceneArgs, ViewArgs};
 
@@ -59,7 +59,7 @@ pub(crate) struct PaperArgs {
     /// much as the density on average whatever the volume's size and units
     /// (kd = 1, `fvr render`'s default, lets the ambient part outweigh the
     /// shading tens of times on a 128^3 volume).
-    #[arg(long, value_name = "KD|auto", value_parser = parse_diffuse, default_value = "auto", allow_hyphen_values = true)]
+    #[arg(long, value_name = "KD|auto", value_parser = crate::parse::diffuse, default_value = "auto", allow_hyphen_values = true)]
     pub(crate) diffuse: Diffuse,
     /// Grid of the spheres phantom (the paper's is 128).
     #[arg(long, hide = true, default_value_t = 128, value_parser = clap::value_parser!(u32).range(8..=512))]
@@ -67,27 +67,6 @@ pub(crate) struct PaperArgs {
     /// Panel size in pixels [default: 256, 128 with --quick].
     #[arg(long, hide = true, value_parser = clap::value_parser!(u32).range(16..=2048))]
     pub(crate) panel_size: Option<u32>,
-}
-
-/// The diffuse weight of `--diffuse`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum Diffuse {
-    /// Mean density over mean smoothed gradient magnitude, per volume.
-    Auto,
-    /// This weight.
-    Fixed(f64),
-}
-
-fn parse_diffuse(s: &str) -> Result<Diffuse, String> {
-    if s.trim().eq_ignore_ascii_case("auto") {
-        return Ok(Diffuse::Auto);
-    }
-    let v = crate::parse::number(s)?;
-    if v.is_finite() && v >= 0.0 {
-        Ok(Diffuse::Fixed(v))
-    } else {
-        Err(format!("{s}: the diffuse weight must be auto or a finite number >= 0"))
-    }
 }
 
 /// How the panels of a figure are mapped to grey levels.
@@ -445,23 +424,8 @@ fn load_dataset(id: DatasetId, source: Source, args: &PaperArgs, panel: usize) -
         Diffuse::Fixed(kd) => (kd, format!("kd = {kd} (--diffuse)")),
         Diffuse::Auto => {
             let smoothing = volume.spacing().into_iter().fold(f64::INFINITY, f64::min);
-            let grad = fvr_core::gradient::smoothed_gradient(&volume, smoothing, |_| {})
-                .context("cannot compute the smoothed gradient")?;
-            let n = volume.len();
-            let mean_f = volume.as_slice().iter().map(|&v| v as f64).sum::<f64>() / n as f64;
-            let mean_g = (0..n)
-                .map(|i| DVec3::from_array(grad.at_index(i)).length())
-                .sum::<f64>()
-                / n as f64;
-            let kd = if mean_g > 0.0 && mean_f > 0.0 {
-                mean_f / mean_g
-            } else {
-                1.0
-            };
-            (
-                kd,
-                format!("kd = {kd:.4} (auto: mean density {mean_f:.4} / mean |grad f| {mean_g:.4}, world units)"),
-            )
+            let auto = AutoDiffuse::compute(&volume, smoothing).context("cannot compute the smoothed gradient")?;
+            (auto.kd, format!("kd = {auto}, world units"))
         }
     };
     let (light, light_text) = match id {
@@ -506,7 +470,7 @@ fn scene(ds: &Dataset, model: ShadingModel, ka: f64, cue: f64) -> Result<Scene> 
         sh_order: None,
         lights: if shaded { vec![ds.light] } else { Vec::new() },
         ambient: shaded.then_some(ka),
-        diffuse: shaded.then_some(ds.diffuse),
+        diffuse: shaded.then_some(Diffuse::Fixed(ds.diffuse)),
         smooth: None,
         depth_cue: cue,
         env_map: None,
@@ -515,47 +479,32 @@ fn scene(ds: &Dataset, model: ShadingModel, ka: f64, cue: f64) -> Result<Scene> 
     Ok(make_scene(&args, &ds.view, ds.volume.spacing())?.0)
 }
 
-/// The per-frame weights of `scene` on `terms`.
-fn weights(terms: &TermSet, scene: &Scene) -> Result<Vec<TermWeight>> {
-    let mut w = vec![TermWeight::constant(0.0); terms.terms().len()];
-    terms
-        .weights(scene, &mut w)
-        .context("cannot weight the shading terms")?;
-    Ok(w)
-}
-
 /// Renders one frame of `scene` into a new image.
-fn render_one(renderer: &mut Renderer<f32>, terms: &TermSet, scene: &Scene, view: &View) -> Result<Image> {
-    let w = weights(terms, scene)?;
-    let mut image = renderer.new_image();
+fn render_one(renderer: &mut FrameRenderer, scene: &Scene, view: &View) -> Result<Image> {
     renderer
-        .render_emission(view, &terms.emission(scene, &w), &mut image)
-        .context("rendering failed")?;
-    Ok(image)
+        .set_scene(scene.clone())
+        .context("cannot weight the shading terms")?;
+    renderer.render(view).context("rendering failed")
 }
 
 /// Frames per second of `scene`: one warm-up frame, then the median
 /// wall-clock time of `frames` frames.
 fn time_frames(
-    renderer: &mut Renderer<f32>,
-    terms: &TermSet,
+    renderer: &mut FrameRenderer,
     scene: &Scene,
     view: &View,
     frames: usize,
     mut tick: impl FnMut(),
 ) -> Result<f64> {
-    let w = weights(terms, scene)?;
-    let emission = terms.emission(scene, &w);
-    let mut image = renderer.new_image();
     renderer
-        .render_emission(view, &emission, &mut image)
-        .context("rendering failed")?;
+        .set_scene(scene.clone())
+        .context("cannot weight the shading terms")?;
+    let mut image = renderer.new_image();
+    renderer.render_into(view, &mut image).context("rendering failed")?;
     let mut times = Vec::with_capacity(frames);
     for _ in 0..frames {
         let t = Instant::now();
-        renderer
-            .render_emission(view, &emission, &mut image)
-            .context("rendering failed")?;
+        renderer.render_into(view, &mut image).context("rendering failed")?;
         times.push(t.elapsed());
         tick();
     }
@@ -593,37 +542,42 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
         if !(in_figures || timed || measured) {
             continue;
         }
-        let base = scene(ds, model, DEFAULT_AMBIENT, 0.0)?;
+        // The scene is prepared with the depth cue its frames use at most,
+        // so the plan's error budget covers the cued frames.
+        let base = scene(ds, model, DEFAULT_AMBIENT, DEPTH_CUE)?;
         let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
-        let plan: RenderPlan = match make_plan(&plan_args, ds.volume.dims(), &terms, None, DEPTH_CUE) {
-            Ok(p) => p,
-            Err(e) if !(in_figures || timed) && model != DIFFUSE => {
+        if let Err(e) = make_plan(&plan_args, ds.volume.dims(), &terms, None, DEPTH_CUE) {
+            if !(in_figures || timed) && model != DIFFUSE {
                 let why = format!("{name} {model}: skipped: {e:#}");
                 note(&why);
                 results.skipped.push(why);
                 continue;
             }
-            Err(e) => return Err(e),
-        };
-        let bar = labelled_progress_bar(&format!("{name} {model}"));
-        let pre = preprocess::<f32>(&ds.volume, &terms, &plan, &bar, None);
-        let pre = match pre {
+            return Err(e);
+        }
+        let bar = progress_bar(&format!("{name} {model}"));
+        let prepared = Fvr::new(&ds.volume)
+            .scene(base)
+            .request(plan_request(&plan_args, None, DEPTH_CUE))
+            .prepare(prepare_progress(&bar));
+        let prepared = match prepared {
             Ok(p) => p,
             Err(e) => {
                 bar.finish_and_clear();
-                return Err(e.context(format!("{name}, {}", terms.describe())));
+                return Err(anyhow::Error::new(e).context(format!("{name}, {}", terms.describe())));
             }
         };
         let n_terms = terms.terms().len();
+        let report = prepared.report();
+        let spectrum_bytes = prepared.spectrum().bytes();
         results.prep.push(PrepRow {
             dataset: ds.id,
             describe: terms.describe(),
-            bytes: pre.spectrum.bytes(),
-            t_terms: pre.t_terms,
-            t_fft: pre.t_fft,
+            bytes: spectrum_bytes,
+            t_terms: report.term_volumes,
+            t_fft: report.spectrum,
         });
-        let spectrum = pre.spectrum;
-        let mut renderer = Renderer::new(Arc::clone(&spectrum), ds.panel);
+        let mut renderer = prepared.renderer(ds.panel).context("cannot build the renderer")?;
         let t_render = Instant::now();
 
         // The figure panels.
@@ -639,7 +593,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
                 }
                 for (col, cue) in [0.0, DEPTH_CUE].into_iter().enumerate() {
                     let sc = scene(ds, model, spec.ambient, cue)?;
-                    grid[row][col] = Some(render_one(&mut renderer, &terms, &sc, &ds.view)?);
+                    grid[row][col] = Some(render_one(&mut renderer, &sc, &ds.view)?);
                 }
             }
         }
@@ -649,12 +603,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
             bar.set_message("error images");
             let mut imgs = Vec::with_capacity(2);
             for cue in [0.0, DEPTH_CUE] {
-                imgs.push(render_one(
-                    &mut renderer,
-                    &terms,
-                    &scene(ds, model, 0.0, cue)?,
-                    &ds.view,
-                )?);
+                imgs.push(render_one(&mut renderer, &scene(ds, model, 0.0, cue)?, &ds.view)?);
             }
             let imgs: [Image; 2] = imgs.try_into().map_err(|_| anyhow::anyhow!("two error images"))?;
             if model == DIFFUSE {
@@ -680,7 +629,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
                 let mut pair = [0.0; 2];
                 for (i, cue) in [0.0, DEPTH_CUE].into_iter().enumerate() {
                     let sc = scene(ds, model, DEFAULT_AMBIENT, cue)?;
-                    pair[i] = time_frames(&mut renderer, &terms, &sc, &ds.view, frames, || {
+                    pair[i] = time_frames(&mut renderer, &sc, &ds.view, frames, || {
                         done += 1;
                         set_fraction(&bar, done as f64 / total);
                     })?;
@@ -699,9 +648,9 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
             "{:<11} {}: shading terms {}, FFT {}, spectrum {}, renders {}",
             name,
             terms.describe(),
-            ms(pre.t_terms),
-            ms(pre.t_fft),
-            mib(spectrum.bytes()),
+            ms(report.term_volumes),
+            ms(report.spectrum),
+            mib(spectrum_bytes),
             ms(t_render.elapsed())
         );
     }

@@ -178,6 +178,37 @@ pub fn bytes(s: &str) -> Result<u64, String> {
         .ok_or_else(|| "the byte count overflows 64 bits".to_string())
 }
 
+/// `--backend`: auto, cpu or gpu (`fvr_gpu::Backend`), listed in `--help`.
+pub fn backend() -> impl clap::builder::TypedValueParser<Value = fvr_gpu::Backend> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(fvr_gpu::Backend::ALL.map(|b| b.name()))
+        // The possible values were checked: the parse cannot fail.
+        .map(|s| s.parse().unwrap_or_default())
+}
+
+/// A diffuse weight: `auto` or a number.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Diffuse {
+    /// Mean density over mean smoothed gradient magnitude of the volume
+    /// (`fvr_core::shading::AutoDiffuse`).
+    Auto,
+    /// This weight.
+    Fixed(f64),
+}
+
+/// `--diffuse`: `auto` or a finite number >= 0.
+pub fn diffuse(s: &str) -> Result<Diffuse, String> {
+    if s.trim().eq_ignore_ascii_case("auto") {
+        return Ok(Diffuse::Auto);
+    }
+    let v = number(s)?;
+    if v.is_finite() && v >= 0.0 {
+        Ok(Diffuse::Fixed(v))
+    } else {
+        Err(format!("{s}: the diffuse weight must be auto or a finite number >= 0"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

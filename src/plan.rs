@@ -4,7 +4,7 @@
 use anyhow::Result;
 use serde_json::json;
 
-use crate::render::mib;
+use crate::common::mib;
 use crate::setup::{FrameWork, Setup};
 use crate::source::fmt_spacing;
 use crate::{say, PlanCmdArgs};
@@ -48,7 +48,7 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
                 "model": scene.model.to_string(),
                 "term_set": setup.terms.describe(),
                 "ambient": scene.ambient,
-                "diffuse": scene.diffuse,
+                "diffuse": if setup.auto_diffuse { json!("auto") } else { json!(scene.diffuse) },
                 "smoothing": scene.smoothing,
                 "depth_cue": scene.depth_cue,
                 "lights": lights,
@@ -103,7 +103,7 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
         setup.geom.height,
         setup.geom.pixel_size
     );
-    say!("shading      {}", setup.describe_scene());
+    say!("shading      {}", setup.describe_scene(None));
     for l in setup.describe_lights() {
         say!("light        {l}");
     }

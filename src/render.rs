@@ -1,30 +1,28 @@
-//! `fvr render`: load, plan, preprocess, render, save, and report.
+//! `fvr render`: load, prepare (through the library's [`Fvr`] entry point),
+//! render on the chosen backend, save, and report.
 
 use std::borrow::Cow;
 use std::path::Path;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
-use fvr_core::cache::SpectralCache;
 use fvr_core::gradient::smoothed_gradient;
 use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
 use fvr_core::kernel::Kernel;
-use fvr_core::plan::{Precision, RenderPlan};
+use fvr_core::pipeline::{CacheOutcome, Fvr, PrepareReport};
+use fvr_core::plan::RenderPlan;
 use fvr_core::raycast::{RayCaster, RaycastError};
-use fvr_core::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
-use fvr_core::shading::{Scene, Term, TermSet};
-use fvr_core::spectrum::{SpectralVolume, Stage};
+use fvr_core::renderer::{FrameGrid, FrameTimings};
+use fvr_core::shading::{AutoDiffuse, Scene};
 use fvr_core::tonemap::Colormap;
-use fvr_core::volume::PlaneSource;
-use fvr_core::{DVec3, Image, Real, Volume};
-use fvr_gpu::{check_spectrum_fits, GpuContext, GpuError, GpuOptions, GpuRenderer, GpuSpectrum, SpectrumFormat};
-use indicatif::{ProgressBar, ProgressStyle};
+use fvr_core::{DVec3, Image, Volume};
+use fvr_gpu::{Backend, Device, GpuError, SpectrumFormat};
 use rayon::prelude::*;
 
+use crate::common::{median, mib, ms, prepare_progress, progress_bar, set_fraction};
 use crate::setup::{note, FrameWork, Setup};
 use crate::source::fmt_spacing;
-use crate::{say, Backend, GpuTextures, Method, RenderArgs};
+use crate::{say, GpuTextures, Method, RenderArgs};
 
 /// What a frame loop produced.
 struct Rendered {
@@ -41,7 +39,11 @@ struct Rendered {
     /// (`frames` then holds the GPU's own per-pass times, when it has timestamps).
     gpu_wall: Option<GpuWall>,
     /// What the spectral cache did.
-    cache: crate::cache::Outcome,
+    cache: CacheOutcome,
+    /// Writing the spectrum to the cache.
+    cache_write: Duration,
+    /// kd, when `auto` computed it.
+    diffuse: Option<AutoDiffuse>,
 }
 
 /// The wall times of GPU frames and whether `Rendered::frames` are timestamps.
@@ -86,9 +88,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             let t = Instant::now();
             cache = crate::cache::resolve(plan_args)?;
             let plan = setup.plan(plan_args)?;
-            let (plan, gpu) = choose_backend(plan, &setup, args)?;
+            let device = open_device(&plan, args)?;
             stages.push(("plan", t.elapsed()));
-            Some((plan, gpu))
+            Some((plan, device))
         }
         Method::Raycast => {
             if plan_args.kernel.is_some()
@@ -119,17 +121,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
 
     let repeat = args.repeat as usize;
-    let (plan, gpu) = match plan {
-        Some((plan, gpu)) => (Some(plan), gpu),
-        None => (None, None),
-    };
-    let rendered = match &plan {
-        Some(plan) => render_fvr(&volume, &setup, plan, repeat, args, gpu, cache.as_ref())?,
+    let (plan, rendered) = match plan {
+        Some((_, device)) => {
+            let (plan, rendered) = render_fvr(&volume, &setup, repeat, args, device, cache)?;
+            (Some(plan), rendered)
+        }
         None => {
             if args.backend != Backend::Auto {
                 note("--backend applies to --method fvr only: the ray caster runs on the CPU");
             }
-            render_raycast(&volume, &setup, args, repeat)?
+            (None, render_raycast(&volume, &setup, args, repeat)?)
         }
     };
     stages.extend(rendered.prep.iter().copied());
@@ -175,392 +176,156 @@ fn check_output_dir(out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A progress bar on stderr for preprocessing (hidden when stderr is not a terminal).
-fn progress_bar() -> ProgressBar {
-    labelled_progress_bar("preprocessing")
-}
-
-/// A progress bar on stderr whose line starts with `label` (hidden when
-/// stderr is not a terminal); positions are fractions via [`set_fraction`].
-pub(crate) fn labelled_progress_bar(label: &str) -> ProgressBar {
-    let bar = ProgressBar::new(1000);
-    let style = ProgressStyle::with_template("{prefix} {bar:40} {percent:>3}% {msg} ({elapsed})")
-        .unwrap_or_else(|_| ProgressStyle::default_bar());
-    bar.set_style(style);
-    bar.set_prefix(label.to_string());
-    bar
-}
-
-pub(crate) fn set_fraction(bar: &ProgressBar, fraction: f64) {
-    bar.set_position((fraction.clamp(0.0, 1.0) * 1000.0) as u64);
-}
-
-/// A spectrum and what building it took.
-pub(crate) struct Preprocessed<T: Real> {
-    /// The term volumes' spectrum.
-    pub(crate) spectrum: Arc<SpectralVolume<T>>,
-    /// Building the term volumes (zero for plain FVR, which transforms the volume itself).
-    pub(crate) t_terms: Duration,
-    /// The FFT preprocessing (or the cache lookup that replaced it).
-    pub(crate) t_fft: Duration,
-    /// Whether the set is the density alone (no term volumes built).
-    pub(crate) plain: bool,
-    /// What the spectral cache did.
-    pub(crate) cache: crate::cache::Outcome,
-}
-
-/// Builds the term volumes of `terms` for `volume` and their spectrum with
-/// `plan`'s kernel, oversampling and band, reporting on `bar` (left
-/// unfinished); with a `cache`, reads the spectrum from it when a valid
-/// entry exists and writes it there otherwise.
-pub(crate) fn preprocess<T: Real>(
-    volume: &Volume,
-    terms: &TermSet,
-    plan: &RenderPlan,
-    bar: &ProgressBar,
-    cache: Option<&SpectralCache>,
-) -> Result<Preprocessed<T>> {
-    let plain = terms.terms() == [Term::Density];
-    let key = cache.map(|c| {
-        let t = Instant::now();
-        bar.set_message("spectral cache lookup");
-        let key = fvr_core::cache::CacheKey::of_scene(volume, terms, plan);
-        (c, key, t)
-    });
-    if let Some((c, key, t)) = key {
-        if let Some((spectrum, outcome)) = crate::cache::lookup::<T>(c, key, volume, terms.terms().len(), plan, t) {
-            return Ok(Preprocessed {
-                spectrum: Arc::new(spectrum.with_band_tolerance(plan.band_error())),
-                t_terms: Duration::ZERO,
-                t_fft: t.elapsed(),
-                plain,
-                cache: outcome,
-            });
-        }
-    }
-    let t = Instant::now();
-    // Plain FVR transforms the volume itself; shaded models their term volumes.
-    let mut built: Vec<Volume> = Vec::new();
-    let refs: Vec<&Volume> = if plain {
-        vec![volume]
-    } else {
-        bar.set_message(SHADING_STAGE);
-        built = terms
-            .build_volumes(volume, |f| set_fraction(bar, f))
-            .context("cannot build the shading term volumes")?;
-        built.iter().collect()
-    };
-    let t_terms = t.elapsed();
-
-    let t = Instant::now();
-    let fft_message = |stage: Stage, term: usize, terms: usize| {
-        if terms > 1 {
-            format!("{} (term {}/{terms})", stage.name(), term + 1)
-        } else {
-            stage.name().to_string()
-        }
-    };
-    set_fraction(bar, 0.0);
-    bar.set_message(fft_message(Stage::Planes, 0, refs.len()));
-    let sources: Vec<&dyn PlaneSource> = refs.iter().map(|v| *v as &dyn PlaneSource).collect();
-    let spectrum = SpectralVolume::<T>::build_band(&sources, plan.kernel, plan.sigma, plan.shape.band, |p| {
-        set_fraction(bar, p.fraction);
-        bar.set_message(fft_message(p.stage, p.term, p.terms));
-    });
-    drop(sources);
-    drop(refs);
-    drop(built);
-    let spectrum = spectrum
-        .context("preprocessing failed")?
-        .with_band_tolerance(plan.band_error());
-    let t_fft = t.elapsed();
-    let cache = match key {
-        Some((c, key, _)) => {
-            bar.set_message("writing the spectral cache");
-            crate::cache::store(c, key, &spectrum)
-        }
-        None => crate::cache::Outcome::Off,
-    };
-    Ok(Preprocessed {
-        spectrum: Arc::new(spectrum),
-        t_terms,
-        t_fft,
-        plain,
-        cache,
-    })
-}
-
-/// The GPU device for the frames, when `--backend` asks for one and the
-/// plan can run on it, and the plan to run. With `auto`, anything that
-/// keeps the GPU from the frame (no adapter, a software rasterizer, an f64
-/// plan, a device limit) is a note and the CPU renders; with `gpu` it is an
-/// error. A plan whose term textures exceed the adapter's 3D texture size
-/// is replaced by the cheapest lower oversampling that fits (unless
-/// `--oversampling` fixed it), with a note.
-fn choose_backend(plan: RenderPlan, setup: &Setup, args: &RenderArgs) -> Result<(RenderPlan, Option<GpuContext>)> {
-    let backend = args.backend;
+/// The device `--backend` asks for, checked against the plan before the
+/// volume is loaded (`--gpu-textures f16` needs the trilinear kernel).
+fn open_device(plan: &RenderPlan, args: &RenderArgs) -> Result<Device> {
     if args.gpu_textures == GpuTextures::F16 && plan.kernel != Kernel::Trilinear {
         bail!(
             "--gpu-textures f16 samples with the hardware trilinear filter: it needs --kernel trilinear (the plan has {})",
             plan.kernel.describe()
         );
     }
-    if backend == Backend::Cpu {
-        if args.gpu_textures != GpuTextures::F32 {
-            note("--gpu-textures applies to the GPU backend only");
-        }
-        return Ok((plan, None));
+    if args.backend == Backend::Cpu && args.gpu_textures != GpuTextures::F32 {
+        note("--gpu-textures applies to the GPU backend only");
     }
-    let refuse = |why: String| -> Result<(RenderPlan, Option<GpuContext>)> {
-        if backend == Backend::Gpu {
-            bail!("--backend gpu: {why}")
-        }
-        note(&format!("rendering on the CPU: {why}"));
-        Ok((plan, None))
-    };
-    if plan.precision == Precision::F64 {
-        return refuse(
-            "the plan is f64 (asked for with --precision f64, or by a --tolerance that f32 rounding cannot meet); \
-             the GPU renders f32 plans"
-                .into(),
-        );
-    }
-    let ctx = match GpuContext::new(&GpuOptions::default()) {
-        Ok(ctx) => ctx,
-        Err(e) => return refuse(e.to_string()),
-    };
-    if backend == Backend::Auto && ctx.is_software() {
-        // Hardware adapters rank first, so this is the only one there is.
-        return refuse(format!(
-            "the only GPU adapter is {}, a software rasterizer, slower than the CPU renderer \
-             (--backend gpu uses it anyway)",
-            ctx.describe()
-        ));
-    }
-    let limits = ctx.limits();
-    let fits = |p: &RenderPlan| check_spectrum_fits(&limits, &p.shape, p.kernel.width());
-    let Err(too_big) = fits(&plan) else {
-        return Ok((plan, Some(ctx)));
-    };
-    if args.setup.plan.oversampling.is_none() {
-        for sigma in [1.5, 1.25].into_iter().filter(|&s| s < plan.sigma) {
-            let plan_args = crate::PlanArgs {
-                oversampling: Some(sigma),
-                ..args.setup.plan.clone()
-            };
-            let Ok(cheaper) = setup.plan(&plan_args) else { continue };
-            if cheaper.precision == Precision::F32 && fits(&cheaper).is_ok() {
-                note(&format!(
-                    "{}: {too_big}; planned oversampling {sigma} instead of {} for the GPU \
-                     (kernel {}, predicted error {:.2e})",
-                    ctx.describe(),
-                    plan.sigma,
-                    cheaper.kernel.describe(),
-                    cheaper.predicted_error
-                ));
-                return Ok((cheaper, Some(ctx)));
-            }
-        }
-    }
-    let why = format!("the plan does not fit {}: {too_big}", ctx.describe());
-    refuse(why)
-}
-
-/// Renders `repeat` FVR frames: on `gpu` when [`choose_backend`] gave
-/// one, else on the CPU in the plan's precision. A GPU that cannot take
-/// the frame after all (its image passes exceed a limit, it runs out of
-/// memory) is an error with `--backend gpu` and a note with `auto`, and the
-/// CPU renders from the spectrum already built.
-fn render_fvr(
-    volume: &Volume,
-    setup: &Setup,
-    plan: &RenderPlan,
-    repeat: usize,
-    args: &RenderArgs,
-    gpu: Option<GpuContext>,
-    cache: Option<&SpectralCache>,
-) -> Result<Rendered> {
-    let backend = args.backend;
     let format = match args.gpu_textures {
         GpuTextures::F32 => SpectrumFormat::Complex32,
         GpuTextures::F16 => SpectrumFormat::PackedHalf,
     };
-    match (gpu, plan.precision) {
-        (Some(ctx), _) => {
-            let pre = preprocess_with_bar::<f32>(volume, setup, plan, cache)?;
-            match GpuFrames::new(&ctx, &pre.spectrum, setup, format) {
-                Ok(frames) => frames.render(&ctx, pre, setup, repeat),
-                Err(e) if backend == Backend::Gpu => {
-                    Err(anyhow!(e).context(format!("--backend gpu: cannot render on {}", ctx.describe())))
-                }
-                Err(e) => {
-                    note(&format!(
-                        "rendering on the CPU: {} cannot take this frame: {e}",
-                        ctx.describe()
-                    ));
-                    render_cpu(pre, setup, repeat)
-                }
-            }
-        }
-        (None, Precision::F32) => render_cpu(preprocess_with_bar::<f32>(volume, setup, plan, cache)?, setup, repeat),
-        (None, Precision::F64) => render_cpu(preprocess_with_bar::<f64>(volume, setup, plan, cache)?, setup, repeat),
+    let device = Device::open(args.backend).map_err(|e| anyhow!("--backend gpu: {e}"))?;
+    Ok(device.textures(format))
+}
+
+/// A GPU refusal under `--backend gpu`, naming the flag.
+fn gpu_error(e: GpuError, setup: &Setup, args: &RenderArgs) -> anyhow::Error {
+    match e {
+        GpuError::Core(e) => setup.error(e, &args.setup.plan),
+        e => anyhow!("--backend gpu: {e}"),
     }
 }
 
-/// [`preprocess`] behind a progress bar.
-fn preprocess_with_bar<T: Real>(
+/// Prepares the scene through the library's entry point (fitting the plan
+/// to the device, the spectral cache, a progress bar) and renders `repeat`
+/// frames on the device: the GPU when it has one and the frame fits, else
+/// the CPU in the plan's precision. Returns the plan the spectrum was
+/// built with (the device may lower the oversampling).
+fn render_fvr(
     volume: &Volume,
     setup: &Setup,
-    plan: &RenderPlan,
-    cache: Option<&SpectralCache>,
-) -> Result<Preprocessed<T>> {
-    let bar = progress_bar();
-    let pre = preprocess::<T>(volume, &setup.terms, plan, &bar, cache);
+    repeat: usize,
+    args: &RenderArgs,
+    mut device: Device,
+    cache: Option<fvr_core::cache::SpectralCache>,
+) -> Result<(RenderPlan, Rendered)> {
+    let fvr = Fvr::new(volume)
+        .scene(setup.scene.clone())
+        .relightable(setup.relightable)
+        .auto_diffuse(setup.auto_diffuse)
+        .request(setup.request(&args.setup.plan))
+        .cache(cache);
+    let fvr = device.fit(fvr).map_err(|e| gpu_error(e, setup, args))?;
+    for n in device.notes() {
+        note(n);
+    }
+    let bar = progress_bar("preprocessing");
+    let prepared = fvr.prepare(prepare_progress(&bar));
     bar.finish_and_clear();
-    pre
-}
-
-/// The preprocessing stages of `pre` and the renderer setup, for the report.
-fn prep_stages<T: Real>(pre: &Preprocessed<T>, t_setup: Duration) -> Vec<(&'static str, Duration)> {
-    if let crate::cache::Outcome::Hit { time, .. } = pre.cache {
-        return vec![(CACHE_STAGE, time), ("renderer setup", t_setup)];
+    let prepared = prepared.map_err(|e| setup.error(e, &args.setup.plan).context("preprocessing failed"))?;
+    let report = prepared.report();
+    for n in &report.notes {
+        note(n);
     }
-    let mut prep = vec![("preprocess", pre.t_fft), ("renderer setup", t_setup)];
-    if !pre.plain {
-        prep.insert(0, (SHADING_STAGE, pre.t_terms));
+    match &report.cache {
+        CacheOutcome::Stored { evicted, .. } if !evicted.is_empty() => {
+            let freed: u64 = evicted.iter().map(|e| e.bytes).sum();
+            note(&format!(
+                "spectral cache: removed {} least recently used entr{} ({}) to stay within --cache-size",
+                evicted.len(),
+                if evicted.len() == 1 { "y" } else { "ies" },
+                mib(freed),
+            ));
+        }
+        CacheOutcome::TooLarge { bytes, max_bytes } => note(&format!(
+            "spectral cache: not stored, the entry's {} exceeds --cache-size {}",
+            mib(*bytes),
+            mib(*max_bytes)
+        )),
+        CacheOutcome::WriteFailed { reason } => note(&format!("cannot write the spectral cache: {reason}")),
+        _ => {}
     }
-    prep
-}
 
-/// The frame's term weights for the scene.
-fn scene_weights(setup: &Setup) -> Result<Vec<TermWeight>> {
-    let mut weights = vec![TermWeight::constant(0.0); setup.terms.terms().len()];
-    setup
-        .terms
-        .weights(&setup.scene, &mut weights)
-        .context("cannot weight the shading terms")?;
-    Ok(weights)
-}
-
-/// Renders `repeat` frames of `pre`'s spectrum with the CPU renderer.
-fn render_cpu<T: Real>(pre: Preprocessed<T>, setup: &Setup, repeat: usize) -> Result<Rendered> {
     let t = Instant::now();
-    let weights = scene_weights(setup)?;
-    let emission = setup.terms.emission(&setup.scene, &weights);
-    let mut renderer = Renderer::new(Arc::clone(&pre.spectrum), setup.geom);
+    let mut renderer = device
+        .renderer(&prepared, setup.geom)
+        .map_err(|e| gpu_error(e, setup, args))?;
+    for n in &renderer.notes()[device.notes().len()..] {
+        note(n);
+    }
     let mut image = renderer.new_image();
     let t_setup = t.elapsed();
     let mut frames = Vec::with_capacity(repeat);
+    let mut walls = Vec::with_capacity(repeat);
+    let gpu = renderer.gpu().map(|(ctx, r)| (ctx.describe(), r.has_timings()));
     for _ in 0..repeat {
-        frames.push(
-            renderer
-                .render_emission(&setup.view, &emission, &mut image)
-                .context("rendering failed")?,
-        );
+        let t = Instant::now();
+        let timings = renderer.render_into(&setup.view, &mut image).map_err(|e| match &gpu {
+            Some((adapter, _)) => anyhow!(e).context(format!("rendering on {adapter} failed")),
+            None => anyhow!(e).context("rendering failed"),
+        })?;
+        walls.push(t.elapsed());
+        frames.push(timings);
     }
-    Ok(Rendered {
+    let rendered = Rendered {
         image,
-        prep: prep_stages(&pre, t_setup),
+        prep: prep_stages(report, t_setup),
         frames,
         grid: Some(renderer.frame_grid()),
-        backend: format!("CPU, {} threads", rayon::current_num_threads()),
-        gpu_wall: None,
-        cache: pre.cache,
-    })
+        backend: renderer.describe(),
+        gpu_wall: gpu.map(|(_, timestamps)| GpuWall {
+            frames: walls,
+            timestamps,
+        }),
+        cache: report.cache.clone(),
+        cache_write: report.cache_write,
+        diffuse: report.diffuse,
+    };
+    Ok((*prepared.plan(), rendered))
 }
 
-/// The GPU frame of a spectrum: the upload and the renderer, built once.
-struct GpuFrames {
-    renderer: GpuRenderer,
-    format: SpectrumFormat,
-    t_setup: Duration,
-}
-
-impl GpuFrames {
-    /// Uploads `spectrum` and builds the frame's passes for the setup's image.
-    fn new(
-        ctx: &GpuContext,
-        spectrum: &SpectralVolume<f32>,
-        setup: &Setup,
-        format: SpectrumFormat,
-    ) -> Result<Self, GpuError> {
-        let t = Instant::now();
-        let uploaded = GpuSpectrum::upload_with(ctx, spectrum, format)?;
-        let renderer = GpuRenderer::new(ctx, &uploaded, setup.geom)?;
-        Ok(Self {
-            renderer,
-            format,
-            t_setup: t.elapsed(),
-        })
+/// The preprocessing stages of `report` and the renderer setup, for the report.
+fn prep_stages(report: &PrepareReport, t_setup: Duration) -> Vec<(&'static str, Duration)> {
+    let spectrum = match report.cache {
+        CacheOutcome::Hit { .. } => CACHE_STAGE,
+        _ => "preprocess",
+    };
+    let mut prep = vec![(spectrum, report.spectrum), ("renderer setup", t_setup)];
+    if report.term_volumes > Duration::ZERO {
+        prep.insert(0, (SHADING_STAGE, report.term_volumes));
     }
-
-    /// Renders `repeat` frames, each waited for and timed (wall time, and
-    /// the GPU's per-pass timestamps where the adapter has them), and
-    /// reads the last one back.
-    fn render(mut self, ctx: &GpuContext, pre: Preprocessed<f32>, setup: &Setup, repeat: usize) -> Result<Rendered> {
-        let weights = scene_weights(setup)?;
-        let emission = setup.terms.emission(&setup.scene, &weights);
-        let gpu_error = |e: GpuError| anyhow!(e).context(format!("rendering on {} failed", ctx.describe()));
-        let r = &mut self.renderer;
-        let mut frames = Vec::with_capacity(repeat);
-        let mut walls = Vec::with_capacity(repeat);
-        for _ in 0..repeat {
-            let t = Instant::now();
-            r.render(ctx, &setup.view, &emission, None).map_err(gpu_error)?;
-            r.finish(ctx).map_err(gpu_error)?;
-            let wall = t.elapsed();
-            walls.push(wall);
-            frames.push(match r.timings(ctx).map_err(gpu_error)? {
-                Some(g) => FrameTimings {
-                    slice: g.slice,
-                    inverse_fft: g.inverse_fft,
-                    finish: g.finish,
-                },
-                None => FrameTimings {
-                    slice: wall,
-                    ..Default::default()
-                },
-            });
-        }
-        let mut image = Image::new(setup.geom.width, setup.geom.height);
-        r.read_image(ctx, &mut image).map_err(gpu_error)?;
-        Ok(Rendered {
-            image,
-            prep: prep_stages(&pre, self.t_setup),
-            frames,
-            grid: Some(r.frame_grid()),
-            backend: format!(
-                "GPU, {}{}; term textures {}",
-                ctx.describe(),
-                if ctx.is_software() {
-                    ", a software rasterizer"
-                } else {
-                    ""
-                },
-                match self.format {
-                    SpectrumFormat::Complex32 => "rg32float",
-                    SpectrumFormat::PackedHalf => "rgba16float (two terms each, hardware trilinear)",
-                }
-            ),
-            gpu_wall: Some(GpuWall {
-                frames: walls,
-                timestamps: r.has_timings(),
-            }),
-            cache: pre.cache.clone(),
-        })
-    }
+    prep
 }
 
 /// The scene's emission without the depth cue, voxel by voxel: `f` for
 /// `--shading none`, else `Scene::shade(f, grad_s f)` with the smoothed
 /// gradient at each voxel centre. The spatial-domain reference of FVR's
 /// term volumes (the ray caster interpolates it and applies the depth cue).
-fn emission_volume<'a>(volume: &'a Volume, scene: &Scene, mut progress: impl FnMut(f64)) -> Result<Cow<'a, Volume>> {
+/// With `auto_diffuse`, kd is the volume's balanced weight, returned too.
+fn emission_volume<'a>(
+    volume: &'a Volume,
+    scene: &Scene,
+    auto_diffuse: bool,
+    mut progress: impl FnMut(f64),
+) -> Result<(Cow<'a, Volume>, Option<AutoDiffuse>)> {
     if !scene.model.is_shaded() {
-        return Ok(Cow::Borrowed(volume));
+        return Ok((Cow::Borrowed(volume), None));
     }
     let grad = smoothed_gradient(volume, scene.smoothing, |f| progress(0.8 * f))
         .context("cannot compute the smoothed gradient")?;
+    let mut scene = scene.clone();
+    let auto = auto_diffuse.then(|| AutoDiffuse::of(volume, &grad));
+    if let Some(a) = &auto {
+        scene.diffuse = a.kd;
+    }
     let shader = scene.shader().context("cannot build the lighting")?;
     let src = volume.as_slice();
     let mut values = vec![0.0f32; src.len()];
@@ -571,7 +336,7 @@ fn emission_volume<'a>(volume: &'a Volume, scene: &Scene, mut progress: impl FnM
     let v = Volume::from_vec(volume.dims(), volume.spacing(), values).context("cannot build the emission volume")?;
     v.check_finite()
         .context("the shaded emission is not finite (check --ambient, --diffuse and the lights)")?;
-    Ok(Cow::Owned(v))
+    Ok((Cow::Owned(v), auto))
 }
 
 fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usize) -> Result<Rendered> {
@@ -581,12 +346,12 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
         RaycastError::BadDepthCue(c) => anyhow!("--depth-cue {c}: {e}"),
         other => anyhow!("ray casting failed: {other}"),
     };
-    let bar = progress_bar();
+    let bar = progress_bar("preprocessing");
     bar.set_message(SHADING_STAGE);
     let t = Instant::now();
-    let emission = emission_volume(volume, &setup.scene, |f| set_fraction(&bar, f));
+    let emission = emission_volume(volume, &setup.scene, setup.auto_diffuse, |f| set_fraction(&bar, f));
     bar.finish_and_clear();
-    let emission = emission?;
+    let (emission, diffuse) = emission?;
     let t_emission = t.elapsed();
     let t = Instant::now();
     let prepared = caster.prepare(&emission);
@@ -617,15 +382,10 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
         grid: None,
         backend: format!("CPU, {} threads", rayon::current_num_threads()),
         gpu_wall: None,
-        cache: crate::cache::Outcome::Off,
+        cache: CacheOutcome::Off,
+        cache_write: Duration::ZERO,
+        diffuse,
     })
-}
-
-/// The median of `times` (the lower one for even counts).
-fn median(times: &[Duration]) -> Duration {
-    let mut v = times.to_vec();
-    v.sort();
-    v.get((v.len().saturating_sub(1)) / 2).copied().unwrap_or_default()
 }
 
 /// The frame whose total time is the median (the lower one for even counts).
@@ -633,23 +393,6 @@ fn median_frame(frames: &[FrameTimings]) -> FrameTimings {
     let mut v = frames.to_vec();
     v.sort_by_key(|f| f.total());
     v.get((v.len().saturating_sub(1)) / 2).copied().unwrap_or_default()
-}
-
-pub(crate) fn ms(d: Duration) -> String {
-    let s = d.as_secs_f64();
-    if s >= 10.0 {
-        format!("{s:.1} s")
-    } else if s >= 1.0 {
-        format!("{s:.2} s")
-    } else if s >= 1e-3 {
-        format!("{:.1} ms", s * 1e3)
-    } else {
-        format!("{:.0} us", s * 1e6)
-    }
-}
-
-pub(crate) fn mib(bytes: u64) -> String {
-    format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -665,6 +408,7 @@ fn report(
     total: Duration,
 ) {
     let (view, geom) = (&setup.view, setup.geom);
+    let stage_time = |name: &str| stages.iter().find(|(s, _)| *s == name).map(|(_, d)| *d);
     let [nx, ny, nz] = volume.dims();
     let (vlo, vhi) = volume.value_range();
     let d = view.direction();
@@ -695,7 +439,7 @@ fn report(
             ""
         }
     );
-    say!("shading     {}", setup.describe_scene());
+    say!("shading     {}", setup.describe_scene(rendered.diffuse.as_ref()));
     for l in setup.describe_lights() {
         say!("light       {l}");
     }
@@ -721,20 +465,19 @@ fn report(
             say!("spectrum    padded grid {}x{}x{}", g[0], g[1], g[2]);
             say!("band        {}", crate::setup::band_text(p, volume.dims()));
             match &rendered.cache {
-                crate::cache::Outcome::Off => {}
-                crate::cache::Outcome::Hit { path, bytes, time } => say!(
+                CacheOutcome::Off => {}
+                CacheOutcome::Hit { path, bytes } => say!(
                     "cache       spectrum read from {} ({} in {})",
                     path.display(),
                     mib(*bytes),
-                    ms(*time)
+                    ms(stage_time(CACHE_STAGE).unwrap_or_default())
                 ),
-                crate::cache::Outcome::Stored { path, bytes, time } => say!(
-                    "cache       spectrum written to {} ({} in {})",
-                    path.display(),
-                    mib(*bytes),
-                    ms(*time)
-                ),
-                crate::cache::Outcome::NotStored => say!("cache       spectrum not stored (see the note)"),
+                CacheOutcome::Stored { path, bytes, .. } => {
+                    say!("cache       {}", crate::cache_cmd::stored_note(path, *bytes))
+                }
+                CacheOutcome::TooLarge { .. } | CacheOutcome::WriteFailed { .. } => {
+                    say!("cache       spectrum not stored (see the note)")
+                }
             }
             say!("backend     {}", rendered.backend);
             if let Some(fg) = rendered.grid {
@@ -774,7 +517,6 @@ fn report(
     }
     let n = rendered.frames.len();
     let med = median_frame(&rendered.frames);
-    let stage_time = |name: &str| stages.iter().find(|(s, _)| *s == name).map(|(_, d)| *d);
     let mut line = String::new();
     if let Some(t) = stage_time("load") {
         line += &format!("load {}", ms(t));
@@ -797,8 +539,8 @@ fn report(
         if let Some(t) = stage_time(CACHE_STAGE) {
             line += &format!(", {CACHE_STAGE} {}", ms(t));
         }
-        if let crate::cache::Outcome::Stored { time, .. } = &rendered.cache {
-            line += &format!(", spectral cache write {}", ms(*time));
+        if let CacheOutcome::Stored { .. } = &rendered.cache {
+            line += &format!(", spectral cache write {}", ms(rendered.cache_write));
         }
         match &rendered.gpu_wall {
             Some(wall) if wall.timestamps => {

@@ -6,11 +6,13 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Context, Result};
 use fvr_core::geometry::GeometryError;
+use fvr_core::pipeline;
 use fvr_core::plan::{Crop, PlanError, PlanRequest, RenderPlan};
 use fvr_core::renderer::FrameGrid;
-use fvr_core::shading::{Light, Scene, ShadingError, ShadingModel, TermSet};
+use fvr_core::shading::{AutoDiffuse, Light, Scene, ShadingError, ShadingModel, TermSet};
 use fvr_core::{DVec3, ImageGeometry, View};
 
+use crate::parse::Diffuse;
 use crate::source::Source;
 use crate::{Band, PlanArgs, SceneArgs, SetupArgs, ViewArgs};
 
@@ -56,6 +58,11 @@ pub struct Setup {
     pub env_map: Option<PathBuf>,
     /// The term volumes the scene needs.
     pub terms: TermSet,
+    /// Whether GCHS term volumes serve any light (`--relightable`).
+    pub relightable: bool,
+    /// Whether kd is the volume's balanced weight (`--diffuse auto`, the
+    /// default), computed once the volume is loaded.
+    pub auto_diffuse: bool,
 }
 
 impl Setup {
@@ -66,6 +73,7 @@ impl Setup {
         let source = Source::resolve(&args.input)?;
         let geom = make_geometry(&args.view, source.bounding_radius())?;
         let (scene, lights) = make_scene(&args.scene, &view, source.spacing())?;
+        let auto_diffuse = scene.model.is_shaded() && !matches!(args.scene.diffuse, Some(Diffuse::Fixed(_)));
         let terms = TermSet::plan(&scene, args.scene.relightable).map_err(|e| scene_error(e, &args.scene))?;
         Ok(Self {
             source,
@@ -75,11 +83,14 @@ impl Setup {
             lights,
             env_map: args.scene.env_map.clone(),
             terms,
+            relightable: args.scene.relightable,
+            auto_diffuse,
         })
     }
 
-    /// The FVR plan for this scene's term volumes.
-    pub fn plan(&self, args: &PlanArgs) -> Result<RenderPlan> {
+    /// What the plan is asked for: the flags, with the band cropped to
+    /// this image's pixel size unless `--band full`.
+    pub fn request(&self, args: &PlanArgs) -> PlanRequest {
         let crop = match args.band {
             Band::Full => None,
             Band::Auto | Band::Image => Some(Crop {
@@ -88,12 +99,36 @@ impl Setup {
                 always: args.band == Band::Image,
             }),
         };
-        make_plan(args, self.source.dims(), &self.terms, crop, self.scene.depth_cue)
+        plan_request(args, crop, self.scene.depth_cue)
     }
 
-    /// One line describing the scene: model, weights, smoothing, depth cue.
-    pub fn describe_scene(&self) -> String {
+    /// The FVR plan for this scene's term volumes (the library's planner,
+    /// [`fvr_core::pipeline::plan`], from the header's dimensions), its
+    /// errors naming the flags.
+    pub fn plan(&self, args: &PlanArgs) -> Result<RenderPlan> {
+        let request = self.request(args);
+        pipeline::plan(self.source.dims(), &self.scene, self.relightable, &request)
+            .map(|(_, plan)| plan)
+            .map_err(|e| self.error(e, args))
+    }
+
+    /// A library error, naming the flag it comes from.
+    pub fn error(&self, e: fvr_core::Error, args: &PlanArgs) -> anyhow::Error {
+        match e {
+            fvr_core::Error::Plan(e) => plan_error(e, args, &self.terms, self.request(args).crop),
+            other => anyhow!(other),
+        }
+    }
+
+    /// One line describing the scene: model, weights, smoothing, depth cue;
+    /// kd as computed when `auto` is given, else as the flags set it.
+    pub fn describe_scene(&self, auto: Option<&AutoDiffuse>) -> String {
         let s = &self.scene;
+        let diffuse = match auto {
+            Some(a) => a.to_string(),
+            None if self.auto_diffuse => "auto (mean density / mean |grad f|, from the volume)".to_string(),
+            None => s.diffuse.to_string(),
+        };
         let cue = if s.depth_cue > 0.0 {
             format!("depth cue {}", s.depth_cue)
         } else {
@@ -103,8 +138,8 @@ impl Setup {
             return format!("none (the density itself), {cue}");
         }
         format!(
-            "{}, ambient {}, diffuse {}, gradient smoothing {} world units, {cue}",
-            s.model, s.ambient, s.diffuse, s.smoothing
+            "{}, ambient {}, diffuse {diffuse}, gradient smoothing {} world units, {cue}",
+            s.model, s.ambient, s.smoothing
         )
     }
 
@@ -217,7 +252,11 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
     let mut scene = Scene {
         model,
         ambient: args.ambient.unwrap_or(DEFAULT_AMBIENT),
-        diffuse: args.diffuse.unwrap_or(DEFAULT_DIFFUSE),
+        // auto: replaced once the volume is loaded.
+        diffuse: match args.diffuse {
+            Some(Diffuse::Fixed(kd)) => kd,
+            _ => DEFAULT_DIFFUSE,
+        },
         smoothing: args.smooth.unwrap_or(spacing[0].min(spacing[1]).min(spacing[2])),
         lights,
         environment: None,
@@ -227,7 +266,7 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
     if let Some(path) = &args.env_map {
         let ShadingModel::Sh { order } = model else {
             bail!(
-                "--env-map {}: {}",
+                "--env-map {}: {} (use --shading sh)",
                 path.display(),
                 ShadingError::EnvironmentNeedsSh(model)
             );
@@ -258,15 +297,29 @@ pub fn scene_error(e: ShadingError, args: &SceneArgs) -> anyhow::Error {
         ShadingError::BadLight(_) | ShadingError::BadIntensity(_) => anyhow!("--light: {e}"),
         ShadingError::BadShOrder(o) => anyhow!("--sh-order {o}: {e}"),
         ShadingError::EnvironmentNeedsSh(_) => match &args.env_map {
-            Some(p) => anyhow!("--env-map {}: {e}", p.display()),
+            Some(p) => anyhow!("--env-map {}: {e} (use --shading sh)", p.display()),
             None => anyhow!("{e}"),
         },
         _ => anyhow!("shading: {e}"),
     }
 }
 
+/// The plan request of the flags, for `crop` and frames with `depth_cue`.
+pub fn plan_request(args: &PlanArgs, crop: Option<Crop>, depth_cue: f64) -> PlanRequest {
+    PlanRequest {
+        kernel: args.kernel,
+        oversampling: args.oversampling,
+        tolerance: args.tolerance,
+        precision: args.precision,
+        memory_limit: args.memory.unwrap_or(args.memory_limit.saturating_mul(1 << 20)),
+        crop,
+        depth_cue,
+    }
+}
+
 /// The FVR plan for a volume of `dims` and the term volumes of `terms`,
-/// for frames with `depth_cue`.
+/// for frames with `depth_cue` (plain FVR of benchmarks and the paper's
+/// table, planned for term counts without a scene).
 pub fn make_plan(
     args: &PlanArgs,
     dims: [usize; 3],
@@ -274,46 +327,40 @@ pub fn make_plan(
     crop: Option<Crop>,
     depth_cue: f64,
 ) -> Result<RenderPlan> {
-    let limit = args.memory.unwrap_or(args.memory_limit.saturating_mul(1 << 20));
-    let req = PlanRequest {
-        kernel: args.kernel,
-        oversampling: args.oversampling,
-        tolerance: args.tolerance,
-        precision: args.precision,
-        memory_limit: limit,
-        crop,
-        depth_cue,
-    };
+    RenderPlan::choose(dims, terms.terms().len(), &plan_request(args, crop, depth_cue))
+        .map_err(|e| plan_error(e, args, terms, crop))
+}
+
+/// A plan error, prefixed with the flag it comes from and what would help.
+pub fn plan_error(e: PlanError, args: &PlanArgs, terms: &TermSet, crop: Option<Crop>) -> anyhow::Error {
     let n = terms.terms().len();
-    RenderPlan::choose(dims, n, &req).map_err(|e| {
-        let flag = match &e {
-            PlanError::BadTolerance(t) => format!("--tolerance {t}"),
-            PlanError::Unreachable { tolerance, .. } | PlanError::TooFine { tolerance, .. } => {
-                format!("--tolerance {tolerance:e}")
-            }
-            PlanError::BadOversampling(s) => format!("--oversampling {s}"),
-            PlanError::TooLarge { .. } => match args.memory {
-                Some(b) => format!("--memory {b}"),
-                None => format!("--memory-limit {}", args.memory_limit),
-            },
-            PlanError::BadPrecision(p) => format!("--precision {p}"),
-            PlanError::BadPixelSize(p) => format!("--pixel-size {p}"),
-        };
-        let mut why = match &e {
-            PlanError::TooLarge { .. } if n > 1 => format!(
-                " (the spectrum holds one copy per term volume: {} needs {n}, --shading none 1)",
-                terms.model()
-            ),
-            _ => String::new(),
-        };
-        if matches!(e, PlanError::TooLarge { .. }) {
-            why += match crop {
-                None => "; --band auto or image keeps only the band the image shows",
-                Some(_) => "; this is already cropped to the band the image shows (a smaller --size or a coarser --pixel-size needs less)",
-            };
+    let flag = match &e {
+        PlanError::BadTolerance(t) => format!("--tolerance {t}"),
+        PlanError::Unreachable { tolerance, .. } | PlanError::TooFine { tolerance, .. } => {
+            format!("--tolerance {tolerance:e}")
         }
-        anyhow!("{flag}: {e}{why}")
-    })
+        PlanError::BadOversampling(s) => format!("--oversampling {s}"),
+        PlanError::TooLarge { .. } => match args.memory {
+            Some(b) => format!("--memory {b}"),
+            None => format!("--memory-limit {}", args.memory_limit),
+        },
+        PlanError::BadPrecision(p) => format!("--precision {p}"),
+        PlanError::BadPixelSize(p) => format!("--pixel-size {p}"),
+    };
+    let mut why = match &e {
+        PlanError::TooLarge { .. } if n > 1 => format!(
+            " (the spectrum holds one copy per term volume: {} needs {n}, --shading none 1)",
+            terms.model()
+        ),
+        _ => String::new(),
+    };
+    if matches!(e, PlanError::TooLarge { .. }) {
+        why += match crop {
+            None => "; --band auto or image keeps only the band the image shows",
+            Some(_) => "; this is already cropped to the band the image shows (a smaller --size or a coarser --pixel-size needs less)",
+        };
+    }
+    anyhow!("{flag}: {e}{why}")
 }
 
 /// One line on the band the plan's spectrum keeps.
@@ -334,8 +381,8 @@ pub fn band_text(plan: &RenderPlan, dims: [usize; 3]) -> String {
         nyq[1],
         nyq[2],
         100.0 * sh.len() as f64 / whole.len() as f64,
-        crate::render::mib(whole.bytes(plan.precision.bytes())),
-        crate::render::mib(plan.peak_bytes(dims)),
+        crate::common::mib(whole.bytes(plan.precision.bytes())),
+        crate::common::mib(plan.peak_bytes(dims)),
     )
 }
 

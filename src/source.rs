@@ -1,4 +1,5 @@
-//! Where the volume comes from: a file (the bundled head by default) or a phantom.
+//! Where the volume comes from: a file, the bundled head (the default, built
+//! into the binary) or a phantom.
 
 use std::path::{Path, PathBuf};
 
@@ -33,6 +34,13 @@ pub enum Source {
         /// The options it is loaded with.
         opts: LoadOptions,
     },
+    /// The bundled head, built into the binary, probed but not yet decoded.
+    Bundled {
+        /// What its header says.
+        info: Box<VolumeInfo>,
+        /// The options it is loaded with.
+        opts: LoadOptions,
+    },
     /// A phantom to be sampled.
     Phantom {
         /// Which.
@@ -62,22 +70,18 @@ impl Source {
             let spacing = args.raw.spacing.unwrap_or([1.0; 3]);
             return Ok(Source::Phantom { kind, dims, spacing });
         }
-        let (path, flag) = match &args.input {
-            Some(p) => (p.clone(), "--input"),
-            None => {
-                let p = fvr_core::defaults::bundled_volume();
-                if !p.exists() {
-                    bail!(
-                        "the bundled dataset {} is missing (it lives in the source tree under assets/); \
-                         pass --input FILE or --phantom spheres|shepp-logan|blobs",
-                        p.display()
-                    );
-                }
-                (p, "the bundled dataset")
-            }
-        };
         let opts = load_options(&args.raw);
-        let info = io::probe(&path, &opts).with_context(|| format!("cannot read {flag}"))?;
+        let Some(path) = args.input.clone() else {
+            if opts.raw.is_some() {
+                bail!("--dims, --dtype and --endian describe a raw file: give it with --input");
+            }
+            let info = fvr_core::defaults::bundled_volume_info(&opts).context("cannot read the bundled dataset")?;
+            return Ok(Source::Bundled {
+                info: Box::new(info),
+                opts,
+            });
+        };
+        let info = io::probe(&path, &opts).context("cannot read --input")?;
         Ok(Source::File {
             path,
             info: Box::new(info),
@@ -88,7 +92,7 @@ impl Source {
     /// `(nx, ny, nz)`.
     pub fn dims(&self) -> [usize; 3] {
         match self {
-            Source::File { info, .. } => info.dims,
+            Source::File { info, .. } | Source::Bundled { info, .. } => info.dims,
             Source::Phantom { dims, .. } => *dims,
         }
     }
@@ -96,7 +100,7 @@ impl Source {
     /// Voxel spacing.
     pub fn spacing(&self) -> [f64; 3] {
         match self {
-            Source::File { info, .. } => info.spacing,
+            Source::File { info, .. } | Source::Bundled { info, .. } => info.spacing,
             Source::Phantom { spacing, .. } => *spacing,
         }
     }
@@ -110,6 +114,11 @@ impl Source {
     pub fn describe(&self) -> String {
         match self {
             Source::File { path, info, .. } => format!("{}: {info}", display_path(path)),
+            Source::Bundled { info, .. } => format!(
+                "{} ({}): {info}",
+                fvr_core::defaults::BUNDLED_VOLUME_DESCRIPTION,
+                fvr_core::defaults::BUNDLED_VOLUME_NAME
+            ),
             Source::Phantom { kind, dims, spacing } => format!(
                 "phantom {kind}, {}x{}x{} voxels, spacing {}",
                 dims[0],
@@ -126,6 +135,11 @@ impl Source {
             Source::File { path, opts, .. } => {
                 // The loader's errors start with the path.
                 let (v, info) = io::load_volume_with_info(path, opts)?;
+                Ok((v, info.warnings))
+            }
+            Source::Bundled { opts, .. } => {
+                let (v, info) =
+                    fvr_core::defaults::bundled_volume_with(opts).context("cannot read the bundled dataset")?;
                 Ok((v, info.warnings))
             }
             Source::Phantom { kind, dims, spacing } => {
@@ -150,12 +164,7 @@ pub fn fmt_spacing(s: [f64; 3]) -> String {
     format!("{}x{}x{}", s[0], s[1], s[2])
 }
 
-/// The bundled file as `assets/colin27_t1.nii.gz` (relative to the source
-/// tree), anything else as given.
+/// A file's path as the reports show it: as given.
 pub fn display_path(p: &Path) -> String {
-    if p == fvr_core::defaults::bundled_volume() {
-        "assets/colin27_t1.nii.gz (bundled)".to_string()
-    } else {
-        p.display().to_string()
-    }
+    p.display().to_string()
 }

@@ -10,7 +10,7 @@ use fvr_core::phantom::PhantomKind;
 use fvr_core::shading::ShadingModel;
 use fvr_viewer::{ViewerOptions, VolumeSource};
 
-use crate::Backend;
+use fvr_gpu::Backend;
 
 /// Options of `fvr view`.
 #[derive(Debug, Clone, Args)]
@@ -29,7 +29,7 @@ pub(crate) struct ViewCmdArgs {
     pub(crate) shading: ShadingModel,
     /// Where frames run: auto (a hardware GPU, else the CPU), cpu or gpu
     /// (also a software adapter such as lavapipe).
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    #[arg(long, value_parser = crate::parse::backend(), default_value_t = Backend::Auto)]
     pub(crate) backend: Backend,
     /// Render at this fraction of the window's pixels (0.05..1; lower is faster).
     #[arg(long, value_name = "F", default_value_t = 1.0)]
@@ -55,7 +55,7 @@ pub(crate) struct ViewCmdArgs {
     #[arg(long, conflicts_with = "cache")]
     pub(crate) no_cache: bool,
     /// Most bytes the spectral cache may hold (binary suffixes K, M, G, T).
-    #[arg(long, value_name = "BYTES", value_parser = crate::parse::bytes, default_value = "16G")]
+    #[arg(long, value_name = "BYTES", value_parser = crate::parse::bytes, default_value = crate::cache_cmd::DEFAULT_CACHE_SIZE)]
     pub(crate) cache_size: u64,
     /// Window size in points: WxH.
     #[arg(long, value_name = "WxH", value_parser = crate::parse::image_size, default_value = "1100x720")]
@@ -73,11 +73,7 @@ pub(crate) fn run(args: &ViewCmdArgs) -> Result<()> {
     };
     let options = ViewerOptions {
         source,
-        backend: match args.backend {
-            Backend::Auto => fvr_viewer::Backend::Auto,
-            Backend::Cpu => fvr_viewer::Backend::Cpu,
-            Backend::Gpu => fvr_viewer::Backend::Gpu,
-        },
+        backend: args.backend,
         model: args.shading,
         render_scale: args.render_scale,
         screenshot: args.screenshot.clone(),

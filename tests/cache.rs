@@ -267,3 +267,256 @@ fn a_memory_limit_below_the_whole_spectrum_crops_to_the_image_band() {
         "{err}"
     );
 }
+
+/// `fvr cache ...` with `envs` set and `FVR_NO_CACHE` removed unless named
+/// in `envs` (every other test runs with the cache off).
+fn cache_cmd(args: &[&str], envs: &[(&str, &Path)]) -> std::process::Output {
+    let mut c = common::command();
+    c.arg("cache")
+        .args(args)
+        .env_remove("FVR_NO_CACHE")
+        .env_remove("FVR_CACHE_DIR");
+    for (k, v) in envs {
+        c.env(k, v);
+    }
+    c.output().expect("run the fvr binary")
+}
+
+/// `fvr cache ...`, asserted to succeed: its stdout.
+fn cache_ok(args: &[&str], envs: &[(&str, &Path)]) -> String {
+    let o = cache_cmd(args, envs);
+    assert!(
+        o.status.success(),
+        "fvr cache {args:?} failed:\n{}\n{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    text(&o.stdout)
+}
+
+/// Sizes as `fvr cache` prints them (binary units, one decimal).
+fn human(bytes: u64) -> String {
+    match bytes {
+        b if b >= 1 << 30 => format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64),
+        b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64),
+        b if b >= 1 << 10 => format!("{:.1} KiB", b as f64 / 1024.0),
+        1 => "1 byte".to_string(),
+        b => format!("{b} bytes"),
+    }
+}
+
+fn total_bytes(files: &[PathBuf]) -> u64 {
+    files.iter().map(|f| std::fs::metadata(f).unwrap().len()).sum()
+}
+
+#[test]
+fn cache_list_shows_an_empty_and_a_filled_directory() {
+    let d = dir("list");
+    let cache = d.join("spectra");
+    let c = cache.to_str().unwrap();
+    let bound = format!("bound {} (--cache-size)", human(fvr_core::cache::DEFAULT_MAX_BYTES));
+    let missing = cache_ok(&["list", "--cache", c], &[]);
+    println!("{missing}");
+    assert!(
+        missing.contains(c) && missing.contains("no entries") && missing.contains("does not exist yet"),
+        "{missing}"
+    );
+    assert!(missing.contains(&bound), "{missing}");
+    std::fs::create_dir(&cache).unwrap();
+    let empty = cache_ok(&["list", "--cache", c], &[]);
+    assert!(
+        empty.contains("no entries") && !empty.contains("does not exist"),
+        "{empty}"
+    );
+
+    render(&d.join("a.npy"), &["--cache", c]);
+    render(
+        &d.join("b.npy"),
+        &["--cache", c, "--kernel", "es6", "--precision", "f64"],
+    );
+    let files = entries(&cache);
+    assert_eq!(files.len(), 2);
+    // Not the cache's: never listed. Unusable: listed with why.
+    std::fs::write(cache.join("notes.txt"), b"mine").unwrap();
+    let junk = cache.join(format!("{}.fvrspec", "ab".repeat(16)));
+    std::fs::write(&junk, b"junk").unwrap();
+    let total = total_bytes(&files) + 4;
+
+    let list = cache_ok(&["list", "--cache", c], &[]);
+    println!("{list}");
+    let lines: Vec<&str> = list.lines().collect();
+    assert_eq!(lines[0], format!("spectral cache {c}"));
+    assert!(
+        lines[1].starts_with("entry")
+            && lines[1].contains("size")
+            && lines[1].contains("last used")
+            && lines[1].ends_with("what"),
+        "{list}"
+    );
+    assert_eq!(lines.len(), 2 + 3 + 1, "{list}");
+    for f in &files {
+        let stem = &f.file_stem().unwrap().to_str().unwrap()[..12];
+        let row = lines
+            .iter()
+            .find(|l| l.starts_with(stem))
+            .unwrap_or_else(|| panic!("{stem}: {list}"));
+        assert!(row.contains(&human(std::fs::metadata(f).unwrap().len())), "{row}");
+        assert!(row.contains("just now"), "{row}");
+        assert!(
+            row.contains("hemispherical") && row.contains("2 terms of 40x36x32"),
+            "{row}"
+        );
+    }
+    assert!(
+        lines.iter().any(|l| l.contains("es6 sigma") && l.contains("f64")),
+        "{list}"
+    );
+    assert!(
+        lines.iter().any(|l| l.contains("es4 sigma") && l.contains("f32")),
+        "{list}"
+    );
+    let bad = lines
+        .iter()
+        .find(|l| l.starts_with("abababababab"))
+        .expect("the unusable entry is listed");
+    assert!(bad.contains("unusable") && bad.contains("bad magic"), "{bad}");
+    assert!(!list.contains("notes.txt"));
+    assert_eq!(
+        *lines.last().unwrap(),
+        format!("3 entries, {} in all; {bound}", human(total))
+    );
+    // Another bound, exceeded.
+    let small = cache_ok(&["list", "--cache", c, "--cache-size", "1K"], &[]);
+    assert!(
+        small.contains("bound 1.0 KiB") && small.contains("the next store removes the least recently used"),
+        "{small}"
+    );
+}
+
+#[test]
+fn cache_clear_removes_every_entry_and_says_what() {
+    let d = dir("clear");
+    let cache = d.join("spectra");
+    let c = cache.to_str().unwrap();
+    render(&d.join("a.npy"), &["--cache", c]);
+    render(&d.join("b.npy"), &["--cache", c, "--kernel", "es6"]);
+    let files = entries(&cache);
+    assert_eq!(files.len(), 2);
+    let freed = total_bytes(&files);
+    std::fs::write(cache.join("notes.txt"), b"mine").unwrap();
+
+    let out = cache_ok(&["clear", "--cache", c], &[]);
+    println!("{out}");
+    assert_eq!(out.trim_end(), format!("removed 2 entries ({}) from {c}", human(freed)));
+    assert_eq!(
+        entries(&cache),
+        vec![cache.join("notes.txt")],
+        "only the cache's files go"
+    );
+    assert!(cache_ok(&["list", "--cache", c], &[]).contains("no entries"));
+    let again = cache_ok(&["clear", "--cache", c], &[]);
+    assert!(again.contains("no entries to remove"), "{again}");
+    // The cache fills again.
+    let (stdout, _) = render(&d.join("c.npy"), &["--cache", c]);
+    assert!(stdout.contains("spectrum written to"), "{stdout}");
+    // A directory that does not exist is already clear.
+    let none = cache_ok(&["clear", "--cache", d.join("none").to_str().unwrap()], &[]);
+    assert!(none.contains("no entries to remove"), "{none}");
+    assert!(!d.join("none").exists());
+}
+
+/// `fvr cache path` names the directory `fvr render` uses, however it is
+/// named: `--cache`, `$FVR_CACHE_DIR`, the user's cache directory; and says
+/// when `$FVR_NO_CACHE` turns it off.
+#[test]
+fn cache_path_is_the_directory_render_uses() {
+    let d = dir("path");
+    let flag = d.join("flag");
+    let env = d.join("env");
+    let home = d.join("home");
+    let path =
+        |args: &[&str], envs: &[(&str, &Path)]| cache_ok(&[&["path"], args].concat(), envs).trim_end().to_string();
+
+    // --cache: over $FVR_CACHE_DIR and $FVR_NO_CACHE.
+    let f = flag.to_str().unwrap();
+    assert_eq!(path(&["--cache", f], &[("FVR_CACHE_DIR", &env)]), f);
+    assert_eq!(path(&["--cache", f], &[("FVR_NO_CACHE", Path::new("1"))]), f);
+    // $FVR_CACHE_DIR, and a render without --cache writes there.
+    assert_eq!(path(&[], &[("FVR_CACHE_DIR", &env)]), env.to_str().unwrap());
+    let o = common::command()
+        .env_remove("FVR_NO_CACHE")
+        .env("FVR_CACHE_DIR", &env)
+        .args([
+            "render",
+            "--phantom",
+            "spheres",
+            "--phantom-size",
+            "16",
+            "--size",
+            "16",
+            "--backend",
+            "cpu",
+        ])
+        .arg("--out")
+        .arg(d.join("env.npy"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_eq!(entries(&env).len(), 1, "render wrote where `fvr cache path` says");
+    // The user's cache directory (on Linux, $XDG_CACHE_HOME/fvr).
+    #[cfg(target_os = "linux")]
+    assert_eq!(
+        path(&[], &[("XDG_CACHE_HOME", &home), ("HOME", &home)]),
+        home.join("fvr").to_str().unwrap()
+    );
+    #[cfg(not(target_os = "linux"))]
+    let _ = home;
+    // $FVR_NO_CACHE: no directory; an error, naming the variable.
+    for v in ["1", "yes"] {
+        let o = cache_cmd(&["path"], &[("FVR_NO_CACHE", Path::new(v)), ("FVR_CACHE_DIR", &env)]);
+        assert!(!o.status.success());
+        assert!(text(&o.stdout).is_empty());
+        let err = text(&o.stderr);
+        assert!(
+            err.contains("off") && err.contains("FVR_NO_CACHE") && err.contains("--cache DIR"),
+            "{err}"
+        );
+        // list and clear say so, and touch nothing.
+        let list = cache_ok(&["list"], &[("FVR_NO_CACHE", Path::new(v)), ("FVR_CACHE_DIR", &env)]);
+        assert!(list.contains("off") && list.contains("nothing to list"), "{list}");
+        let clear = cache_ok(&["clear"], &[("FVR_NO_CACHE", Path::new(v)), ("FVR_CACHE_DIR", &env)]);
+        assert!(clear.contains("nothing to clear"), "{clear}");
+        assert_eq!(entries(&env).len(), 1);
+    }
+    // FVR_NO_CACHE=0 or empty leaves it on.
+    assert_eq!(
+        path(&[], &[("FVR_NO_CACHE", Path::new("0")), ("FVR_CACHE_DIR", &env)]),
+        env.to_str().unwrap()
+    );
+}
+
+#[test]
+fn cache_commands_refuse_a_cache_that_is_not_a_directory() {
+    let d = dir("cmd-not-a-dir");
+    let file = d.join("plain-file");
+    std::fs::write(&file, b"x").unwrap();
+    let f = file.to_str().unwrap();
+    for cmd in ["list", "clear", "path"] {
+        let o = cache_cmd(&[cmd, "--cache", f], &[]);
+        assert!(!o.status.success(), "{cmd}");
+        let err = text(&o.stderr);
+        assert!(
+            err.contains("--cache") && err.contains("plain-file") && err.contains("not a directory"),
+            "{cmd}: {err}"
+        );
+        assert!(text(&o.stdout).is_empty(), "{cmd}");
+        let o = cache_cmd(&[cmd], &[("FVR_CACHE_DIR", &file)]);
+        assert!(!o.status.success(), "{cmd}");
+        let err = text(&o.stderr);
+        assert!(
+            err.contains("FVR_CACHE_DIR") && err.contains("not a directory"),
+            "{cmd}: {err}"
+        );
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"x");
+}

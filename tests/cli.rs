@@ -175,6 +175,89 @@ fn render_without_arguments_shades_the_bundled_head() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn a_copied_binary_renders_the_bundled_head_outside_the_source_tree() {
+    // What `cargo install` leaves: the binary alone, run from elsewhere,
+    // with nothing of the build's environment. The head is built into it.
+    let dir = temp_dir_cli("installed");
+    let source_tree = Path::new(env!("CARGO_MANIFEST_DIR"));
+    assert!(
+        !dir.starts_with(source_tree),
+        "the temporary directory {} is inside the source tree",
+        dir.display()
+    );
+    let bin = dir.join("bin").join(Path::new(common::BIN).file_name().unwrap());
+    let work = dir.join("work");
+    std::fs::create_dir_all(bin.parent().unwrap()).unwrap();
+    std::fs::create_dir_all(&work).unwrap();
+    std::fs::copy(common::BIN, &bin).expect("copy the fvr binary");
+    let mut cmd = std::process::Command::new(&bin);
+    cmd.args([
+        "render",
+        "--size",
+        "64x64",
+        "--shading",
+        "none",
+        "--no-cache",
+        "--out",
+        "head.png",
+    ])
+    .current_dir(&work)
+    .env_remove("CARGO_MANIFEST_DIR")
+    .env("FVR_NO_CACHE", "1");
+    // A child another test forks while the copy is open for writing holds
+    // it until its own exec: running the copy then fails for a moment.
+    let mut tries = 0;
+    let out = loop {
+        match cmd.output() {
+            Err(e) if e.kind() == std::io::ErrorKind::ExecutableFileBusy && tries < 50 => {
+                tries += 1;
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+            r => break r.expect("run the copied fvr binary"),
+        }
+    };
+    let stdout = text(&out.stdout);
+    assert!(
+        out.status.success(),
+        "the copied fvr render failed:\n{stdout}\n{}",
+        text(&out.stderr)
+    );
+    for word in ["the bundled Colin27 head", "181x217x181"] {
+        assert!(stdout.contains(word), "'{word}' missing from the report:\n{stdout}");
+    }
+    let bytes = std::fs::read(work.join("head.png")).expect("the PNG was written");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 64);
+    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 64);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_render_without_a_display_session_prints_no_errors() {
+    // No Wayland session: the GPU probe of the auto backend must not make
+    // Mesa's device-selection layer print "error: XDG_RUNTIME_DIR is invalid
+    // or not set" on a render that succeeds.
+    let dir = temp_dir_cli("no-session");
+    let png = dir.join("x.png");
+    let out = common::command()
+        .args(small_blobs(png.to_str().unwrap(), &["--shading", "none"]))
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("WAYLAND_DISPLAY")
+        .env_remove("NODEVICE_SELECT")
+        .output()
+        .expect("run the fvr binary");
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "fvr render failed:\n{}\n{err}", text(&out.stdout));
+    assert!(png.is_file(), "no image written");
+    let errors: Vec<&str> = err
+        .lines()
+        .filter(|l| l.to_ascii_lowercase().contains("error"))
+        .collect();
+    assert!(errors.is_empty(), "errors on stderr of a successful render:\n{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `fvr render` of the 32^3 blobs at 48x48 into `out`, plus `extra`.
 fn small_blobs<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     [

@@ -53,6 +53,14 @@
 //! least recently used first (a load refreshes an entry's modification
 //! time).
 //!
+//! ## Listing and clearing
+//! [`SpectralCache::entries`] lists the cache's files with what each
+//! entry's header says (dimensions, spacing, kernel, oversampling,
+//! precision, band, term count, and the shading models that count stands
+//! for), or why the entry is unusable, reading headers only.
+//! [`SpectralCache::clear`] removes every entry and the temporary files of
+//! interrupted stores; files the cache did not name are never touched.
+//!
 //! ## Byte order
 //! The data is written and read as the in-memory bytes (no per-value
 //! conversion, no second copy), which is the file's little-endian order only
@@ -70,7 +78,7 @@ use xxhash_rust::xxh3::{xxh3_64, Xxh3};
 
 use crate::io::write_atomic_with;
 use crate::kernel::{Kernel, MAX_WIDTH};
-use crate::plan::RenderPlan;
+use crate::plan::{Precision, RenderPlan};
 use crate::real::Real;
 use crate::shading::TermSet;
 use crate::spectrum::{SpectralVolume, SpectrumParts, SpectrumShape, TermSpectrum, SPECTRUM_REVISION};
@@ -85,6 +93,19 @@ pub const FORMAT_VERSION: u32 = 1;
 
 /// Extension of entry files.
 pub const EXTENSION: &str = "fvrspec";
+
+/// The bound the front ends (`fvr render`, `fvr view`, `--cache-size`)
+/// put on a cache unless told otherwise: 4 GiB.
+///
+/// The default render (the bundled 181x217x181 head, SH order 2, es4 at
+/// sigma 2, f32) stores a 1.9 GiB entry. 4 GiB keeps it and one or two
+/// others (the head hemispherically shaded is 0.54 GiB, unshaded 0.27
+/// GiB; a 128^3 phantom at SH order 2 is 0.49 GiB), so going back to a
+/// recent scene reads its spectrum instead of rebuilding it, while a cache
+/// nobody asked for never takes more than 4 GiB of the user's disk. An
+/// entry larger than the bound is not stored (the head at SH order 4 is
+/// 4.3 GiB: raise `--cache-size` to keep it).
+pub const DEFAULT_MAX_BYTES: u64 = 4 << 30;
 
 /// Magic, version and header length.
 const PREAMBLE: usize = 16;
@@ -278,7 +299,8 @@ pub enum Lookup<T: Real> {
     Failed(CacheError),
 }
 
-/// An entry removed to keep the cache within its limit.
+/// A file removed from the cache: to keep it within its limit, or by
+/// [`SpectralCache::clear`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Evicted {
     /// The file removed.
@@ -308,6 +330,170 @@ pub enum Stored {
         /// The cache's limit.
         max_bytes: u64,
     },
+}
+
+/// One of the cache's files, as [`SpectralCache::entries`] lists it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EntryInfo {
+    /// The file.
+    pub path: PathBuf,
+    /// Its size.
+    pub bytes: u64,
+    /// When it was last stored or loaded (its modification time, which a
+    /// load refreshes and eviction orders by); `None` where the platform
+    /// does not say.
+    pub last_used: Option<SystemTime>,
+    /// What it holds, or why it is unusable.
+    pub state: EntryState,
+}
+
+/// What a listed cache file is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EntryState {
+    /// An entry whose header is sound: right magic and version, the header
+    /// check matches, the key is the file's name, the kernel and precision
+    /// are known and the size is what the header describes. Its data is
+    /// checked (whole-file checksum, layout) when it is loaded.
+    Valid(EntryHeader),
+    /// An entry a load would refuse (corrupt, truncated, stale, renamed):
+    /// the next lookup of its key removes it, eviction and
+    /// [`SpectralCache::clear`] remove it too.
+    Invalid {
+        /// Why, as a load would say.
+        reason: String,
+    },
+    /// An entry that could not be read (permissions, I/O).
+    Unreadable {
+        /// What failed.
+        reason: String,
+    },
+    /// The temporary file of a store: in progress, or left by one that was
+    /// interrupted (the next store removes it once it is an hour old).
+    Temporary,
+}
+
+/// What an entry's header says it holds, read without its data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EntryHeader {
+    /// The key (the file's stem).
+    pub key: CacheKey,
+    /// The precision of the spectra.
+    pub precision: Precision,
+    /// Dimensions of the volume the spectra were built from.
+    pub dims: [u64; 3],
+    /// Its voxel spacing.
+    pub spacing: [f64; 3],
+    /// The interpolation kernel.
+    pub kernel: Kernel,
+    /// The oversampling factor.
+    pub sigma: f64,
+    /// The padded grid.
+    pub grid: [u64; 3],
+    /// The kept band per axis ([`SpectrumShape::band`]).
+    pub band: [u64; 3],
+    /// How many term volumes the spectrum holds.
+    pub terms: usize,
+    /// The bytes of spectrum data (the file less its header and checksums).
+    pub data_bytes: u64,
+}
+
+impl EntryHeader {
+    /// Whether the band is cropped on some axis (the spectrum keeps only
+    /// what images at some pixel size show) rather than the Nyquist box.
+    pub fn is_cropped(&self) -> bool {
+        (0..3).any(|a| self.band[a] < self.grid[a] / 2)
+    }
+
+    /// The shading models whose term set has as many terms as this entry,
+    /// e.g. `["sh order 2"]`: the header stores the term count, not the
+    /// terms (the key covers them, hashed), and the count alone tells
+    /// every model apart except the three of two terms (hemispherical, and
+    /// GCHS and diffuse baked for fixed lights). Empty when no model
+    /// plans this many terms (a spectrum stored through the library).
+    pub fn shading(&self) -> Vec<String> {
+        use crate::shading::{Light, Scene, ShadingModel, Term};
+        let models = [
+            (ShadingModel::None, false),
+            (ShadingModel::Hemispherical, false),
+            (ShadingModel::Gchs, false),
+            (ShadingModel::Gchs, true),
+            (ShadingModel::Sh { order: 2 }, false),
+            (ShadingModel::Sh { order: 4 }, false),
+            (ShadingModel::Diffuse, false),
+        ];
+        models
+            .into_iter()
+            .filter_map(|(model, relightable)| {
+                let scene = Scene::shaded(model).light(Light::towards(0.0, 0.0, 1.0));
+                let set = TermSet::plan(&scene, relightable).ok()?;
+                (set.terms().len() == self.terms).then(|| {
+                    if model == ShadingModel::None {
+                        "none (unshaded)".to_string()
+                    } else if set.terms().contains(&Term::Baked) {
+                        format!("{model} baked for its lights")
+                    } else if relightable {
+                        format!("{model} relightable")
+                    } else {
+                        model.to_string()
+                    }
+                })
+            })
+            .collect()
+    }
+
+    /// One line: the shading, terms, volume, kernel (as `--kernel` spells
+    /// it), oversampling, precision and band, e.g. `sh order 2, 7 terms of
+    /// 181x217x181, es4 sigma 2, f32, whole band`.
+    pub fn describe(&self) -> String {
+        let shading = match self.shading().as_slice() {
+            [] => "unknown shading".to_string(),
+            [one] => one.clone(),
+            [rest @ .., last] => format!("{} or {last}", rest.join(", ")),
+        };
+        let kernel = match self.kernel {
+            Kernel::Nearest => "nearest".to_string(),
+            Kernel::Trilinear => "trilinear".to_string(),
+            Kernel::KeysCubic => "cubic".to_string(),
+            Kernel::ExpSemicircle { width, .. } => format!("es{width}"),
+        };
+        let [x, y, z] = self.dims;
+        let plural = if self.terms == 1 { "" } else { "s" };
+        let band = if self.is_cropped() {
+            let [bx, by, bz] = self.band;
+            format!("band {bx}x{by}x{bz}")
+        } else {
+            "whole band".to_string()
+        };
+        format!(
+            "{shading}, {} term{plural} of {x}x{y}x{z}, {kernel} sigma {}, {}, {band}",
+            self.terms, self.sigma, self.precision
+        )
+    }
+}
+
+/// What [`SpectralCache::clear`] did.
+#[derive(Debug, Default)]
+pub struct Cleared {
+    /// The entry files removed (valid or not), with their sizes.
+    pub removed: Vec<Evicted>,
+    /// Temporary files left by interrupted stores (over an hour old), removed.
+    pub removed_temps: Vec<Evicted>,
+    /// Temporary files under an hour old, left: a store may be writing them.
+    pub kept_temps: Vec<PathBuf>,
+    /// Files that could not be removed, and why.
+    pub failed: Vec<CacheError>,
+}
+
+impl Cleared {
+    /// How many entries were removed.
+    pub fn entries(&self) -> usize {
+        self.removed.len()
+    }
+
+    /// How many bytes were freed (entries and temporary files).
+    pub fn bytes(&self) -> u64 {
+        self.removed.iter().chain(&self.removed_temps).map(|e| e.bytes).sum()
+    }
 }
 
 /// A directory of spectral volume entries, at most `max_bytes` in all.
@@ -394,6 +580,107 @@ impl SpectralCache {
             Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(false),
             Err(e) => Err(io_error(&path, "cannot remove the cache entry", e)),
         }
+    }
+
+    /// The cache's files, most recently used first (eviction removes the
+    /// last ones first): its entries (`<32 hex digits>.fvrspec`), each
+    /// with what its header says or why it is unusable (see
+    /// [`EntryState`]; the header is read, the data is not), and the
+    /// temporary files of stores. Other files, links and folders in the
+    /// directory are not the cache's and are left out. A directory that
+    /// does not exist holds nothing; one that cannot be listed is an error.
+    pub fn entries(&self) -> Result<Vec<EntryInfo>, CacheError> {
+        let mut out: Vec<EntryInfo> = self
+            .files("cannot list the cache directory")?
+            .into_iter()
+            .map(|f| EntryInfo {
+                state: if f.is_temp {
+                    EntryState::Temporary
+                } else {
+                    inspect(&f.path, &f.stem)
+                },
+                path: f.path,
+                bytes: f.bytes,
+                last_used: f.modified,
+            })
+            .collect();
+        out.sort_by(|a, b| b.last_used.cmp(&a.last_used).then_with(|| a.path.cmp(&b.path)));
+        Ok(out)
+    }
+
+    /// Removes every entry (valid or not) and the temporary files of
+    /// interrupted stores (over an hour old; a younger one may be a store
+    /// in progress and is kept), and nothing else: other files in the
+    /// directory and the directory itself stay. A file that cannot be
+    /// removed is reported in [`Cleared::failed`] and the others still go;
+    /// only failing to list the directory is an error. A directory that
+    /// does not exist is already clear.
+    pub fn clear(&self) -> Result<Cleared, CacheError> {
+        let now = SystemTime::now();
+        let mut cleared = Cleared::default();
+        for f in self.files("cannot list the cache directory to clear it")? {
+            if f.is_temp {
+                let old = f
+                    .modified
+                    .is_some_and(|m| now.duration_since(m).is_ok_and(|age| age > STALE_TEMP_AGE));
+                if !old {
+                    cleared.kept_temps.push(f.path);
+                    continue;
+                }
+            }
+            match fs::remove_file(&f.path) {
+                Ok(()) => {
+                    let removed = Evicted {
+                        path: f.path,
+                        bytes: f.bytes,
+                    };
+                    if f.is_temp {
+                        cleared.removed_temps.push(removed);
+                    } else {
+                        cleared.removed.push(removed);
+                    }
+                }
+                // Gone meanwhile (another process trimming or clearing).
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+                Err(e) => cleared
+                    .failed
+                    .push(io_error(&f.path, "cannot remove the cache file", e)),
+            }
+        }
+        Ok(cleared)
+    }
+
+    /// The plain files of the directory named as entries or temporary
+    /// files of stores; `op` says what listing it was for.
+    fn files(&self, op: &str) -> Result<Vec<CacheFile>, CacheError> {
+        let list = match fs::read_dir(&self.dir) {
+            Ok(list) => list,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(io_error(&self.dir, op, e)),
+        };
+        let mut files = Vec::new();
+        for item in list {
+            let item = item.map_err(|e| io_error(&self.dir, op, e))?;
+            let name = item.file_name();
+            let Some(name) = name.to_str() else { continue };
+            let is_temp = is_temp_name(name);
+            if !(is_entry_name(name) || is_temp) {
+                continue;
+            }
+            // Not following links: only plain files the cache wrote count.
+            let Ok(meta) = item.metadata() else { continue };
+            if !meta.is_file() {
+                continue;
+            }
+            files.push(CacheFile {
+                path: item.path(),
+                stem: name.split('.').find(|s| !s.is_empty()).unwrap_or_default().to_string(),
+                bytes: meta.len(),
+                modified: meta.modified().ok(),
+                is_temp,
+            });
+        }
+        Ok(files)
     }
 
     /// Writes `spectrum` as the entry of `key` (atomically: complete or not
@@ -498,6 +785,83 @@ impl SpectralCache {
         }
         Ok((evicted, removed_temps))
     }
+}
+
+/// A file of the cache directory that is the cache's.
+struct CacheFile {
+    path: PathBuf,
+    /// The key's hex digits.
+    stem: String,
+    bytes: u64,
+    modified: Option<SystemTime>,
+    is_temp: bool,
+}
+
+/// What the entry at `path`, named `<stem>.fvrspec`, holds, by its header.
+fn inspect(path: &Path, stem: &str) -> EntryState {
+    match inspect_header(path, stem) {
+        Ok(header) => EntryState::Valid(header),
+        Err(CacheError::Invalid { reason, .. }) => EntryState::Invalid { reason },
+        Err(CacheError::Io { op, source, .. }) => EntryState::Unreadable {
+            reason: format!("{op}: {source}"),
+        },
+        Err(CacheError::Unsupported { reason, .. }) => EntryState::Unreadable { reason },
+    }
+}
+
+/// The checks of [`EntryState::Valid`], in the words a load would use.
+fn inspect_header(path: &Path, stem: &str) -> Result<EntryHeader, CacheError> {
+    let bad = |reason: String| invalid(path, reason);
+    let mut file = File::open(path).map_err(|e| io_error(path, "cannot open the cache entry", e))?;
+    let file_len = file
+        .metadata()
+        .map_err(|e| io_error(path, "cannot read the cache entry's metadata", e))?
+        .len();
+    let (prefix, h) = read_prefix(path, &mut file, file_len)?;
+    let hlen = prefix.len() - PREAMBLE - HEADER_CHECK;
+    let key = CacheKey(h.key);
+    if key.hex() != stem {
+        return Err(bad(format!(
+            "key mismatch: the file holds entry {key} (renamed or copied?)"
+        )));
+    }
+    let precision = match h.scalar_bytes {
+        4 => Precision::F32,
+        8 => Precision::F64,
+        n => return Err(bad(format!("corrupt: scalar size {n} is neither 4 nor 8"))),
+    };
+    let kernel = kernel_from_code(h.kernel).ok_or_else(|| bad(format!("corrupt: unknown kernel {:?}", h.kernel)))?;
+    if h.dims.contains(&0) || h.terms.is_empty() || !(1.0..=4.0).contains(&h.sigma) {
+        return Err(bad(format!(
+            "inconsistent: sigma {}, dimensions {:?}, {} terms cannot make a spectrum",
+            h.sigma,
+            h.dims,
+            h.terms.len()
+        )));
+    }
+    let want_len = described_len(hlen, &h);
+    if (file_len as u128) != want_len {
+        let what = if (file_len as u128) < want_len {
+            "truncated"
+        } else {
+            "over-long"
+        };
+        return Err(bad(format!(
+            "{what}: {file_len} bytes, the header describes {want_len}"
+        )));
+    }
+    Ok(EntryHeader {
+        key,
+        precision,
+        dims: h.dims,
+        spacing: h.spacing,
+        kernel,
+        sigma: h.sigma,
+        grid: h.grid,
+        band: h.band,
+        terms: h.terms.len(),
+        data_bytes: h.data_len * 2 * u64::from(h.scalar_bytes),
+    })
 }
 
 /// `<32 hex digits>.fvrspec`: the only files eviction counts and removes.
@@ -719,19 +1083,12 @@ fn precision_name(bytes: u32) -> &'static str {
     }
 }
 
-/// Every check of the module docs, in order, then the data.
-fn read_entry<T: Real>(
-    path: &Path,
-    file: &mut File,
-    key: CacheKey,
-    expect: &Expected,
-) -> Result<SpectralVolume<T>, CacheError> {
+/// The preamble, header and header check of an entry of `file_len`
+/// bytes, read from the start of `file`: the magic, the version, the header
+/// length against the file's and the header check, then the header parsed.
+/// Returns the bytes read (preamble, header, check) and the header.
+fn read_prefix(path: &Path, file: &mut File, file_len: u64) -> Result<(Vec<u8>, Header), CacheError> {
     let bad = |reason: String| invalid(path, reason);
-    let file_len = file
-        .metadata()
-        .map_err(|e| io_error(path, "cannot read the cache entry's metadata", e))?
-        .len();
-
     // Preamble: magic (judged on what there is), version, header length.
     let mut pre = [0u8; PREAMBLE];
     let have = file_len.min(PREAMBLE as u64) as usize;
@@ -772,6 +1129,29 @@ fn read_entry<T: Real>(
         return Err(bad("corrupt: the header checksum does not match".into()));
     }
     let h = parse_header(&sealed[PREAMBLE..]).map_err(|r| bad(format!("corrupt: {r}")))?;
+    Ok((prefix, h))
+}
+
+/// The file length `h` (with its `hlen`-byte header) describes.
+fn described_len(hlen: usize, h: &Header) -> u128 {
+    (PREAMBLE + hlen + HEADER_CHECK + CHECKSUM) as u128 + h.data_len as u128 * 2 * h.scalar_bytes as u128
+}
+
+/// Every check of the module docs, in order, then the data.
+fn read_entry<T: Real>(
+    path: &Path,
+    file: &mut File,
+    key: CacheKey,
+    expect: &Expected,
+) -> Result<SpectralVolume<T>, CacheError> {
+    let bad = |reason: String| invalid(path, reason);
+    let file_len = file
+        .metadata()
+        .map_err(|e| io_error(path, "cannot read the cache entry's metadata", e))?
+        .len();
+
+    let (prefix, h) = read_prefix(path, file, file_len)?;
+    let hlen = prefix.len() - PREAMBLE - HEADER_CHECK;
 
     if h.key != key.0 {
         return Err(bad(format!(
@@ -854,8 +1234,7 @@ fn read_entry<T: Real>(
     }
 
     // Size: exactly header, data and checksum, before allocating the data.
-    let data_bytes = h.data_len as u128 * 2 * h.scalar_bytes as u128;
-    let want_len = (PREAMBLE + hlen + HEADER_CHECK + CHECKSUM) as u128 + data_bytes;
+    let want_len = described_len(hlen, &h);
     if (file_len as u128) < want_len {
         return Err(bad(format!(
             "truncated: {file_len} bytes, the header describes {want_len}"

@@ -29,12 +29,13 @@ use std::time::{Duration, Instant};
 use crate::cache::{CacheKey, Evicted, Expected, Lookup, SpectralCache, Stored};
 use crate::error::Result;
 use crate::geometry::{ImageGeometry, View};
+use crate::gradient::Gradient;
 use crate::image::Image;
 use crate::kernel::KernelChoice;
 use crate::plan::{Crop, PlanRequest, Precision, RenderPlan};
 use crate::real::Real;
 use crate::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
-use crate::shading::{Scene, Term, TermSet};
+use crate::shading::{AutoDiffuse, Scene, Term, TermSet};
 use crate::spectrum::{self, SpectralVolume};
 use crate::volume::{PlaneSource, Volume};
 
@@ -45,6 +46,7 @@ pub struct Fvr<'a> {
     volume: &'a Volume,
     scene: Scene,
     relightable: bool,
+    auto_diffuse: bool,
     request: PlanRequest,
     cache: Option<SpectralCache>,
 }
@@ -58,6 +60,7 @@ impl<'a> Fvr<'a> {
             volume,
             scene: Scene::unshaded(s[0].min(s[1]).min(s[2])),
             relightable: false,
+            auto_diffuse: false,
             request: PlanRequest::default(),
             cache: None,
         }
@@ -73,6 +76,15 @@ impl<'a> Fvr<'a> {
     /// volume); other models are relightable anyway.
     pub fn relightable(mut self, on: bool) -> Self {
         self.relightable = on;
+        self
+    }
+
+    /// Replace the scene's diffuse weight `kd` by the volume's balanced one,
+    /// [`AutoDiffuse`] (`mean f / mean |grad_s f|`), computed from the
+    /// gradient the term volumes are built from (shaded models only; the
+    /// value used is in [`PrepareReport::diffuse`] and the prepared scene).
+    pub fn auto_diffuse(mut self, on: bool) -> Self {
+        self.auto_diffuse = on;
         self
     }
 
@@ -125,6 +137,22 @@ impl<'a> Fvr<'a> {
         self
     }
 
+    /// The plan request so far (its depth cue is replaced by the scene's
+    /// when planning).
+    pub fn plan_request(&self) -> &PlanRequest {
+        &self.request
+    }
+
+    /// The scene so far.
+    pub fn scene_ref(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The volume to prepare.
+    pub fn volume(&self) -> &'a Volume {
+        self.volume
+    }
+
     /// The term volumes the scene needs.
     pub fn terms(&self) -> Result<TermSet> {
         Ok(TermSet::plan(&self.scene, self.relightable)?)
@@ -132,13 +160,7 @@ impl<'a> Fvr<'a> {
 
     /// The term set and the plan, without building anything.
     pub fn plan(&self) -> Result<(TermSet, RenderPlan)> {
-        let terms = self.terms()?;
-        let request = PlanRequest {
-            depth_cue: self.scene.depth_cue,
-            ..self.request
-        };
-        let plan = RenderPlan::choose(self.volume.dims(), terms.terms().len(), &request)?;
-        Ok((terms, plan))
+        plan(self.volume.dims(), &self.scene, self.relightable, &self.request)
     }
 
     /// Plans, then builds the term volumes and their spectrum (or reads it
@@ -146,26 +168,34 @@ impl<'a> Fvr<'a> {
     pub fn prepare(self, mut progress: impl FnMut(Progress)) -> Result<Prepared> {
         let (terms, plan) = self.plan()?;
         let mut report = PrepareReport::default();
+        let mut scene = self.scene;
+        // kd auto needs the smoothed gradient: computed once, and handed to
+        // the term volumes unless the cache holds their spectrum.
+        let gradient = if self.auto_diffuse && scene.model.is_shaded() {
+            progress(Progress::at(Step::TermVolumes, 0.0));
+            let t = Instant::now();
+            let g = terms.gradient(self.volume, |f| progress(Progress::at(Step::TermVolumes, 0.6 * f)))?;
+            let auto = AutoDiffuse::of(self.volume, &g);
+            scene.diffuse = auto.kd;
+            report.diffuse = Some(auto);
+            report.term_volumes = t.elapsed();
+            Some(g)
+        } else {
+            None
+        };
+        let inputs = Inputs {
+            volume: self.volume,
+            terms: &terms,
+            plan: &plan,
+            cache: self.cache.as_ref(),
+            gradient,
+        };
         let spectrum = match plan.precision {
-            Precision::F32 => Spectrum::F32(Arc::new(build::<f32>(
-                self.volume,
-                &terms,
-                &plan,
-                self.cache.as_ref(),
-                &mut progress,
-                &mut report,
-            )?)),
-            Precision::F64 => Spectrum::F64(Arc::new(build::<f64>(
-                self.volume,
-                &terms,
-                &plan,
-                self.cache.as_ref(),
-                &mut progress,
-                &mut report,
-            )?)),
+            Precision::F32 => Spectrum::F32(Arc::new(build::<f32>(inputs, &mut progress, &mut report)?)),
+            Precision::F64 => Spectrum::F64(Arc::new(build::<f64>(inputs, &mut progress, &mut report)?)),
         };
         Ok(Prepared {
-            scene: self.scene,
+            scene,
             terms,
             plan,
             spectrum,
@@ -174,15 +204,48 @@ impl<'a> Fvr<'a> {
     }
 }
 
+/// The term set `scene` needs and the plan for a volume of `dims`: what
+/// [`Fvr::plan`] and [`Fvr::prepare`] compute, for a front end that plans
+/// before it loads the volume (only its header). The request's depth cue
+/// is replaced by the scene's.
+pub fn plan(
+    dims: [usize; 3],
+    scene: &Scene,
+    relightable: bool,
+    request: &PlanRequest,
+) -> Result<(TermSet, RenderPlan)> {
+    let terms = TermSet::plan(scene, relightable)?;
+    let request = PlanRequest {
+        depth_cue: scene.depth_cue,
+        ..*request
+    };
+    let plan = RenderPlan::choose(dims, terms.terms().len(), &request)?;
+    Ok((terms, plan))
+}
+
+/// What [`build`] works from.
+struct Inputs<'a> {
+    volume: &'a Volume,
+    terms: &'a TermSet,
+    plan: &'a RenderPlan,
+    cache: Option<&'a SpectralCache>,
+    /// The smoothed gradient, when kd auto computed it already.
+    gradient: Option<Gradient>,
+}
+
 /// The term volumes' spectrum for `plan`, from the cache or built.
 fn build<T: Real>(
-    volume: &Volume,
-    terms: &TermSet,
-    plan: &RenderPlan,
-    cache: Option<&SpectralCache>,
+    inputs: Inputs<'_>,
     progress: &mut impl FnMut(Progress),
     report: &mut PrepareReport,
 ) -> Result<SpectralVolume<T>> {
+    let Inputs {
+        volume,
+        terms,
+        plan,
+        cache,
+        gradient,
+    } = inputs;
     let key = cache.map(|c| {
         progress(Progress::at(Step::CacheLookup, 0.0));
         let t = Instant::now();
@@ -204,7 +267,7 @@ fn build<T: Real>(
                 not_removed,
             } => {
                 report.notes.push(format!(
-                    "spectral cache entry {} is invalid ({reason}): rebuilt",
+                    "spectral cache entry {} is invalid ({reason}): rebuilding it",
                     path.display()
                 ));
                 if let Some(e) = not_removed {
@@ -213,7 +276,7 @@ fn build<T: Real>(
             }
             Lookup::Failed(e) => report
                 .notes
-                .push(format!("cannot read the spectral cache ({e}): built")),
+                .push(format!("cannot read the spectral cache ({e}): building the spectrum")),
         }
     }
     // Plain FVR transforms the volume itself; shaded models their term volumes.
@@ -222,9 +285,17 @@ fn build<T: Real>(
         Vec::new()
     } else {
         progress(Progress::at(Step::TermVolumes, 0.0));
-        terms.build_volumes(volume, |f| progress(Progress::at(Step::TermVolumes, f)))?
+        let gradient = match gradient {
+            Some(g) => g,
+            None => terms.gradient(volume, |f| progress(Progress::at(Step::TermVolumes, 0.6 * f)))?,
+        };
+        let v = terms.build_volumes_with(volume, Some(&gradient), |f| {
+            progress(Progress::at(Step::TermVolumes, 0.6 + 0.4 * f))
+        })?;
+        drop(gradient);
+        v
     };
-    report.term_volumes = t.elapsed();
+    report.term_volumes += t.elapsed();
     let t = Instant::now();
     let sources: Vec<&dyn PlaneSource> = if built.is_empty() {
         vec![volume as &dyn PlaneSource]
@@ -247,18 +318,15 @@ fn build<T: Real>(
     report.spectrum = t.elapsed();
     if let Some((c, key, _)) = key {
         progress(Progress::at(Step::CacheStore, 0.0));
-        report.cache = match c.store(key, &spectrum) {
+        let t = Instant::now();
+        let stored = c.store(key, &spectrum);
+        report.cache_write = t.elapsed();
+        report.cache = match stored {
             Ok(Stored::Written {
                 path, bytes, evicted, ..
             }) => CacheOutcome::Stored { path, bytes, evicted },
-            Ok(Stored::Skipped { bytes, max_bytes }) => CacheOutcome::NotStored {
-                reason: format!(
-                    "the entry's {} exceeds the cache's limit of {}",
-                    crate::plan::mib(bytes),
-                    crate::plan::mib(max_bytes)
-                ),
-            },
-            Err(e) => CacheOutcome::NotStored { reason: e.to_string() },
+            Ok(Stored::Skipped { bytes, max_bytes }) => CacheOutcome::TooLarge { bytes, max_bytes },
+            Err(e) => CacheOutcome::WriteFailed { reason: e.to_string() },
         };
     }
     Ok(spectrum)
@@ -299,20 +367,26 @@ impl Progress {
     }
 }
 
+impl fmt::Display for Step {
+    /// The step in words, as a progress bar's message shows it.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Step::CacheLookup => write!(f, "spectral cache lookup"),
+            Step::TermVolumes => write!(f, "shading term volumes"),
+            Step::Spectrum { stage, term, terms } if terms > 1 => {
+                write!(f, "{} (term {}/{terms})", stage.name(), term + 1)
+            }
+            Step::Spectrum { stage, .. } => write!(f, "{}", stage.name()),
+            Step::CacheStore => write!(f, "writing the spectral cache"),
+        }
+    }
+}
+
 impl fmt::Display for Progress {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.step {
-            Step::CacheLookup => write!(f, "spectral cache lookup"),
-            Step::TermVolumes => write!(f, "shading term volumes, {:.0} %", 100.0 * self.fraction),
-            Step::Spectrum { stage, term, terms } if terms > 1 => write!(
-                f,
-                "{} (term {}/{terms}), {:.0} %",
-                stage.name(),
-                term + 1,
-                100.0 * self.fraction
-            ),
-            Step::Spectrum { stage, .. } => write!(f, "{}, {:.0} %", stage.name(), 100.0 * self.fraction),
-            Step::CacheStore => write!(f, "writing the spectral cache"),
+            Step::CacheLookup | Step::CacheStore => write!(f, "{}", self.step),
+            _ => write!(f, "{}, {:.0} %", self.step, 100.0 * self.fraction),
         }
     }
 }
@@ -339,9 +413,17 @@ pub enum CacheOutcome {
         /// Older entries removed to stay within the cache's limit.
         evicted: Vec<Evicted>,
     },
-    /// The spectrum was built and not stored (a failure never fails the
-    /// preparation).
-    NotStored {
+    /// The spectrum was built and not stored: the entry exceeds the cache's
+    /// size bound.
+    TooLarge {
+        /// The entry's size.
+        bytes: u64,
+        /// The cache's bound.
+        max_bytes: u64,
+    },
+    /// The spectrum was built and could not be written (a failure never
+    /// fails the preparation).
+    WriteFailed {
         /// Why.
         reason: String,
     },
@@ -354,6 +436,11 @@ pub struct PrepareReport {
     pub term_volumes: Duration,
     /// The FFT preprocessing, or the cache lookup that replaced it.
     pub spectrum: Duration,
+    /// The diffuse weight computed for [`Fvr::auto_diffuse`] (`None` when
+    /// the scene's own was used).
+    pub diffuse: Option<AutoDiffuse>,
+    /// Writing the spectrum to the cache (zero without a store).
+    pub cache_write: Duration,
     /// The cache's part.
     pub cache: CacheOutcome,
     /// Things worth telling the user (an invalid cache entry replaced, a
@@ -489,6 +576,15 @@ impl FrameRenderer {
     /// The scene the frames are shaded with.
     pub fn scene(&self) -> &Scene {
         &self.scene
+    }
+
+    /// Renders the next frames at `geometry` (new frame buffers when it
+    /// differs; the spectrum is kept).
+    pub fn set_geometry(&mut self, geometry: ImageGeometry) {
+        match &mut self.frames {
+            Frames::F32(r) => r.set_geometry(geometry),
+            Frames::F64(r) => r.set_geometry(geometry),
+        }
     }
 
     /// A zero image of the renderer's geometry.

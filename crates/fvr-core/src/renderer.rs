@@ -311,7 +311,7 @@ impl SpectrumFacts {
 
 /// A term's coefficient on the slice: `constant + i G (per_k k + per_l l)`,
 /// and `beta` for the depth cue's gradient part (see
-/// [`SliceConstants`]).
+/// `SliceConstants`).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TermCoef {
     /// Real weight, relative to the largest term scale.
@@ -338,6 +338,7 @@ pub struct TermCoef {
 /// phases are the half-voxel offset of even axes and the half-pixel offset
 /// of even image sides, both linear in frequency.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[doc(hidden)]
 pub struct SliceConstants {
     /// Frequency step per slice column and row (cycles per world unit).
     pub du: f64,
@@ -369,6 +370,11 @@ pub struct SliceConstants {
     pixel_size: f64,
     smoothing: f64,
     scale_ref: f64,
+    voxel_volume: f64,
+    /// The frame grid row of image row 0 (`ceil(H / 2) - 1`).
+    top: i64,
+    /// Image columns left of the grid's column 0 (`W / 2`).
+    half_w: usize,
     right: DVec3,
     up: DVec3,
     dir: DVec3,
@@ -416,6 +422,9 @@ impl SliceConstants {
             pixel_size: p,
             smoothing: emission.gradient_smoothing,
             scale_ref: facts.scale_ref,
+            voxel_volume: s.iter().product(),
+            top: img.height.div_ceil(2) as i64 - 1,
+            half_w: img.width / 2,
             right,
             up,
             dir,
@@ -441,6 +450,20 @@ impl SliceConstants {
     /// The largest term scale: the image is scaled back by it.
     pub fn scale_ref(&self) -> f64 {
         self.scale_ref
+    }
+
+    /// What the finish pass needs, the CPU's and the GPU's alike: the
+    /// inverse FFT's scale to world units (`du dv V scale_ref`), the
+    /// background the frame's `weights` give the terms of `backgrounds`
+    /// (added back along each ray's depth-cued chord), and where image row
+    /// 0 and column 0 sit on the frame grid.
+    pub fn finish(&self, weights: &[TermWeight], backgrounds: impl IntoIterator<Item = f64>) -> FinishConstants {
+        FinishConstants {
+            scale: self.du * self.dv * self.voxel_volume * self.scale_ref,
+            background: weights.iter().zip(backgrounds).map(|(w, b)| w.constant * b).sum(),
+            top: self.top,
+            half_w: self.half_w,
+        }
     }
 
     /// The depth cue as `g(t) = g0 - g1 t` along a ray (t = view . x):
@@ -633,7 +656,7 @@ impl<T: Real> Renderer<T> {
         let (mu, mv) = (f.grid.mu, f.grid.mv);
         let ku = mu / 2 + 1;
         let sc = SliceConstants::new(&SpectrumFacts::of(spec), &f.grid, view, emission);
-        let (du, dv, half_v) = (sc.du, sc.dv, sc.half_v);
+        let half_v = sc.half_v;
         for (k, ph) in f.phase_u.iter_mut().enumerate() {
             let c = sc.phase_u(k);
             *ph = Complex::new(T::cast(c.re), T::cast(c.im));
@@ -718,20 +741,17 @@ impl<T: Real> Renderer<T> {
         let t2 = Instant::now();
 
         // Crop, scale, add the background back (constant x chord length).
-        let g = du * dv * spec.voxel_volume() * sc.scale_ref();
-        let background: f64 = weights
-            .iter()
-            .zip(spec.terms())
-            .map(|(w, t)| w.constant * t.background)
-            .sum();
+        let FinishConstants {
+            scale: g,
+            background,
+            top,
+            half_w,
+        } = sc.finish(weights, spec.terms().iter().map(|t| t.background));
         // The background's depth-cued chord integral: g is linear in t.
         let cue_line = sc.cue_line();
-        let (wd, ht) = (img.width, img.height);
-        let half_w = (wd / 2) as i64;
-        let top = (ht.div_ceil(2) as i64) - 1;
+        let wd = img.width;
         let chord = ChordLine::new(view, &img, spec.half_extent());
         let real = &f.real;
-        let half_w = half_w as usize;
         out.data_mut().par_chunks_mut(wd).enumerate().for_each(|(r, orow)| {
             // Column c reads grid index c - W/2 (mod mu): two contiguous runs.
             let b = (top - r as i64).rem_euclid(mv as i64) as usize;
@@ -754,6 +774,20 @@ impl<T: Real> Renderer<T> {
             finish: t3 - t2,
         })
     }
+}
+
+/// The finish pass's constants ([`SliceConstants::finish`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[doc(hidden)]
+pub struct FinishConstants {
+    /// Grid values times this are world units.
+    pub scale: f64,
+    /// The density-like constant removed before the FFT, times the weights.
+    pub background: f64,
+    /// The grid row of image row 0 (rows go down, `v` up).
+    pub top: i64,
+    /// Image column `c` reads grid column `c - half_w` (mod `mu`).
+    pub half_w: usize,
 }
 
 /// Chord length of the pixel rays through the volume box, evaluated with

@@ -65,7 +65,9 @@ pub enum ShadingError {
         expected: &'static str,
     },
     /// An environment map was given to a model other than SH.
-    #[error("environment lighting needs --shading sh (it is projected onto the SH bands); {0} cannot use it")]
+    #[error(
+        "environment lighting needs spherical-harmonic shading (it is projected onto the SH bands); {0} cannot use it"
+    )]
     EnvironmentNeedsSh(ShadingModel),
     /// The SH order is not 2 or 4.
     #[error("spherical-harmonic order {0} is not supported: use 2 or 4")]
@@ -92,6 +94,16 @@ pub enum ShadingError {
     /// The gradient could not be computed.
     #[error(transparent)]
     Gradient(#[from] GradientError),
+    /// A precomputed gradient is not the one the term set needs.
+    #[error(
+        "the gradient given was smoothed with {smoothing} or is of another volume; the terms need smoothing {want}"
+    )]
+    GradientMismatch {
+        /// The given gradient's smoothing.
+        smoothing: f64,
+        /// The term set's.
+        want: f64,
+    },
 }
 
 /// The shading function `S(N . L)`.
@@ -322,6 +334,7 @@ impl Scene {
             (0.0..=1.0).contains(&self.depth_cue),
             "between 0 and 1",
         )?;
+
         for l in &self.lights {
             Light::new(l.direction, l.intensity)?;
         }
@@ -543,22 +556,52 @@ impl TermSet {
         self.smoothing
     }
 
+    /// The smoothed gradient the term volumes are built from: `grad_s f`
+    /// at the set's smoothing.
+    pub fn gradient(&self, volume: &Volume, progress: impl FnMut(f64)) -> Result<Gradient, ShadingError> {
+        Ok(smoothed_gradient(volume, self.smoothing, progress)?)
+    }
+
     /// Whether the set can render `scene` without rebuilding its volumes
     /// (same model and smoothing, and for baked terms the same lights).
     pub fn serves(&self, scene: &Scene) -> bool {
         let baked_ok = !self.terms.contains(&Term::Baked) || self.baked_lights == scene.lights;
         let model_ok = self.model == scene.model || (!self.model.is_shaded() && !scene.model.is_shaded());
-        model_ok && (self.terms.len() == 1 || self.smoothing == scene.smoothing) && baked_ok
+        let gradient_ok = self.terms.len() == 1 || self.smoothing == scene.smoothing;
+        model_ok && gradient_ok && baked_ok
     }
 
     /// The term volumes for `volume` (the smoothed gradient is computed
     /// once when any term needs it). `progress` gets the fraction done.
-    pub fn build_volumes(&self, volume: &Volume, mut progress: impl FnMut(f64)) -> Result<Vec<Volume>, ShadingError> {
+    pub fn build_volumes(&self, volume: &Volume, progress: impl FnMut(f64)) -> Result<Vec<Volume>, ShadingError> {
+        self.build_volumes_with(volume, None, progress)
+    }
+
+    /// [`TermSet::build_volumes`] with the gradient already computed
+    /// ([`TermSet::gradient`]), when one is given.
+    pub fn build_volumes_with(
+        &self,
+        volume: &Volume,
+        gradient: Option<&Gradient>,
+        mut progress: impl FnMut(f64),
+    ) -> Result<Vec<Volume>, ShadingError> {
         let needs_gradient = self.terms.iter().any(|t| *t != Term::Density);
-        let gradient: Option<Gradient> = if needs_gradient {
-            Some(smoothed_gradient(volume, self.smoothing, |f| progress(0.6 * f))?)
-        } else {
-            None
+        let computed: Option<Gradient>;
+        let gradient: Option<&Gradient> = match gradient {
+            Some(g) if needs_gradient => {
+                if g.smoothing != self.smoothing || g.components[0].dims() != volume.dims() {
+                    return Err(ShadingError::GradientMismatch {
+                        smoothing: g.smoothing,
+                        want: self.smoothing,
+                    });
+                }
+                Some(g)
+            }
+            None if needs_gradient => {
+                computed = Some(self.gradient(volume, |f| progress(0.6 * f))?);
+                computed.as_ref()
+            }
+            _ => None,
         };
         let model = self.model;
         let lights = &self.baked_lights;
@@ -571,7 +614,7 @@ impl TermSet {
         let n = self.terms.len();
         let mut out = Vec::with_capacity(n);
         for (i, term) in self.terms.iter().enumerate() {
-            let v = match (term, &gradient) {
+            let v = match (term, gradient) {
                 (Term::Density, _) | (_, None) => volume.clone(),
                 (term, Some(g)) => {
                     let src = volume.as_slice();
@@ -722,9 +765,90 @@ impl TermSet {
     }
 }
 
+/// The diffuse weight that balances the diffuse part against the density:
+/// `kd = mean f / mean |grad_s f|` over the volume, so that with one light
+/// of intensity 1 the diffuse emission weighs about as much as the ambient
+/// one whatever the volume's size, units and value range (`kd = 1` lets the
+/// density outweigh a head's diffuse part ninefold). Both means are over
+/// every voxel, world units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AutoDiffuse {
+    /// The weight: the ratio of the means, or 1 when either is not positive.
+    pub kd: f64,
+    /// The mean density.
+    pub mean_density: f64,
+    /// The mean smoothed gradient magnitude.
+    pub mean_gradient: f64,
+}
+
+impl AutoDiffuse {
+    /// The weight of `volume` whose smoothed gradient is `gradient`.
+    pub fn of(volume: &Volume, gradient: &Gradient) -> Self {
+        let n = volume.len().max(1) as f64;
+        let mean_density = volume.as_slice().par_iter().map(|&v| v as f64).sum::<f64>() / n;
+        let [gx, gy, gz] = &gradient.components;
+        let mean_gradient = (gx.as_slice(), gy.as_slice(), gz.as_slice())
+            .into_par_iter()
+            .map(|(&x, &y, &z)| DVec3::new(x as f64, y as f64, z as f64).length())
+            .sum::<f64>()
+            / n;
+        let kd = if mean_density > 0.0 && mean_gradient > 0.0 {
+            mean_density / mean_gradient
+        } else {
+            1.0
+        };
+        Self {
+            kd,
+            mean_density,
+            mean_gradient,
+        }
+    }
+
+    /// The weight of `volume` at gradient smoothing `smoothing`.
+    pub fn compute(volume: &Volume, smoothing: f64) -> Result<Self, ShadingError> {
+        Ok(Self::of(volume, &smoothed_gradient(volume, smoothing, |_| {})?))
+    }
+}
+
+impl fmt::Display for AutoDiffuse {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{:.4} (auto: mean density {:.4} / mean |grad f| {:.4})",
+            self.kd, self.mean_density, self.mean_gradient
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auto_diffuse_is_the_ratio_of_the_means() {
+        // f alternates 1 and 3 (mean 2); the gradient is (3c, 4c, 0) with c
+        // alternating 1 and 2 (|g| 5 and 10, mean 7.5): kd = 2 / 7.5.
+        let dims = [4, 3, 2];
+        let n = 24;
+        let f: Vec<f32> = (0..n).map(|i| if i % 2 == 0 { 1.0 } else { 3.0 }).collect();
+        let c = |i: usize| if i % 2 == 0 { 1.0f32 } else { 2.0 };
+        let comp = |k: f32| Volume::from_vec(dims, [1.0; 3], (0..n).map(|i| k * c(i)).collect()).unwrap();
+        let volume = Volume::from_vec(dims, [1.0; 3], f).unwrap();
+        let g = Gradient {
+            components: [comp(3.0), comp(4.0), comp(0.0)],
+            smoothing: 1.0,
+        };
+        let a = AutoDiffuse::of(&volume, &g);
+        assert!((a.mean_density - 2.0).abs() < 1e-12, "{a:?}");
+        assert!((a.mean_gradient - 7.5).abs() < 1e-12, "{a:?}");
+        assert!((a.kd - 2.0 / 7.5).abs() < 1e-12, "{a:?}");
+        // A flat volume has no gradient: kd falls back to 1.
+        let flat = Gradient {
+            components: [comp(0.0), comp(0.0), comp(0.0)],
+            smoothing: 1.0,
+        };
+        assert_eq!(AutoDiffuse::of(&volume, &flat).kd, 1.0);
+    }
 
     fn scene(model: ShadingModel) -> Scene {
         Scene {

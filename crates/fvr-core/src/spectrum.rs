@@ -17,7 +17,7 @@
 //! (a 64-byte line holds a `2x2x2` cube of one term) instead of long x
 //! rows, which is what bounds an oblique slice of a large volume. The
 //! storage index is separable, `X[x] + Y[y] + Z[z] + term`
-//! ([`BrickIndex`]), so a stencil costs three table lookups per axis.
+//! (`BrickIndex`), so a stencil costs three table lookups per axis.
 //!
 //! ## What a value means
 //! Sample `n` of the volume goes to padded position `p = n - floor(n_a/2)`
@@ -175,6 +175,7 @@ pub struct TermSpectrum {
 }
 
 /// The smallest even `m >= n` of the form `2^a 3^b 5^c` (fast for rustfft).
+#[doc(hidden)]
 pub fn next_fast_even(n: usize) -> usize {
     let mut m = n.max(2);
     loop {
@@ -319,6 +320,7 @@ pub const BRICK: usize = 8;
 /// The separable storage index of the brick layout: the value of term `t`
 /// at stored cell `(xs, ys, zs)` is at `x[xs] + y[ys] + z[zs] + t`.
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[doc(hidden)]
 pub struct BrickIndex {
     /// Offset of each stored x.
     pub x: Vec<usize>,

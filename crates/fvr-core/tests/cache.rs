@@ -7,9 +7,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
-use fvr_core::cache::{CacheError, CacheKey, Expected, Lookup, SpectralCache, Stored, FORMAT_VERSION, MAGIC};
+use fvr_core::cache::{
+    CacheError, CacheKey, EntryHeader, EntryState, Expected, Lookup, SpectralCache, Stored, DEFAULT_MAX_BYTES,
+    FORMAT_VERSION, MAGIC,
+};
 use fvr_core::kernel::Kernel;
 use fvr_core::phantom::{self, PhantomKind};
+use fvr_core::plan::Precision;
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::spectrum::{SpectralVolume, SpectrumParts, SpectrumShape, TermSpectrum};
 use fvr_core::volume::PlaneSource;
@@ -963,4 +967,389 @@ fn lookup_removes_an_invalid_entry_and_then_misses() {
     // Rebuilt and stored again, it hits.
     f.cache.store(f.key, &f.spectrum).unwrap();
     assert!(matches!(f.cache.lookup::<f32>(f.key, &f.expect), Lookup::Hit(_)));
+}
+
+/// The listing of `cache`, as (file name, state) pairs in listing order.
+fn listed(cache: &SpectralCache) -> Vec<(String, EntryState)> {
+    cache
+        .entries()
+        .unwrap()
+        .into_iter()
+        .map(|e| (e.path.file_name().unwrap().to_string_lossy().into_owned(), e.state))
+        .collect()
+}
+
+/// A directory that does not exist holds nothing (and clears to nothing);
+/// an empty one lists nothing; one that is a file is an Io error naming it.
+#[test]
+fn listing_and_clearing_an_empty_or_missing_directory() {
+    let base = tmpdir("list-empty");
+    let missing = SpectralCache::new(base.join("not-yet"), 1 << 30);
+    assert!(missing.entries().unwrap().is_empty());
+    let cleared = missing.clear().unwrap();
+    assert_eq!((cleared.entries(), cleared.bytes()), (0, 0));
+    assert!(!base.join("not-yet").exists(), "clear must not create the directory");
+    let empty = SpectralCache::new(&base, 1 << 30);
+    assert!(empty.entries().unwrap().is_empty());
+    let file = base.join("plain-file");
+    std::fs::write(&file, b"x").unwrap();
+    for e in [
+        SpectralCache::new(&file, 1 << 30).entries().unwrap_err(),
+        SpectralCache::new(&file, 1 << 30).clear().unwrap_err(),
+    ] {
+        println!("{e}");
+        assert!(matches!(&e, CacheError::Io { path, .. } if path == &file), "{e}");
+    }
+    assert!(file.exists());
+}
+
+/// Each valid entry is listed with what its header holds (read without the
+/// data), most recently used first.
+#[test]
+fn entries_list_what_each_header_holds_most_recent_first() {
+    let dir = tmpdir("list-valid");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let v = volume(12);
+    let two = spectrum::<f32>(&v);
+    let one = SpectralVolume::<f64>::build(&[&v], Kernel::Trilinear, 1.5, |_| {}).unwrap();
+    let band = [4, 5, 3];
+    let cropped = SpectralVolume::<f32>::build_band(&[&v as &dyn PlaneSource], kernel(), SIGMA, band, |_| {}).unwrap();
+    let seven = SpectralVolume::<f32>::build(&[&v; 7], Kernel::KeysCubic, SIGMA, |_| {}).unwrap();
+    let keys = ["two", "one", "cropped", "seven"].map(|p| CacheKey::of(&v, p));
+    cache.store(keys[0], &two).unwrap();
+    cache.store(keys[1], &one).unwrap();
+    cache.store(keys[2], &cropped).unwrap();
+    cache.store(keys[3], &seven).unwrap();
+    // Recency: seven (oldest) .. two (newest); a load refreshes one.
+    for (i, k) in keys.iter().enumerate() {
+        set_mtime(&cache.path(*k), Duration::from_secs(100 * (i as u64 + 1)));
+    }
+    assert!(cache.load::<f64>(keys[1], &Expected::of(&one)).unwrap().is_some());
+
+    let list = cache.entries().unwrap();
+    let order: Vec<PathBuf> = list.iter().map(|e| e.path.clone()).collect();
+    assert_eq!(order, [1, 0, 2, 3].map(|i| cache.path(keys[i])).to_vec());
+    let header = |i: usize| -> EntryHeader {
+        let e = list.iter().find(|e| e.path == cache.path(keys[i])).unwrap();
+        assert_eq!(e.bytes, std::fs::metadata(&e.path).unwrap().len());
+        assert!(e.last_used.is_some());
+        match &e.state {
+            EntryState::Valid(h) => h.clone(),
+            other => panic!("entry {i}: {other:?}"),
+        }
+    };
+    let check = |i: usize, h: &EntryHeader, s_dims: [usize; 3], bytes: u64, entry: u64, shape: SpectrumShape| {
+        assert_eq!(h.key, keys[i]);
+        assert_eq!(h.dims, s_dims.map(|n| n as u64));
+        assert_eq!(h.spacing, v.spacing());
+        assert_eq!(h.terms, shape.terms);
+        assert_eq!(h.band, shape.band.map(|n| n as u64));
+        assert_eq!(h.grid, shape.grid.map(|n| n as u64));
+        assert_eq!(h.data_bytes, bytes);
+        assert_eq!(
+            list.iter().find(|e| e.path == cache.path(keys[i])).unwrap().bytes,
+            entry
+        );
+    };
+
+    let h = header(0);
+    check(
+        0,
+        &h,
+        two.dims(),
+        two.bytes(),
+        SpectralCache::entry_bytes(&two),
+        *two.shape(),
+    );
+    assert_eq!((h.precision, h.kernel, h.sigma), (Precision::F32, kernel(), SIGMA));
+    assert!(!h.is_cropped());
+    let d = h.describe();
+    println!("{d}");
+    assert_eq!(
+        d,
+        "hemispherical, gchs baked for its lights or diffuse baked for its lights, 2 terms of 12x13x11, es4 sigma 2, f32, whole band"
+    );
+
+    let h = header(1);
+    check(
+        1,
+        &h,
+        one.dims(),
+        one.bytes(),
+        SpectralCache::entry_bytes(&one),
+        *one.shape(),
+    );
+    assert_eq!(
+        (h.precision, h.kernel, h.sigma),
+        (Precision::F64, Kernel::Trilinear, 1.5)
+    );
+    assert_eq!(
+        h.describe(),
+        "none (unshaded), 1 term of 12x13x11, trilinear sigma 1.5, f64, whole band"
+    );
+
+    let h = header(2);
+    check(
+        2,
+        &h,
+        cropped.dims(),
+        cropped.bytes(),
+        SpectralCache::entry_bytes(&cropped),
+        *cropped.shape(),
+    );
+    assert!(h.is_cropped());
+    assert_eq!(h.band, [4, 5, 3]);
+    assert!(h.describe().ends_with("f32, band 4x5x3"), "{}", h.describe());
+
+    let h = header(3);
+    check(
+        3,
+        &h,
+        seven.dims(),
+        seven.bytes(),
+        SpectralCache::entry_bytes(&seven),
+        *seven.shape(),
+    );
+    assert_eq!(h.shading(), vec!["sh order 2".to_string()]);
+    assert!(
+        h.describe()
+            .starts_with("sh order 2, 7 terms of 12x13x11, cubic sigma 2"),
+        "{}",
+        h.describe()
+    );
+}
+
+/// The shading a term count stands for, against every model's term set.
+#[test]
+fn the_term_count_names_the_shading_models_it_can_be() {
+    let v = volume(12);
+    let s = spectrum::<f32>(&v);
+    let dir = tmpdir("list-shading");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let key = CacheKey::of(&v, "p");
+    cache.store(key, &s).unwrap();
+    let EntryState::Valid(base) = cache.entries().unwrap().remove(0).state else {
+        panic!("valid")
+    };
+    let with = |terms: usize| EntryHeader { terms, ..base.clone() }.shading();
+    assert_eq!(with(1), ["none (unshaded)"]);
+    assert_eq!(
+        with(2),
+        [
+            "hemispherical",
+            "gchs baked for its lights",
+            "diffuse baked for its lights"
+        ]
+    );
+    assert_eq!(with(7), ["sh order 2"]);
+    assert_eq!(with(16), ["sh order 4"]);
+    assert_eq!(with(18), ["gchs relightable"]);
+    assert!(with(5).is_empty());
+    assert!(EntryHeader { terms: 5, ..base }
+        .describe()
+        .starts_with("unknown shading, 5 terms"));
+}
+
+/// Damaged, renamed, stale and unreadable entries are listed with why (the
+/// words a load would use); temporary files are listed as such; files that
+/// are not the cache's (other names, folders, links) are not listed.
+#[test]
+fn unusable_entries_are_listed_with_why_and_foreign_files_are_not() {
+    let f = fixture("list-invalid");
+    let dir = f.cache.dir().to_path_buf();
+    let name = |i: u8| format!("{}.fvrspec", CacheKey([i; 16]).hex());
+    let hlen = u32::from_le_bytes(f.bytes[12..16].try_into().unwrap()) as usize;
+    let mut damaged: Vec<(String, Vec<u8>, &str)> = Vec::new();
+    damaged.push((name(1), f.bytes.clone(), "key mismatch"));
+    damaged.push((name(2), Vec::new(), "truncated"));
+    damaged.push((name(3), b"not a spectrum at all".to_vec(), "bad magic"));
+    let mut v = f.bytes.clone();
+    v[8] = v[8].wrapping_add(1);
+    damaged.push((name(4), v, "stale: written by format"));
+    let mut h = f.bytes.clone();
+    h[40] ^= 1;
+    damaged.push((name(5), h, "corrupt: the header checksum"));
+    for (n, bytes, _) in &damaged {
+        std::fs::write(dir.join(n), bytes).unwrap();
+    }
+    // Its own entry cut short, and with a flipped data byte: the listing
+    // reads headers only, so the second still lists as valid (a load refuses it).
+    let key6 = CacheKey::of(&volume(24), "cut");
+    let key7 = CacheKey::of(&volume(24), "flipped");
+    f.cache.store(key6, &f.spectrum).unwrap();
+    f.cache.store(key7, &f.spectrum).unwrap();
+    let own = std::fs::read(f.cache.path(key6)).unwrap();
+    std::fs::write(f.cache.path(key6), &own[..own.len() - 100]).unwrap();
+    let mut flipped = std::fs::read(f.cache.path(key7)).unwrap();
+    let at = 16 + hlen + 8 + 10;
+    flipped[at] ^= 1;
+    std::fs::write(f.cache.path(key7), &flipped).unwrap();
+    // A temporary file, and what is not the cache's.
+    let temp = format!(".{}.tmp-1-0", name(9));
+    std::fs::write(dir.join(&temp), b"partial").unwrap();
+    std::fs::write(dir.join("notes.txt"), b"mine").unwrap();
+    std::fs::write(dir.join("notes.fvrspec"), b"mine").unwrap();
+    std::fs::create_dir(dir.join(name(10))).unwrap();
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(dir.join("notes.txt"), dir.join(name(11))).unwrap();
+
+    let list = listed(&f.cache);
+    println!("{list:#?}");
+    let state = |n: &str| {
+        list.iter()
+            .find(|(m, _)| m == n)
+            .map(|(_, s)| s.clone())
+            .unwrap_or_else(|| panic!("{n} not listed"))
+    };
+    assert!(matches!(
+        state(&format!("{}.fvrspec", f.key.hex())),
+        EntryState::Valid(_)
+    ));
+    for (n, _, why) in &damaged {
+        match state(n) {
+            EntryState::Invalid { reason } => assert!(reason.contains(why), "{n}: {reason}"),
+            other => panic!("{n}: {other:?}"),
+        }
+    }
+    match state(&format!("{}.fvrspec", key6.hex())) {
+        EntryState::Invalid { reason } => assert!(reason.starts_with("truncated"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        state(&format!("{}.fvrspec", key7.hex())),
+        EntryState::Valid(_)
+    ));
+    assert!(f.cache.load::<f32>(key7, &f.expect).is_err());
+    assert_eq!(state(&temp), EntryState::Temporary);
+    assert_eq!(
+        list.len(),
+        1 + damaged.len() + 2 + 1,
+        "only the cache's files are listed"
+    );
+
+    // An entry that cannot be read (skipped where permissions are not enforced).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let p = f.cache.path(f.key);
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o000)).unwrap();
+        let readable = std::fs::File::open(&p).is_ok();
+        let s = state_of(&f.cache, &p);
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
+        if readable {
+            println!("skipped the unreadable case: permissions are not enforced for this user (root?)");
+        } else {
+            match s {
+                EntryState::Unreadable { reason } => assert!(reason.contains("cannot open"), "{reason}"),
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+}
+
+fn state_of(cache: &SpectralCache, path: &Path) -> EntryState {
+    cache
+        .entries()
+        .unwrap()
+        .into_iter()
+        .find(|e| e.path == path)
+        .unwrap()
+        .state
+}
+
+/// `clear` removes every entry, valid or not, and stale temporary files,
+/// reports how many and how many bytes, and leaves a store in progress and
+/// every file that is not the cache's.
+#[test]
+fn clear_removes_every_entry_and_nothing_else() {
+    let f = fixture("clear");
+    let dir = f.cache.dir().to_path_buf();
+    let v = volume(12);
+    let small = spectrum::<f32>(&v);
+    let other = CacheKey::of(&v, "other");
+    f.cache.store(other, &small).unwrap();
+    let bad = dir.join(format!("{}.fvrspec", CacheKey([7; 16]).hex()));
+    std::fs::write(&bad, b"junk").unwrap();
+    let stale_temp = dir.join(format!(".{}.fvrspec.tmp-1-0", CacheKey([8; 16]).hex()));
+    let fresh_temp = dir.join(format!(".{}.fvrspec.tmp-1-1", CacheKey([9; 16]).hex()));
+    std::fs::write(&stale_temp, vec![0u8; 1000]).unwrap();
+    std::fs::write(&fresh_temp, vec![0u8; 500]).unwrap();
+    set_mtime(&stale_temp, Duration::from_secs(7200));
+    let outside = tmpdir("clear-outside").join("precious");
+    std::fs::write(&outside, b"keep").unwrap();
+    let foreign = ["notes.txt", "notes.fvrspec", "README"];
+    for n in foreign {
+        std::fs::write(dir.join(n), b"mine").unwrap();
+    }
+    let sub = dir.join(format!("{}.fvrspec", CacheKey([10; 16]).hex()));
+    std::fs::create_dir(&sub).unwrap();
+    std::fs::write(sub.join("inside"), b"mine").unwrap();
+    #[cfg(unix)]
+    let link = {
+        let l = dir.join(format!("{}.fvrspec", CacheKey([11; 16]).hex()));
+        std::os::unix::fs::symlink(&outside, &l).unwrap();
+        l
+    };
+    let entry_bytes = f.bytes.len() as u64 + SpectralCache::entry_bytes(&small) + 4;
+
+    let c = f.cache.clear().unwrap();
+    println!("{c:?}");
+    assert!(c.failed.is_empty(), "{:?}", c.failed);
+    assert_eq!(c.entries(), 3);
+    let mut removed: Vec<PathBuf> = c.removed.iter().map(|e| e.path.clone()).collect();
+    removed.sort();
+    let mut want = vec![f.path.clone(), f.cache.path(other), bad.clone()];
+    want.sort();
+    assert_eq!(removed, want);
+    assert_eq!(
+        c.removed_temps.iter().map(|e| &e.path).collect::<Vec<_>>(),
+        [&stale_temp]
+    );
+    assert_eq!(c.kept_temps, std::slice::from_ref(&fresh_temp));
+    assert_eq!(c.bytes(), entry_bytes + 1000);
+    for n in foreign {
+        assert_eq!(std::fs::read(dir.join(n)).unwrap(), b"mine", "{n}");
+    }
+    assert!(sub.join("inside").exists() && fresh_temp.exists());
+    #[cfg(unix)]
+    assert!(std::fs::symlink_metadata(&link).is_ok(), "the link is not the cache's");
+    assert_eq!(std::fs::read(&outside).unwrap(), b"keep");
+    assert_eq!(listed(&f.cache).len(), 1, "only the store in progress is left");
+    // Nothing left to clear; the cache works again.
+    assert_eq!(f.cache.clear().unwrap().entries(), 0);
+    f.cache.store(f.key, &f.spectrum).unwrap();
+    assert!(f.cache.load::<f32>(f.key, &f.expect).unwrap().is_some());
+}
+
+/// The default bound keeps the default render's entry (the bundled head,
+/// SH order 2, the default plan) and room beside it for the head
+/// hemispherically shaded.
+#[test]
+fn the_default_bound_keeps_the_default_render_and_another() {
+    use fvr_core::plan::{PlanRequest, RenderPlan};
+    use fvr_core::shading::{Light, Scene, TermSet};
+    let dims = fvr_core::defaults::bundled_volume_info(&Default::default())
+        .unwrap()
+        .dims;
+    let entry = |scene: Scene| {
+        let terms = TermSet::plan(&scene.light(Light::towards(0.0, 0.0, 1.0)), false)
+            .unwrap()
+            .terms()
+            .len();
+        let req = PlanRequest {
+            depth_cue: 0.25,
+            ..PlanRequest::default()
+        };
+        let plan = RenderPlan::choose(dims, terms, &req).unwrap();
+        plan.spectrum_bytes() + 4096
+    };
+    let sh = entry(Scene::sh(2));
+    let hemi = entry(Scene::shaded(fvr_core::shading::ShadingModel::Hemispherical));
+    println!(
+        "head entries: sh order 2 {} MiB, hemispherical {} MiB, bound {} MiB",
+        sh >> 20,
+        hemi >> 20,
+        DEFAULT_MAX_BYTES >> 20
+    );
+    assert!(sh + hemi <= DEFAULT_MAX_BYTES);
 }

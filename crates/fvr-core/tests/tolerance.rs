@@ -166,7 +166,7 @@ fn reference_matches_closed_forms() {
 fn pixels_do_not_depend_on_the_image_size() {
     let (_, spheres) = fvr_core::phantom::build(fvr_core::phantom::PhantomKind::Spheres, [64; 3], [1.0; 3]);
     let sharp_vol = sharp([40, 36, 30], [0.9, 1.0, 1.3]);
-    let head = fvr_core::io::load_volume(&fvr_core::defaults::bundled_volume(), &Default::default()).unwrap();
+    let head = fvr_core::defaults::bundled_volume().unwrap();
     // (name, volume, view, pixel size, image size)
     type Case<'a> = (&'a str, &'a Volume, View, f64, (usize, usize));
     let cases: [Case<'_>; 3] = [

@@ -417,6 +417,7 @@ impl GpuContext {
 /// the test can skip (written to the stderr stream itself, so it shows
 /// even when the test harness captures output); with `FVR_REQUIRE_GPU=1` a missing adapter panics
 /// instead (CI, where lavapipe is installed).
+#[doc(hidden)]
 pub fn test_context() -> Option<GpuContext> {
     let require = std::env::var("FVR_REQUIRE_GPU").is_ok_and(|v| v == "1");
     let options = GpuOptions {

@@ -66,6 +66,9 @@ pub enum GpuError {
     /// The frame's parameters are invalid (the same checks as the CPU renderer).
     #[error(transparent)]
     Render(#[from] RenderError),
+    /// Preparing the scene or a CPU frame ([`fvr_core::Error`]).
+    #[error(transparent)]
+    Core(#[from] fvr_core::Error),
     /// The spectrum has a kernel or term count the GPU path does not handle.
     #[error("unsupported on the GPU: {0}")]
     Unsupported(String),

@@ -29,7 +29,7 @@
 //!
 //! Devices come from [`GpuContext::new`], which honours `WGPU_BACKEND`,
 //! `WGPU_ADAPTER_NAME` and `WGPU_POWER_PREF` as wgpu's own tools do; tests use
-//! [`test_context`], which prefers a software adapter (Mesa's lavapipe),
+//! `test_context`, which prefers a software adapter (Mesa's lavapipe),
 //! skips loudly when there is none, and fails when `FVR_REQUIRE_GPU=1`.
 //!
 //! Everything that could exceed a device limit (3D texture size, buffer
@@ -37,6 +37,7 @@
 //! error scopes, so a plan that does not fit is a [`GpuError`], never a
 //! device loss.
 
+mod backend;
 mod context;
 mod error;
 mod fft;
@@ -48,6 +49,7 @@ mod slice;
 mod spectrum;
 mod timing;
 
+pub use backend::{Backend, Device, Renderer};
 pub use context::{test_context, GpuContext, GpuOptions, POLL_TIMEOUT};
 pub use error::GpuError;
 pub use fft::{is_5_smooth, FftBinding, GpuFft, GpuFrameFft, Lines};

@@ -353,13 +353,7 @@ impl GpuRenderer {
         let facts = info.facts();
         let sc = SliceConstants::new(&facts, &grid, view, emission);
         let img = grid.image;
-        let voxel_volume: f64 = info.spacing.iter().product();
-        let background: f64 = emission
-            .weights
-            .iter()
-            .zip(&info.terms)
-            .map(|(w, t)| w.constant * t.background)
-            .sum();
+        let finish = sc.finish(emission.weights, info.terms.iter().map(|t| t.background));
         let (g0, g1) = sc.cue_line();
         let v3 = |v: fvr_core::DVec3| v.to_array().map(|x| x as f32);
         let params = FinishParams {
@@ -372,12 +366,12 @@ impl GpuRenderer {
             dir: v3(view.direction()),
             mv: grid.mv as u32,
             half: info.half_extent.map(|x| x as f32),
-            half_w: (img.width / 2) as u32,
-            scale: (sc.du * sc.dv * voxel_volume * sc.scale_ref()) as f32,
-            background: background as f32,
+            half_w: finish.half_w as u32,
+            scale: finish.scale as f32,
+            background: finish.background as f32,
             g0: g0 as f32,
             g1: g1 as f32,
-            top: img.height.div_ceil(2) as i32 - 1,
+            top: finish.top as i32,
             _pad: [0; 3],
         };
         ctx.queue

@@ -101,7 +101,7 @@ pub(crate) struct SpectrumInfo {
 
 impl SpectrumInfo {
     /// The spectrum facts the CPU renderer's per-frame constants take
-    /// ([`fvr_core::renderer::SliceConstants`]).
+    /// (`fvr_core::renderer::SliceConstants`).
     pub fn facts(&self) -> fvr_core::renderer::SpectrumFacts {
         fvr_core::renderer::SpectrumFacts {
             grid: self.shape.grid,

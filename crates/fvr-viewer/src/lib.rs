@@ -40,24 +40,17 @@ mod app;
 pub mod arcball;
 mod environment;
 mod frames;
+mod interaction;
 mod worker;
 
 pub use app::{DragPreview, Settings, ViewerApp, MAX_LIGHTS};
 pub use worker::VolumeSource;
 
-/// Where frames are computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Backend {
-    /// The GPU when eframe's adapter is a hardware one (a software
-    /// rasterizer such as lavapipe is slower than the CPU renderer), else
-    /// the CPU.
-    #[default]
-    Auto,
-    /// The CPU renderer.
-    Cpu,
-    /// The GPU, also a software one; the CPU when it refuses the plan.
-    Gpu,
-}
+/// Where frames are computed: the backend choice of every front end. In
+/// the viewer `gpu` uses eframe's adapter even when it is a software one,
+/// and a plan the GPU refuses renders on the CPU with the reason in the
+/// status line (a window has no command line to fail to).
+pub use fvr_gpu::Backend;
 
 /// What [`run`] opens.
 #[derive(Debug, Clone)]

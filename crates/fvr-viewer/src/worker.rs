@@ -13,14 +13,15 @@ use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use fvr_core::cache::{CacheKey, Expected, Lookup, SpectralCache, Stored};
+use fvr_core::cache::SpectralCache;
 use fvr_core::io::{self, LoadOptions};
 use fvr_core::phantom::{self, PhantomKind};
-use fvr_core::plan::{PlanRequest, RenderPlan};
-use fvr_core::shading::{Scene, Term, TermSet};
+use fvr_core::pipeline::{CacheOutcome, Fvr, Spectrum, Step};
+use fvr_core::plan::{PlanRequest, Precision, RenderPlan};
+use fvr_core::shading::{Scene, TermSet};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::Volume;
-use fvr_gpu::{check_spectrum_fits, GpuContext, GpuSpectrum};
+use fvr_gpu::{Backend, Device, GpuContext, GpuSpectrum};
 
 /// Where a volume comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,7 +43,7 @@ impl VolumeSource {
     /// One line naming the source.
     pub fn describe(&self) -> String {
         match self {
-            VolumeSource::Bundled => "assets/colin27_t1.nii.gz (bundled)".to_string(),
+            VolumeSource::Bundled => fvr_core::defaults::BUNDLED_VOLUME_DESCRIPTION.to_string(),
             VolumeSource::File(p) => p.display().to_string(),
             VolumeSource::Phantom { kind, size } => format!("phantom {kind} {size}^3"),
         }
@@ -59,17 +60,16 @@ impl VolumeSource {
                 let (_, v) = phantom::build(*kind, [*size; 3], [1.0; 3]);
                 return Ok((v, Vec::new()));
             }
-            VolumeSource::Bundled => fvr_core::defaults::bundled_volume(),
-            VolumeSource::File(p) => p.clone(),
+            VolumeSource::Bundled => {
+                // Built into the binary; the loader's errors start with its name.
+                let (v, info) = fvr_core::defaults::bundled_volume_with(&LoadOptions::default())
+                    .map_err(|e| format!("{}: {e}", fvr_core::defaults::BUNDLED_VOLUME_DESCRIPTION))?;
+                return Ok((v, info.warnings));
+            }
+            VolumeSource::File(p) => p,
         };
-        if *self == VolumeSource::Bundled && !path.exists() {
-            return Err(format!(
-                "the bundled dataset {} is missing (it lives in the source tree under assets/); open a file instead",
-                path.display()
-            ));
-        }
         // The loader's errors start with the path.
-        let (v, info) = io::load_volume_with_info(&path, &LoadOptions::default()).map_err(|e| e.to_string())?;
+        let (v, info) = io::load_volume_with_info(path, &LoadOptions::default()).map_err(|e| e.to_string())?;
         Ok((v, info.warnings))
     }
 }
@@ -91,6 +91,8 @@ pub(crate) struct Job {
     /// smoothing is replaced by the smallest voxel spacing of the volume.
     pub scene: Scene,
     pub smoothing_auto: bool,
+    /// Replace the scene's kd by the volume's balanced one (`Fvr::auto_diffuse`).
+    pub auto_diffuse: bool,
     pub relightable: bool,
     pub request: PlanRequest,
     /// Upload the spectrum here (and fit the plan to its limits).
@@ -111,6 +113,8 @@ pub(crate) struct Prepared {
     pub spectrum: Arc<SpectralVolume<f32>>,
     /// The GPU upload, or why there is none (`None` when no GPU was asked).
     pub gpu_spectrum: Option<Result<GpuSpectrum, String>>,
+    /// kd, when the job computed it.
+    pub diffuse: Option<fvr_core::shading::AutoDiffuse>,
     /// Loader warnings and plan notes, for the status line.
     pub notes: Vec<String>,
     pub elapsed: Duration,
@@ -224,40 +228,11 @@ impl Worker {
     }
 }
 
-/// The term volumes of `terms` for `volume` and their spectrum with `plan`.
-fn build_spectrum(
-    volume: &Volume,
-    terms: &TermSet,
-    plan: &RenderPlan,
-    report: &impl Fn(f64, &str),
-) -> Result<SpectralVolume<f32>, String> {
-    let built: Vec<Volume>;
-    let plain = terms.terms() == [Term::Density];
-    let refs: Vec<&Volume> = if plain {
-        vec![volume]
-    } else {
-        report(0.05, "shading terms");
-        built = terms
-            .build_volumes(volume, |f| report(0.05 + 0.35 * f, "shading terms"))
-            .map_err(|e| format!("cannot build the shading term volumes: {e}"))?;
-        built.iter().collect()
-    };
-    SpectralVolume::<f32>::build(&refs, plan.kernel, plan.sigma, |p| {
-        let stage = if p.terms > 1 {
-            format!("{} (term {}/{})", p.stage.name(), p.term + 1, p.terms)
-        } else {
-            p.stage.name().to_string()
-        };
-        report(0.4 + 0.53 * p.fraction, &stage);
-    })
-    .map(|s| s.with_band_tolerance(plan.band_error()))
-    .map_err(|e| format!("preprocessing failed: {e}"))
-}
-
-/// The job itself: load, plan (fitted to the GPU's 3D texture size when
-/// the oversampling is free, as `fvr render` does), term volumes, FFT,
-/// upload. Progress: loading 0-5 %, term volumes 5-40 %, FFT 40-95 %,
-/// upload 95-100 %.
+/// The job itself: load, then the library's preparation ([`Fvr`]: plan
+/// in f32, fitted to the GPU's 3D texture size when the oversampling is
+/// free, as `fvr render` does; the cache; term volumes; FFT), then the
+/// upload. Progress: loading 0-5 %, term volumes 5-40 %, FFT 40-93 %,
+/// cache write 93-95 %, upload 95-100 %.
 pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, &str)) -> Result<Prepared, String> {
     let t = Instant::now();
     let mut notes = Vec::new();
@@ -275,74 +250,58 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
         let s = volume.spacing();
         scene.smoothing = s[0].min(s[1]).min(s[2]);
     }
-    let terms = TermSet::plan(&scene, job.relightable).map_err(|e| format!("shading: {e}"))?;
-    let n = terms.terms().len();
-    let mut plan = RenderPlan::choose(volume.dims(), n, &job.request).map_err(|e| format!("plan: {e}"))?;
-    if let Some(gpu) = &job.gpu {
-        let limits = gpu.limits();
-        let fits = |p: &RenderPlan| check_spectrum_fits(&limits, &p.shape, p.kernel.width());
-        if let Err(too_big) = fits(&plan) {
-            if job.request.oversampling.is_none() {
-                let cheaper = [1.5, 1.25].into_iter().filter(|&s| s < plan.sigma).find_map(|sigma| {
-                    let req = PlanRequest {
-                        oversampling: Some(sigma),
-                        ..job.request
-                    };
-                    RenderPlan::choose(volume.dims(), n, &req)
-                        .ok()
-                        .filter(|p| fits(p).is_ok())
-                });
-                if let Some(p) = cheaper {
-                    notes.push(format!(
-                        "{too_big}: planned oversampling {} for the GPU (predicted error {:.2e})",
-                        p.sigma, p.predicted_error
-                    ));
-                    plan = p;
-                }
-            }
-        }
-    }
-
-    let key = cache.map(|c| {
-        report(0.05, "spectral cache lookup");
-        (c, CacheKey::of_scene(&volume, &terms, &plan))
-    });
-    let cached = key.and_then(|(c, key)| {
-        let t = Instant::now();
-        match c.lookup::<f32>(key, &Expected::for_plan(&volume, n, &plan)) {
-            Lookup::Hit(s) => {
-                notes.push(format!(
-                    "spectrum read from the cache in {:.0} ms",
-                    t.elapsed().as_secs_f64() * 1e3
-                ));
-                Some(*s)
-            }
-            Lookup::Miss => None,
-            Lookup::Invalid { path, reason, .. } => {
-                notes.push(format!("cache entry {} is invalid ({reason}): rebuilt", path.display()));
-                None
-            }
-            Lookup::Failed(e) => {
-                notes.push(format!("cannot read the spectral cache: {e}"));
-                None
-            }
-        }
-    });
-    let spectrum = match cached {
-        Some(s) => s.with_band_tolerance(plan.band_error()),
-        None => {
-            let spectrum = build_spectrum(&volume, &terms, &plan, &report)?;
-            if let Some((c, key)) = key {
-                report(0.93, "writing the spectral cache");
-                match c.store(key, &spectrum) {
-                    Ok(Stored::Written { .. }) => {}
-                    Ok(Stored::Skipped { .. }) => notes.push("spectrum too large for the cache: not stored".into()),
-                    Err(e) => notes.push(format!("cannot write the spectral cache: {e}")),
-                }
-            }
-            spectrum
-        }
+    // The viewer's frames are f32 on either backend: the plan is asked for
+    // f32 (its predicted error says what that costs).
+    let request = PlanRequest {
+        precision: Some(job.request.precision.unwrap_or(Precision::F32)),
+        ..job.request
     };
+    let fvr = Fvr::new(&volume)
+        .scene(scene)
+        .relightable(job.relightable)
+        .auto_diffuse(job.auto_diffuse)
+        .request(request)
+        .cache(cache.cloned());
+    let fvr = match &job.gpu {
+        Some(gpu) => {
+            let mut device = Device::with_context(Backend::Gpu, Arc::clone(gpu));
+            match device.fit(fvr.clone()) {
+                Ok(fitted) => {
+                    notes.extend(device.notes().iter().cloned());
+                    fitted
+                }
+                // The upload below says what does not fit; the CPU renders.
+                Err(_) => fvr,
+            }
+        }
+        None => fvr,
+    };
+    let prepared = fvr
+        .prepare(|p| {
+            let (at, span) = match p.step {
+                Step::CacheLookup => (0.05, 0.0),
+                Step::TermVolumes => (0.05, 0.35),
+                Step::Spectrum { .. } => (0.4, 0.53),
+                Step::CacheStore => (0.93, 0.0),
+            };
+            report(at + span * p.fraction, &p.step.to_string());
+        })
+        .map_err(|e| format!("preprocessing failed: {e}"))?;
+    let Spectrum::F32(spectrum) = prepared.spectrum() else {
+        return Err("the plan is f64; the viewer renders f32 spectra".into());
+    };
+    let spectrum = Arc::clone(spectrum);
+    let done = prepared.report();
+    notes.extend(done.notes.iter().cloned());
+    match &done.cache {
+        CacheOutcome::Hit { .. } => notes.push(format!(
+            "spectrum read from the cache in {:.0} ms",
+            done.spectrum.as_secs_f64() * 1e3
+        )),
+        CacheOutcome::TooLarge { .. } => notes.push("spectrum too large for the cache: not stored".into()),
+        CacheOutcome::WriteFailed { reason } => notes.push(format!("cannot write the spectral cache: {reason}")),
+        CacheOutcome::Off | CacheOutcome::Stored { .. } => {}
+    }
     let gpu_spectrum = job.gpu.as_ref().map(|gpu| {
         report(0.95, "uploading to the GPU");
         GpuSpectrum::upload(gpu, &spectrum).map_err(|e| e.to_string())
@@ -350,13 +309,14 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
     report(1.0, "done");
     Ok(Prepared {
         generation: job.generation,
-        volume,
+        volume: Arc::clone(&volume),
         source,
         new_volume,
-        terms,
-        scene,
-        plan,
-        spectrum: Arc::new(spectrum),
+        terms: prepared.terms().clone(),
+        scene: prepared.scene().clone(),
+        diffuse: done.diffuse,
+        plan: *prepared.plan(),
+        spectrum,
         gpu_spectrum,
         notes,
         elapsed: t.elapsed(),
@@ -366,6 +326,7 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fvr_core::cache::CacheKey;
     use fvr_core::shading::ShadingModel;
 
     fn job(volume: &Arc<Volume>) -> Job {
@@ -385,6 +346,7 @@ mod tests {
                 ..Scene::unshaded(1.0)
             },
             smoothing_auto: true,
+            auto_diffuse: false,
             relightable: false,
             request: PlanRequest::default(),
             gpu: None,

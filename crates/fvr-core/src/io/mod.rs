@@ -411,6 +411,44 @@ pub fn load_volume_with_info(path: &Path, opts: &LoadOptions) -> Result<(Volume,
         Detected::Dicom => dicom::load(path, opts)?,
         Detected::Raw(layout) => raw::load(path, opts, &layout)?,
     };
+    to_volume(path, info, values)
+}
+
+/// Like [`load_volume_with_info`] for a NIfTI-1 file held in memory (the
+/// bytes of a `.nii` or `.nii.gz`, told apart by the gzip magic bytes, as
+/// for a file): `name` stands for its path in the messages, and its `.gz`
+/// ending is checked against the bytes as a file name's is.
+/// [`LoadOptions::raw`] does not apply to these bytes and is refused.
+pub fn load_nifti_bytes_with_info(
+    name: &Path,
+    bytes: &[u8],
+    opts: &LoadOptions,
+) -> Result<(Volume, VolumeInfo), LoadError> {
+    check_bytes_options(name, opts)?;
+    let (info, values) = nii::load_bytes(name, bytes, opts)?;
+    to_volume(name, info, values)
+}
+
+/// Like [`probe`] for a NIfTI-1 file held in memory (see
+/// [`load_nifti_bytes_with_info`]): the header alone is read.
+pub fn probe_nifti_bytes(name: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<VolumeInfo, LoadError> {
+    check_bytes_options(name, opts)?;
+    nii::probe_bytes(name, bytes, opts)
+}
+
+fn check_bytes_options(name: &Path, opts: &LoadOptions) -> Result<(), LoadError> {
+    check_spacing_override(name, opts)?;
+    if opts.raw.is_some() {
+        return Err(LoadError::BadHeader {
+            path: name.to_path_buf(),
+            reason: "a raw layout was given for a NIfTI-1 volume, which describes itself".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The volume of the samples a loader read, checked to be finite.
+fn to_volume(path: &Path, info: VolumeInfo, values: Samples) -> Result<(Volume, VolumeInfo), LoadError> {
     let volume = match values {
         Samples::C(v) => Volume::from_vec(info.dims, info.spacing, v),
         Samples::Fortran(v) => {

@@ -11,30 +11,48 @@ use super::{
 };
 use ::nifti::{Endianness, NiftiError, NiftiHeader};
 use flate2::bufread::MultiGzDecoder;
-use std::io::{self, BufReader, Read, Seek, SeekFrom};
+use std::io::{self, BufReader, Cursor, Read, Seek, SeekFrom};
 use std::path::Path;
 
 const HEADER_LEN: usize = 348;
 
 /// A header read and checked, with the stream positioned just after it.
-struct Opened {
+struct Opened<'a> {
     info: VolumeInfo,
     voxels: usize,
-    reader: Box<dyn Read>,
+    reader: Box<dyn Read + 'a>,
     compressed: bool,
 }
 
 pub(crate) fn probe(path: &Path, opts: &LoadOptions) -> Result<VolumeInfo, LoadError> {
-    open(path, opts).map(|o| o.info)
+    let (file, file_size) = open_file(path)?;
+    open(path, file, file_size, opts).map(|o| o.info)
 }
 
 pub(crate) fn load(path: &Path, opts: &LoadOptions) -> Result<(VolumeInfo, Samples), LoadError> {
+    let (file, file_size) = open_file(path)?;
+    read(path, open(path, file, file_size, opts)?)
+}
+
+/// [`probe`] of a file held in memory; `name` stands for its path in
+/// messages and in the check of the `.gz` ending against the contents.
+pub(crate) fn probe_bytes(name: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<VolumeInfo, LoadError> {
+    open(name, Cursor::new(bytes), bytes.len() as u64, opts).map(|o| o.info)
+}
+
+/// [`load`] of a file held in memory (see [`probe_bytes`]).
+pub(crate) fn load_bytes(name: &Path, bytes: &[u8], opts: &LoadOptions) -> Result<(VolumeInfo, Samples), LoadError> {
+    read(name, open(name, Cursor::new(bytes), bytes.len() as u64, opts)?)
+}
+
+/// Reads the samples after the header that [`open`] read.
+fn read(path: &Path, opened: Opened<'_>) -> Result<(VolumeInfo, Samples), LoadError> {
     let Opened {
         info,
         voxels,
         mut reader,
         compressed,
-    } = open(path, opts)?;
+    } = opened;
     let skip = info.data_offset - HEADER_LEN as u64;
     let skipped = skip_bytes(&mut reader, skip).map_err(|e| io_err(path, "reading header extensions", e))?;
     if skipped < skip {
@@ -134,8 +152,14 @@ fn dtype_of(code: i16) -> Option<DType> {
     })
 }
 
-fn open(path: &Path, opts: &LoadOptions) -> Result<Opened, LoadError> {
-    let (mut file, file_size) = open_file(path)?;
+/// Reads and checks the header of `file` (`file_size` bytes; `path` names
+/// it in messages).
+fn open<'a, R: Read + Seek + 'a>(
+    path: &Path,
+    mut file: R,
+    file_size: u64,
+    opts: &LoadOptions,
+) -> Result<Opened<'a>, LoadError> {
     let mut warnings = Vec::new();
 
     // Sniff the gzip magic: misnamed files are common and cheap to handle.
@@ -152,7 +176,7 @@ fn open(path: &Path, opts: &LoadOptions) -> Result<Opened, LoadError> {
             "file is not gzip-compressed although its name ends in .gz".to_string()
         });
     }
-    let mut reader: Box<dyn Read> = if compressed {
+    let mut reader: Box<dyn Read + 'a> = if compressed {
         Box::new(MultiGzDecoder::new(BufReader::new(file)))
     } else {
         Box::new(BufReader::with_capacity(1 << 16, file))

@@ -1,0 +1,115 @@
+//! The front ends' renderer: one prepared scene, frames on the CPU and the
+//! GPU through the same calls.
+//!
+//! Bound: the GPU frame's relative RMSE against the CPU frame of the same
+//! prepared scene below 1e-5 (both f32; the GPU's kernel weights are
+//! Chebyshev series accurate to about 1e-7, its FFT f32). The CPU frame
+//! itself is checked against closed forms in fvr-core's tests.
+
+use std::sync::Arc;
+
+use fvr_core::image::relative_rmse;
+use fvr_core::phantom::{self, PhantomKind};
+use fvr_core::pipeline::Fvr;
+use fvr_core::plan::Precision;
+use fvr_core::shading::{Light, Scene};
+use fvr_core::{DVec3, Image, ImageGeometry, View};
+use fvr_gpu::{test_context, Backend, Device, GpuError};
+
+const FRAME_BOUND: f64 = 1e-5;
+
+/// Relative RMSE of `a` against `b`.
+fn rel_rmse(a: &Image, b: &Image) -> f64 {
+    relative_rmse(a.data(), b.data())
+}
+
+#[test]
+fn cpu_and_gpu_frames_of_one_prepared_scene_agree() {
+    let Some(ctx) = test_context() else { return };
+    let ctx = Arc::new(ctx);
+    let (_, volume) = phantom::build(PhantomKind::Spheres, [40, 36, 32], [1.0, 1.1, 1.2]);
+    let scene = Scene::sh(2)
+        .light(Light::towards(1.0, 1.0, 1.0))
+        .light(Light::towards(-1.0, 0.5, 0.2))
+        .depth_cue(0.25);
+    let prepared = Fvr::new(&volume).scene(scene.clone()).prepare(|_| {}).expect("prepare");
+    let geometry = ImageGeometry::covering(72, 64, volume.bounding_radius()).expect("geometry");
+    let view = View::looking(DVec3::new(0.5, -1.0, -0.45)).expect("view");
+
+    let mut cpu = Device::open(Backend::Cpu)
+        .expect("cpu")
+        .renderer(&prepared, geometry)
+        .expect("cpu renderer");
+    assert!(!cpu.is_gpu() && cpu.gpu().is_none());
+    assert!(cpu.describe().starts_with("CPU"), "{}", cpu.describe());
+    let gpu_device = Device::with_context(Backend::Gpu, Arc::clone(&ctx));
+    let mut gpu = gpu_device.renderer(&prepared, geometry).expect("gpu renderer");
+    assert!(gpu.is_gpu() && gpu.gpu().is_some());
+    assert!(gpu.describe().starts_with("GPU"), "{}", gpu.describe());
+    assert_eq!(gpu.geometry(), cpu.geometry());
+    assert_eq!(gpu.frame_grid(), cpu.frame_grid());
+
+    let a = cpu.render(&view).expect("cpu frame");
+    let b = gpu.render(&view).expect("gpu frame");
+    let rmse = rel_rmse(&b, &a);
+    eprintln!("GPU vs CPU frame of one prepared SH2 scene: relative RMSE {rmse:.2e} (bound {FRAME_BOUND:e})");
+    assert!(rmse < FRAME_BOUND, "{rmse:e}");
+
+    // Relighting goes through the same call on both, and they still agree.
+    let relit = scene.clone().light(Light::towards(0.0, -1.0, 0.3));
+    cpu.set_scene(relit.clone()).expect("relight cpu");
+    gpu.set_scene(relit).expect("relight gpu");
+    let mut a2 = cpu.new_image();
+    let mut b2 = gpu.new_image();
+    cpu.render_into(&view, &mut a2).expect("cpu frame");
+    gpu.render_into(&view, &mut b2).expect("gpu frame");
+    let rmse2 = rel_rmse(&b2, &a2);
+    eprintln!("after relighting: relative RMSE {rmse2:.2e}");
+    assert!(rmse2 < FRAME_BOUND, "{rmse2:e}");
+    assert!(rel_rmse(&a2, &a) > 1e-3, "the new light changes the image");
+
+    // A scene the term volumes cannot serve is refused by both alike.
+    let gchs = Scene::gchs().light(Light::towards(1.0, 0.0, 0.0));
+    assert!(cpu.set_scene(gchs.clone()).is_err());
+    assert!(gpu.set_scene(gchs).is_err());
+}
+
+#[test]
+fn an_f64_plan_renders_on_the_cpu_under_auto_and_fails_under_gpu() {
+    let Some(ctx) = test_context() else { return };
+    let ctx = Arc::new(ctx);
+    let (_, volume) = phantom::build(PhantomKind::Blobs, [24; 3], [1.0; 3]);
+    let fvr = Fvr::new(&volume).precision(Precision::F64);
+    let geometry = ImageGeometry::covering(32, 32, volume.bounding_radius()).expect("geometry");
+
+    let mut auto = Device::with_context(Backend::Auto, Arc::clone(&ctx));
+    let fitted = auto.fit(fvr.clone()).expect("auto fits by falling back");
+    // lavapipe is a software adapter: auto passes it over already.
+    assert!(auto.gpu().is_none());
+    assert!(!auto.notes().is_empty(), "auto says why the CPU renders");
+    let prepared = fitted.prepare(|_| {}).expect("prepare");
+    let r = auto.renderer(&prepared, geometry).expect("renderer");
+    assert!(!r.is_gpu());
+
+    let mut gpu = Device::with_context(Backend::Gpu, ctx);
+    match gpu.fit(fvr) {
+        Err(GpuError::Unsupported(why)) => assert!(why.contains("f64"), "{why}"),
+        other => panic!("an f64 plan on the gpu backend: {other:?}"),
+    }
+    // A prepared f64 scene handed to the GPU directly is refused too.
+    match gpu.renderer(&prepared, geometry) {
+        Err(GpuError::Unsupported(why)) => assert!(why.contains("f64"), "{why}"),
+        other => panic!("an f64 spectrum on the GPU: {other:?}"),
+    }
+}
+
+#[test]
+fn backend_names_parse_and_print() {
+    for b in Backend::ALL {
+        assert_eq!(b.to_string().parse::<Backend>(), Ok(b));
+    }
+    assert_eq!("GPU".parse::<Backend>(), Ok(Backend::Gpu));
+    let e = "tpu".parse::<Backend>().unwrap_err();
+    assert!(e.contains("tpu") && e.contains("auto, cpu or gpu"), "{e}");
+    assert_eq!(Backend::default(), Backend::Auto);
+}
