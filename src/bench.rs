@@ -34,7 +34,7 @@ use fvr_core::shading::{Scene, ShadingModel, TermSet};
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 use serde_json::{json, Value};
 
-use crate::common::{prepare_progress, progress_bar, set_fraction};
+use crate::common::{median, prepare_progress, progress_bar, set_fraction, write_atomic, Machine};
 use crate::say;
 
 /// Options of `fvr bench`.
@@ -115,19 +115,6 @@ impl Sizes {
     }
 }
 
-/// The median of `times`.
-fn median(mut times: Vec<Duration>) -> Duration {
-    times.sort();
-    let mid = times.len() / 2;
-    if times.is_empty() {
-        Duration::ZERO
-    } else if times.len() % 2 == 0 {
-        (times[mid - 1] + times[mid]) / 2
-    } else {
-        times[mid]
-    }
-}
-
 /// One warm-up call, then the median of `frames` timed calls.
 fn time_median(frames: usize, mut f: impl FnMut() -> Result<()>) -> Result<Duration> {
     f()?;
@@ -137,7 +124,7 @@ fn time_median(frames: usize, mut f: impl FnMut() -> Result<()>) -> Result<Durat
         f()?;
         times.push(t.elapsed());
     }
-    Ok(median(times))
+    Ok(median(&times))
 }
 
 /// The median frame time of the density alone (weight 1) from `spectrum`
@@ -174,23 +161,14 @@ fn reset_peak_rss() -> bool {
 
 /// The machine: CPU model, logical cores, rayon threads, GPU adapter.
 fn machine() -> Value {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into());
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let m = Machine::here();
     let adapter = fvr_gpu::GpuContext::new(&fvr_gpu::GpuOptions::default())
         .map(|c| c.describe())
         .unwrap_or_else(|e| format!("none ({e})"));
     json!({
-        "cpu": cpu,
-        "logical_cores": cores,
-        "rayon_threads": rayon::current_num_threads(),
+        "cpu": m.cpu,
+        "logical_cores": m.logical_cores,
+        "rayon_threads": m.rayon_threads,
         "gpu_adapter": adapter,
         "os": std::env::consts::OS,
         "arch": std::env::consts::ARCH,
@@ -934,17 +912,10 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
             "threads": rayon::current_num_threads(),
             "fvr": fvr,
         });
-        write_atomic(&case.join("case.json"), &serde_json::to_string_pretty(&doc)?)?;
+        write_atomic(&case.join("case.json"), serde_json::to_string_pretty(&doc)?.as_bytes())?;
         out.push(doc);
     }
     Ok(out)
-}
-
-/// Writes `text` to `path` through a temporary file in the same folder.
-fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp-fvr");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
 }
 
 // ---------------------------------------------------------------------------
@@ -1096,7 +1067,7 @@ pub(crate) fn run(args: &BenchArgs) -> Result<()> {
             "peer_cases": peers,
             "elapsed_s": elapsed.as_secs_f64(),
         });
-        write_atomic(path, &serde_json::to_string_pretty(&doc)?)?;
+        write_atomic(path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
         say!("JSON: {}", path.display());
     }
     Ok(())
@@ -1134,12 +1105,5 @@ mod tests {
         mark_pareto(&mut pts);
         let front: Vec<bool> = pts.iter().map(|p| p.pareto).collect();
         assert_eq!(front, [true, true, false, true, true]);
-    }
-
-    #[test]
-    fn median_of_even_and_odd_counts() {
-        let d = Duration::from_millis;
-        assert_eq!(median(vec![d(3), d(1), d(2)]), d(2));
-        assert_eq!(median(vec![d(4), d(1), d(2), d(3)]), Duration::from_micros(2500));
     }
 }

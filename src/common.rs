@@ -1,7 +1,12 @@
 //! Small helpers every command shares: sizes and durations in words, the
-//! median, and the progress bar on stderr.
+//! median, the progress bar on stderr, the machine in words, and writing a
+//! file whole or not at all.
 
+use std::io::Write as _;
+use std::path::Path;
 use std::time::Duration;
+
+use anyhow::{Context, Result};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -24,11 +29,17 @@ pub(crate) fn mib(bytes: u64) -> String {
     format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
-/// The median of `values` (the lower one for even counts; the default for none).
-pub(crate) fn median<T: Ord + Copy + Default>(values: &[T]) -> T {
-    let mut v = values.to_vec();
+/// The median of `times` (the mean of the middle two for even counts;
+/// zero for none).
+pub(crate) fn median(times: &[Duration]) -> Duration {
+    let mut v = times.to_vec();
     v.sort();
-    v.get(v.len().saturating_sub(1) / 2).copied().unwrap_or_default()
+    let mid = v.len() / 2;
+    match v.len() {
+        0 => Duration::ZERO,
+        n if n % 2 == 0 => (v[mid - 1] + v[mid]) / 2,
+        _ => v[mid],
+    }
 }
 
 /// A progress bar on stderr whose line starts with `label`, drawn only
@@ -59,15 +70,97 @@ pub(crate) fn prepare_progress(bar: &ProgressBar) -> impl FnMut(fvr_core::pipeli
     }
 }
 
+/// Writes `bytes` to `path` through a hidden temporary file in the same
+/// directory, synced and renamed over it: a reader sees the old file or
+/// the new one, never half of it, and a failed write leaves no debris.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.with_context(|| format!("{}: cannot write", path.display()))
+}
+
+/// The machine measurements were taken on.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Machine {
+    /// The CPU model (`/proc/cpuinfo`'s model name).
+    pub(crate) cpu: String,
+    /// Logical cores.
+    pub(crate) logical_cores: usize,
+    /// The CPU renderer's threads.
+    pub(crate) rayon_threads: usize,
+}
+
+impl Machine {
+    /// This machine.
+    pub(crate) fn here() -> Self {
+        let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let cpu = info
+            .lines()
+            .find_map(|l| {
+                let (k, v) = l.split_once(':')?;
+                (k.trim() == "model name").then(|| v.trim().to_string())
+            })
+            .unwrap_or_else(|| "unknown CPU".to_string());
+        let logical = info.lines().filter(|l| l.starts_with("processor")).count();
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self {
+            cpu,
+            logical_cores: if logical > 0 { logical } else { threads },
+            rayon_threads: rayon::current_num_threads(),
+        }
+    }
+
+    /// One line: model, cores, threads.
+    pub(crate) fn describe(&self) -> String {
+        let s = |n: usize| if n == 1 { "" } else { "s" };
+        format!(
+            "{}, {} logical core{} ({} rayon thread{})",
+            self.cpu,
+            self.logical_cores,
+            s(self.logical_cores),
+            self.rayon_threads,
+            s(self.rayon_threads)
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn median_of_even_and_odd_counts() {
-        assert_eq!(median(&[3, 1, 2]), 2);
-        assert_eq!(median(&[4, 1, 3, 2]), 2);
-        assert_eq!(median::<u32>(&[]), 0);
+        let d = Duration::from_millis;
+        assert_eq!(median(&[d(3), d(1), d(2)]), d(2));
+        assert_eq!(median(&[d(4), d(1), d(2), d(3)]), Duration::from_micros(2500));
+        assert_eq!(median(&[]), Duration::ZERO);
+    }
+
+    #[test]
+    fn an_atomic_write_replaces_the_file_whole_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("fvr-common-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("out.txt");
+        write_atomic(&p, b"first").unwrap();
+        write_atomic(&p, b"second").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"second");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "no temporary left");
+        let missing = dir.join("no-such-dir").join("x.txt");
+        let e = write_atomic(&missing, b"x").unwrap_err().to_string();
+        assert!(e.contains("x.txt") && e.contains("cannot write"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

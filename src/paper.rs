@@ -12,7 +12,6 @@
 
 use std::fmt::Write as _;
 use std::fs;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -27,7 +26,7 @@ use fvr_core::plan::Precision;
 use fvr_core::shading::{AutoDiffuse, Light, Scene, ShadingModel, TermSet};
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 
-use crate::common::{mib, ms, prepare_progress, progress_bar, set_fraction};
+use crate::common::{median, mib, ms, prepare_progress, progress_bar, set_fraction, write_atomic, Machine};
 use crate::parse::Diffuse;
 use crate::setup::{make_geometry, make_plan, make_scene, make_view, note, plan_request, DEFAULT_AMBIENT};
 use crate::source::Source;
@@ -259,7 +258,7 @@ pub(crate) fn run(args: &PaperArgs) -> Result<()> {
         .panel_size
         .map_or(if args.quick { 128 } else { 256 }, |p| p as usize);
     let frames = if args.quick { 5 } else { 20 };
-    let machine = machine();
+    let machine = Machine::here().describe();
     say!("machine     {machine}");
 
     // Both sources are resolved (the brain's header read) before any is loaded.
@@ -328,46 +327,6 @@ fn prepare_out_dir(dir: &Path) -> Result<()> {
         .with_context(|| format!("--out {}: the directory is not writable", dir.display()))?;
     let _ = fs::remove_file(&probe);
     Ok(())
-}
-
-/// Writes `bytes` to `path` through a temporary file renamed into place.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| -> std::io::Result<()> {
-        let mut f = fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result.with_context(|| format!("{}: cannot write", path.display()))
-}
-
-/// The CPU model and core count.
-fn machine() -> String {
-    let info = fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let model = info
-        .lines()
-        .find_map(|l| {
-            let (k, v) = l.split_once(':')?;
-            (k.trim() == "model name").then(|| v.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".to_string());
-    let logical = info.lines().filter(|l| l.starts_with("processor")).count();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let cores = if logical > 0 { logical } else { threads };
-    format!(
-        "{model}, {cores} logical core{} ({} rayon thread{})",
-        if cores == 1 { "" } else { "s" },
-        rayon::current_num_threads(),
-        if rayon::current_num_threads() == 1 { "" } else { "s" }
-    )
 }
 
 /// The gap between panels in pixels.
@@ -508,13 +467,7 @@ fn time_frames(
         times.push(t.elapsed());
         tick();
     }
-    times.sort();
-    let mid = times.len() / 2;
-    let median = if times.len() % 2 == 0 {
-        (times[mid - 1] + times[mid]) / 2
-    } else {
-        times[mid]
-    };
+    let median = median(&times);
     Ok(1.0 / median.as_secs_f64().max(1e-9))
 }
 
