@@ -338,6 +338,12 @@ impl ViewerApp {
     pub fn show(&mut self, ui: &mut egui::Ui, frame_cpu: Option<f32>) {
         let t0 = Instant::now();
         self.stats.frame_cpu = frame_cpu;
+        // The panels, the gizmo and a light drag address the selected light:
+        // settings changed through `settings_mut` keep at least one.
+        if self.settings.lights.is_empty() {
+            self.settings.lights.push(fvr_core::defaults::light(&self.view()));
+            self.settings.selected_light = 0;
+        }
         let ctx = ui.ctx().clone();
         self.housekeeping(&ctx);
 

@@ -241,6 +241,24 @@ fn without_wgpu_the_cpu_renders() {
     assert!((h.state().view().direction() - view).length() > 0.1);
 }
 
+#[test]
+fn settings_without_a_light_get_the_default_one_back() {
+    let app = ViewerApp::from_parts(egui::Context::default(), None, options(Backend::Auto));
+    let mut h = Harness::builder()
+        .with_size(Vec2::new(700.0, 480.0))
+        .build_ui_state(|ui, app: &mut ViewerApp| app.show(ui, None), app);
+    settle(&mut h);
+    let s = h.state_mut().settings_mut();
+    s.lights.clear();
+    s.selected_light = 3;
+    // The panels, the gizmo and a drag all read the selected light.
+    h.step();
+    drag(&mut h, PointerButton::Secondary, Vec2::new(40.0, 0.0));
+    let s = h.state().settings();
+    assert_eq!(s.lights.len(), 1);
+    assert_eq!(s.selected_light, 0);
+}
+
 /// The part of the harness's rendering inside `rect` (points, scaled by `ppp`).
 fn crop(image: &image::RgbaImage, rect: egui::Rect, ppp: f32) -> image::RgbaImage {
     let (x0, y0) = ((rect.min.x * ppp).round() as u32, (rect.min.y * ppp).round() as u32);
