@@ -11,6 +11,7 @@ use clap::{Args, Subcommand};
 use fvr_core::cache::{EntryInfo, EntryState, SpectralCache, DEFAULT_MAX_BYTES};
 
 use crate::cache::{resolve_flags, CACHE_ENV, NO_CACHE_ENV};
+use crate::common::size;
 use crate::say;
 
 /// The default of every `--cache-size` flag, as the flag spells it:
@@ -229,17 +230,6 @@ fn what(state: &EntryState) -> String {
         EntryState::Unreadable { reason } => format!("unreadable: {reason}"),
         EntryState::Temporary => "temporary file of a store (in progress, or interrupted)".into(),
     }
-}
-
-/// Bytes in the largest binary unit that keeps a whole number in front.
-pub(crate) fn size(bytes: u64) -> String {
-    const UNITS: [(&str, u32); 4] = [("TiB", 40), ("GiB", 30), ("MiB", 20), ("KiB", 10)];
-    for (unit, shift) in UNITS {
-        if bytes >= 1 << shift {
-            return format!("{:.1} {unit}", bytes as f64 / (1u64 << shift) as f64);
-        }
-    }
-    format!("{bytes} byte{}", if bytes == 1 { "" } else { "s" })
 }
 
 /// How long ago `then` was, roughly.

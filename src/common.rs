@@ -29,6 +29,18 @@ pub(crate) fn mib(bytes: u64) -> String {
     format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
+/// Bytes in the largest binary unit that keeps a whole number in front
+/// (`1.9 GiB`, `512 bytes`), for sizes a person reads.
+pub(crate) fn size(bytes: u64) -> String {
+    const UNITS: [(&str, u32); 4] = [("TiB", 40), ("GiB", 30), ("MiB", 20), ("KiB", 10)];
+    for (unit, shift) in UNITS {
+        if bytes >= 1 << shift {
+            return format!("{:.1} {unit}", bytes as f64 / (1u64 << shift) as f64);
+        }
+    }
+    format!("{bytes} byte{}", if bytes == 1 { "" } else { "s" })
+}
+
 /// The median of `times` (the mean of the middle two for even counts;
 /// zero for none).
 pub(crate) fn median(times: &[Duration]) -> Duration {

@@ -143,16 +143,6 @@ impl<'a> Fvr<'a> {
         &self.request
     }
 
-    /// The scene so far.
-    pub fn scene_ref(&self) -> &Scene {
-        &self.scene
-    }
-
-    /// The volume to prepare.
-    pub fn volume(&self) -> &'a Volume {
-        self.volume
-    }
-
     /// The term volumes the scene needs.
     pub fn terms(&self) -> Result<TermSet> {
         Ok(TermSet::plan(&self.scene, self.relightable)?)

@@ -49,21 +49,16 @@ pub fn image_from_slice(slice: &[Complex<f32>], grid: &FrameGrid, spec: &Spectra
 
 /// The CPU renderer's crop and scale of the real grid `[b][a]` (background 0).
 pub fn crop(real: &[f64], grid: &FrameGrid, spec: &SpectralVolume<f32>) -> Vec<f32> {
+    // Written out here rather than taken from `SliceConstants::finish`,
+    // which both renderers use: the reference must not share it.
     let (mu, mv) = (grid.mu, grid.mv);
-    // The finish pass's constants, as both renderers take them (the view
-    // and weights do not enter the scale or the placement).
-    let view = fvr_core::View::looking(fvr_core::DVec3::Z).expect("a view");
-    let weights = [fvr_core::renderer::TermWeight::constant(1.0)];
-    let emission = fvr_core::renderer::Emission {
-        weights: &weights,
-        gradient_smoothing: 0.0,
-        depth_cue: 0.0,
-    };
-    let facts = fvr_core::renderer::SpectrumFacts::of(spec);
-    let fc = fvr_core::renderer::SliceConstants::new(&facts, grid, &view, &emission).finish(&[], []);
-    let g = fc.scale;
+    let p = grid.image.pixel_size;
+    let (du, dv) = (1.0 / (mu as f64 * p), 1.0 / (mv as f64 * p));
+    let scale_ref = spec.terms().iter().fold(0.0f64, |m, t| m.max(t.scale));
+    let g = du * dv * spec.voxel_volume() * scale_ref;
     let (wd, ht) = (grid.image.width, grid.image.height);
-    let (half_w, top) = (fc.half_w as i64, fc.top);
+    let half_w = (wd / 2) as i64;
+    let top = ht.div_ceil(2) as i64 - 1;
     let mut out = vec![0.0f32; wd * ht];
     for r in 0..ht {
         let b = (top - r as i64).rem_euclid(mv as i64) as usize;
