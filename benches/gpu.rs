@@ -96,6 +96,7 @@ fn gpu_frame(c: &mut Criterion) {
                 lights: vec![Light::new(DVec3::new(-0.4, 0.5, 0.77), 1.0).expect("light")],
                 environment: None,
                 depth_cue: cue,
+                noise_floor: 0.0,
             };
             let terms = TermSet::plan(&scene, false).expect("terms");
             let built;

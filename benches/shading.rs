@@ -27,6 +27,7 @@ fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
         lights: vec![Light::new(DVec3::new(-1.0, 1.0, 1.0), 1.0).expect("fixed light")],
         environment: None,
         depth_cue,
+        noise_floor: 0.0,
     }
 }
 

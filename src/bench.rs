@@ -16,15 +16,15 @@
 //!
 //! Times are medians of timed frames after one warm-up frame, wall clock,
 //! with rayon's threads (all cores unless `RAYON_NUM_THREADS` says
-//! otherwise). `--json` writes every figure with its unit and the machine.
+//! otherwise). The JSON file writes every figure with its unit and the machine.
+//! [`run`] does it all for a [`BenchConfig`].
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
-use clap::Args;
 use fvr_core::image::relative_rmse;
+use fvr_core::io::LoadOptions;
 use fvr_core::kernel::{Kernel, KernelChoice};
 use fvr_core::phantom::{Phantom, PhantomKind};
 use fvr_core::pipeline::{Fvr, Prepared};
@@ -35,40 +35,30 @@ use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 use serde_json::{json, Value};
 
 use crate::common::{median, prepare_progress, progress_bar, set_fraction, write_atomic, Machine};
-use crate::say;
+use crate::paper::{DEPTH_CUE, KERNEL, PAPER_FPS, SIGMA};
+use crate::source::Source;
+use crate::{Context as _, Error, Log, Result};
 
-/// Options of `fvr bench`.
-#[derive(Debug, Clone, Args)]
-pub(crate) struct BenchArgs {
+/// What [`run`] measures and where it writes the figures besides the report.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct BenchConfig {
     /// Smaller sizes and fewer frames: under a minute on 2 cores (the
     /// brain stand-in at 128^3, scaling up to 256^3, 3 timed frames).
-    #[arg(long)]
-    pub(crate) quick: bool,
-    /// Write every figure, with units and the machine, to this JSON file.
-    #[arg(long, value_name = "FILE")]
-    pub(crate) json: Option<PathBuf>,
-    /// Draw frame time against error (log-log, the Pareto front marked) to this PNG.
-    #[arg(long, value_name = "FILE.png")]
-    pub(crate) plot: Option<PathBuf>,
-    /// The brain of the paper's table [default: the bundled
-    /// assets/colin27_t1.nii.gz, resampled to 256^3 (128^3 with --quick)].
-    #[arg(long, short, value_name = "PATH")]
-    pub(crate) input: Option<PathBuf>,
+    pub quick: bool,
+    /// Write every figure, with units and the machine, to this JSON file
+    /// (the name ends in `.json`).
+    pub json: Option<PathBuf>,
+    /// Draw frame time against error (log-log, the Pareto front marked) to
+    /// this PNG (the name ends in `.png`).
+    pub plot: Option<PathBuf>,
+    /// The brain of the paper's table [default: the bundled head],
+    /// resampled to 256^3 (128^3 when `quick`).
+    pub brain: Option<PathBuf>,
     /// Also write the peer-comparison cases (blobs and Shepp-Logan 256^3 ->
     /// 256^2, oblique view: volume, closed-form reference, fvr's figures)
-    /// into DIR for `benches/peers/peers.py`.
-    #[arg(long, value_name = "DIR")]
-    pub(crate) peers_case: Option<PathBuf>,
+    /// into this directory for `benches/peers/peers.py`.
+    pub peers_case: Option<PathBuf>,
 }
-
-/// The paper's frame rates, as `fvr paper` quotes them.
-const PAPER_FPS: [(ShadingModel, [f64; 2], [f64; 2]); 4] = crate::paper::PAPER_FPS;
-
-/// The paper's classic FVR kernel: trilinear at oversampling 2.
-const PAPER_SIGMA: f64 = 2.0;
-
-/// The depth-cue strength of the paper's cued rows.
-const PAPER_CUE: f64 = 0.5;
 
 /// The oblique view every section renders (as `fvr render`'s default).
 fn bench_view() -> View {
@@ -130,7 +120,7 @@ fn time_median(frames: usize, mut f: impl FnMut() -> Result<()>) -> Result<Durat
 /// The median frame time of the density alone (weight 1) from `spectrum`
 /// at `geom`, and the last frame.
 fn time_plain(prepared: &Prepared, geom: ImageGeometry, view: &View, frames: usize) -> Result<(Duration, Image)> {
-    let mut renderer = prepared.renderer(geom)?;
+    let mut renderer = prepared.renderer(geom).context("cannot build the renderer")?;
     let mut image = renderer.new_image();
     let frame = time_median(frames, || {
         renderer
@@ -249,21 +239,13 @@ fn paper_scene(model: ShadingModel, cue: f64, spacing: [f64; 3]) -> Scene {
         lights: vec![fvr_core::defaults::light(&view)],
         environment: None,
         depth_cue: cue,
+        noise_floor: 0.0,
     }
 }
 
-fn paper_table(
-    sizes: &Sizes,
-    input: Option<&Path>,
-    rows: &mut Vec<PaperRow>,
-    memory: &mut Vec<MemoryRow>,
-) -> Result<()> {
+fn paper_table(sizes: &Sizes, brain: &Source, rows: &mut Vec<PaperRow>, memory: &mut Vec<MemoryRow>) -> Result<()> {
     let (_, spheres) = fvr_core::phantom::build(PhantomKind::Spheres, [sizes.spheres; 3], [1.0; 3]);
-    let head = match input {
-        Some(p) => fvr_core::io::load_volume(p, &Default::default())
-            .with_context(|| format!("cannot read the brain volume {}", p.display()))?,
-        None => fvr_core::defaults::bundled_volume().context("cannot read the bundled brain volume")?,
-    };
+    let (head, _warnings) = brain.load()?;
     let brain = head
         .resampled([sizes.brain; 3])
         .context("cannot resample the brain volume")?;
@@ -272,15 +254,15 @@ fn paper_table(
         // An N^3 volume to an N^2 image: the paper gives no image size.
         let side = volume.dims()[0];
         let geom = ImageGeometry::covering(side, side, volume.bounding_radius()).context("image geometry")?;
-        for (model, spheres_fps, brain_fps) in PAPER_FPS {
-            let paper = if paper_index == 0 { spheres_fps } else { brain_fps };
+        for row in PAPER_FPS {
+            let (model, paper) = (row.model, if paper_index == 0 { row.spheres } else { row.brain });
             // Prepared with the cued frames' depth cue (the plan's error budget).
-            let base = paper_scene(model, PAPER_CUE, volume.spacing());
+            let base = paper_scene(model, DEPTH_CUE, volume.spacing());
             let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
             let bar = progress_bar(&format!("{name} {model}"));
             reset_peak_rss();
             let t = Instant::now();
-            let prepared = fixed(Fvr::new(volume).scene(base), KernelChoice::Trilinear, PAPER_SIGMA)
+            let prepared = fixed(Fvr::new(volume).scene(base), KERNEL, SIGMA)
                 .prepare(prepare_progress(&bar))
                 .context("cannot build the spectrum")?;
             let preprocess = t.elapsed();
@@ -293,9 +275,9 @@ fn paper_table(
                 peak_rss: peak_rss(),
                 preprocess,
             });
-            let mut renderer = prepared.renderer(geom)?;
+            let mut renderer = prepared.renderer(geom).context("cannot build the renderer")?;
             let mut image = renderer.new_image();
-            for (i, cue) in [0.0, PAPER_CUE].into_iter().enumerate() {
+            for (i, cue) in [0.0, DEPTH_CUE].into_iter().enumerate() {
                 renderer
                     .set_scene(paper_scene(model, cue, volume.spacing()))
                     .context("cannot weight the terms")?;
@@ -385,14 +367,15 @@ fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
     let view = bench_view();
     // The exact reference: a small volume, the windowed projection by direct sums in f64.
     let (_, small) = blobs(sizes.exact);
-    let small_geom = ImageGeometry::covering(2 * sizes.exact, 2 * sizes.exact, small.bounding_radius())?;
+    let small_geom =
+        ImageGeometry::covering(2 * sizes.exact, 2 * sizes.exact, small.bounding_radius()).context("image geometry")?;
     let bar = progress_bar("exact slice (direct DFT, f64)");
     let exact = fvr_core::reference::windowed_projection(&small, &view, &small_geom, 0.0);
     bar.finish_and_clear();
 
     let n = sizes.tradeoff;
     let (phantom, volume) = blobs(n);
-    let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius())?;
+    let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius()).context("image geometry")?;
     let closed = phantom.project(&view, &geom);
     let mut points = Vec::new();
     let configs: Vec<(KernelChoice, f64)> = KERNELS
@@ -405,7 +388,11 @@ fn tradeoff(sizes: &Sizes) -> Result<Vec<TradeoffPoint>> {
         let kernel = choice.at(sigma);
         bar.set_message(format!("{} sigma {sigma}", kernel.describe()));
         // Error of the interpolation alone, on the small volume.
-        let img_small = plain(&small, choice, sigma)?.renderer(small_geom)?.render(&view)?;
+        let img_small = plain(&small, choice, sigma)?
+            .renderer(small_geom)
+            .context("cannot build the renderer")?
+            .render(&view)
+            .context("rendering failed")?;
         let exact_error = relative_rmse(img_small.data(), exact.data());
         // Time and closed-form error at the benchmark size.
         let (frame, image) = time_plain(&plain(&volume, choice, sigma)?, geom, &view, sizes.frames)?;
@@ -503,8 +490,13 @@ fn tradeoff_markdown(points: &[TradeoffPoint], n: usize, exact: usize) -> String
 /// Frame time against closed-form error, log-log, the front joined.
 fn plot(points: &[TradeoffPoint], path: &Path, title: &str) -> Result<()> {
     use plotters::prelude::*;
-    register_font()?;
-    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("--plot {}: {e}", path.display());
+    let err = |e: &dyn std::fmt::Display| Error::Plot {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    if !register_font() {
+        return Err(err(&"cannot register the plot's font"));
+    }
     let (mut t_lo, mut t_hi, mut e_lo, mut e_hi) = (f64::MAX, 0.0f64, f64::MAX, 0.0f64);
     for p in points {
         let (t, e) = (ms(p.frame), p.closed_form.0);
@@ -570,16 +562,11 @@ fn plot(points: &[TradeoffPoint], path: &Path, title: &str) -> Result<()> {
 }
 
 /// plotters draws text with a font registered at run time: egui's bundled
-/// Ubuntu Light (no system fonts needed).
-fn register_font() -> Result<()> {
+/// Ubuntu Light (no system fonts needed). Whether it is registered.
+fn register_font() -> bool {
     use plotters::style::{register_font, FontStyle};
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *ONCE
-        .get_or_init(|| register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok());
-    if !ok {
-        bail!("cannot register the plot's font");
-    }
-    Ok(())
+    *ONCE.get_or_init(|| register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok())
 }
 
 // ---------------------------------------------------------------------------
@@ -599,7 +586,7 @@ fn scaling(sizes: &Sizes) -> Result<Vec<ScalingRow>> {
     for &n in &sizes.scaling {
         let bar = progress_bar(&format!("scaling {n}^3"));
         let (_, volume) = blobs(n);
-        let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius())?;
+        let geom = ImageGeometry::covering(2 * n, 2 * n, volume.bounding_radius()).context("image geometry")?;
         let t = Instant::now();
         let prepared = fixed(Fvr::new(&volume), KernelChoice::Trilinear, 2.0)
             .prepare(prepare_progress(&bar))
@@ -746,7 +733,7 @@ fn band_rows(sizes: &Sizes) -> Result<Vec<BandRow>> {
     for &n in &sizes.band {
         let (phantom, volume) = blobs(n);
         let image = n / 2;
-        let geom = ImageGeometry::covering(image, image, volume.bounding_radius())?;
+        let geom = ImageGeometry::covering(image, image, volume.bounding_radius()).context("image geometry")?;
         let exact = phantom.project(&view, &geom);
         let mut whole_image: Option<Image> = None;
         for cropped in [false, true] {
@@ -832,13 +819,13 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
     let mut out = Vec::new();
     for (kind, name) in [(PhantomKind::Blobs, "blobs"), (PhantomKind::SheppLogan, "shepp-logan")] {
         let case = dir.join(name);
-        std::fs::create_dir_all(&case).with_context(|| format!("--peers-case: cannot create {}", case.display()))?;
+        std::fs::create_dir_all(&case).map_err(|e| Error::io(&case, "cannot create the directory", e))?;
         let (phantom, volume) = if kind == PhantomKind::Blobs {
             blobs(n)
         } else {
             fvr_core::phantom::build(kind, [n; 3], [1.0; 3])
         };
-        let geom = ImageGeometry::covering(256, 256, volume.bounding_radius())?;
+        let geom = ImageGeometry::covering(256, 256, volume.bounding_radius()).context("image geometry")?;
         let reference = phantom.project(&view, &geom);
         let mut fvr = Vec::new();
         let bar = progress_bar(&format!("peer case {name}"));
@@ -870,11 +857,14 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
         if k % 2 == 0 {
             k += 1;
         }
-        let fine = ImageGeometry::new(k * geom.width, k * geom.height, geom.pixel_size / k as f64)?;
+        let fine = ImageGeometry::new(k * geom.width, k * geom.height, geom.pixel_size / k as f64)
+            .context("image geometry")?;
         for (choice, sigma) in [(KernelChoice::Trilinear, 2.0), (KernelChoice::ExpSemicircle(4), 2.0)] {
             let kernel = choice.at(sigma);
             bar.set_message(format!("{} point samples", kernel.describe()));
-            let mut r = plain(&volume, choice, sigma)?.renderer(fine)?;
+            let mut r = plain(&volume, choice, sigma)?
+                .renderer(fine)
+                .context("cannot build the renderer")?;
             let mut image = r.new_image();
             let mut points = Image::new(geom.width, geom.height);
             let frame = time_median(frames, || {
@@ -897,10 +887,11 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
             }));
         }
         bar.finish_and_clear();
-        ndarray_npy::write_npy(case.join("volume.npy"), volume.data())
-            .with_context(|| format!("--peers-case: cannot write {}", case.join("volume.npy").display()))?;
+        let npy = case.join("volume.npy");
+        ndarray_npy::write_npy(&npy, volume.data())
+            .map_err(|e| Error::io(&npy, "cannot write", std::io::Error::other(e)))?;
         fvr_core::io::save_image(&reference, &case.join("reference.npy"), &Default::default())
-            .context("--peers-case: cannot write the reference")?;
+            .context("cannot write the reference")?;
         let v3 = |v: DVec3| [v.x, v.y, v.z];
         let doc = json!({
             "name": format!("{name} {n}^3"),
@@ -912,7 +903,7 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
             "threads": rayon::current_num_threads(),
             "fvr": fvr,
         });
-        write_atomic(&case.join("case.json"), serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        write_atomic(&case.join("case.json"), format!("{doc:#}").as_bytes())?;
         out.push(doc);
     }
     Ok(out)
@@ -920,56 +911,69 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
 
 // ---------------------------------------------------------------------------
 
-pub(crate) fn run(args: &BenchArgs) -> Result<()> {
-    // Check the outputs before minutes of measuring.
-    for (flag, path, ext) in [("--json", &args.json, "json"), ("--plot", &args.plot, "png")] {
+/// Checks that `path` ends in `.ext` and its folder exists: the outputs
+/// are checked before minutes of measuring.
+fn check_output(path: &Path, ext: &str) -> Result<()> {
+    let bad = |what: String| {
+        Err(Error::Path {
+            path: path.to_path_buf(),
+            what,
+        })
+    };
+    let named = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case(ext));
+    if !named {
+        return bad(format!("the file name must end in .{ext}"));
+    }
+    let parent = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        return bad(format!("the folder {} does not exist", parent.display()));
+    }
+    Ok(())
+}
+
+/// Measures every section, writing the report to `log` as each is done, and
+/// the JSON file, the plot and the peer cases where `config` asks for them.
+/// The output names and the brain's header are checked before any work.
+pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
+    for (path, ext) in [(&config.json, "json"), (&config.plot, "png")] {
         if let Some(p) = path {
-            let ok = p
-                .extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| e.eq_ignore_ascii_case(ext));
-            if !ok {
-                bail!("{flag} {}: the file name must end in .{ext}", p.display());
-            }
-            let parent = p
-                .parent()
-                .filter(|d| !d.as_os_str().is_empty())
-                .unwrap_or(Path::new("."));
-            if !parent.is_dir() {
-                bail!("{flag} {}: the folder {} does not exist", p.display(), parent.display());
-            }
+            check_output(p, ext)?;
         }
     }
-    if let Some(p) = &args.input {
-        fvr_core::io::probe(p, &Default::default()).with_context(|| format!("--input {}", p.display()))?;
-    }
-    let sizes = Sizes::new(args.quick);
+    let brain = Source::open(config.brain.as_deref(), LoadOptions::default())?;
+    let sizes = Sizes::new(config.quick);
     let started = Instant::now();
     let machine = machine();
-    say!(
+    log.line(&format!(
         "# fvr bench{}\n\nMachine: {} ({} logical cores, {} rayon threads); GPU adapter: {}.\n",
-        if args.quick { " --quick" } else { "" },
+        if config.quick { " --quick" } else { "" },
         machine["cpu"].as_str().unwrap_or("?"),
         machine["logical_cores"],
         machine["rayon_threads"],
         machine["gpu_adapter"].as_str().unwrap_or("?"),
-    );
+    ));
 
     let mut paper_rows = Vec::new();
     let mut memory_rows = Vec::new();
-    paper_table(&sizes, args.input.as_deref(), &mut paper_rows, &mut memory_rows)?;
-    say!(
+    paper_table(&sizes, &brain, &mut paper_rows, &mut memory_rows)?;
+    log.line(&format!(
         "## 1. The paper's frame rates\n\nTrilinear, sigma 2, f32, the default view, an N^3 volume to an N^2 image (the paper gives no image size), median of {} frames.\n\n{}",
         sizes.frames,
         paper_markdown(&paper_rows)
-    );
+    ));
 
     let points = tradeoff(&sizes)?;
-    say!(
+    log.line(&format!(
         "## 2. Speed against error\n\n{}",
         tradeoff_markdown(&points, sizes.tradeoff, sizes.exact)
-    );
-    if let Some(p) = &args.plot {
+    ));
+    if let Some(p) = &config.plot {
         let title = format!(
             "fvr: frame time against error, blobs {0}^3 -> {1}^2 ({2})",
             sizes.tradeoff,
@@ -977,23 +981,23 @@ pub(crate) fn run(args: &BenchArgs) -> Result<()> {
             machine["cpu"].as_str().unwrap_or("?")
         );
         plot(&points, p, &title)?;
-        say!("Plot: {}\n", p.display());
+        log.line(&format!("Plot: {}\n", p.display()));
     }
 
     let scale = scaling(&sizes)?;
     let fits = exponents(&scale);
-    say!("## 3. Scaling\n\n{}", scaling_markdown(&scale, &fits));
-    say!("## 4. Memory\n\n{}", memory_markdown(&memory_rows));
+    log.line(&format!("## 3. Scaling\n\n{}", scaling_markdown(&scale, &fits)));
+    log.line(&format!("## 4. Memory\n\n{}", memory_markdown(&memory_rows)));
     let band = band_rows(&sizes)?;
-    say!("## 5. The image band\n\n{}", band_markdown(&band));
+    log.line(&format!("## 5. The image band\n\n{}", band_markdown(&band)));
 
-    let peers = match &args.peers_case {
+    let peers = match &config.peers_case {
         Some(dir) => {
             let cases = peer_cases(dir, sizes.frames)?;
-            say!(
+            log.line(&format!(
                 "Peer cases written to {} (run benches/peers/peers.py on them).\n",
                 dir.display()
-            );
+            ));
             cases
         }
         None => Vec::new(),
@@ -1016,18 +1020,18 @@ pub(crate) fn run(args: &BenchArgs) -> Result<()> {
         _ => None,
     };
     let elapsed = started.elapsed();
-    say!(
+    log.line(&format!(
         "Summary: ray caster / FVR trilinear at 256^3 -> 512^2: {}; SH order 2 / unshaded frame (brain {}^3, trilinear sigma 2): {}. Whole run {:.0} s.",
         speedup.map_or("-".into(), |s| format!("{s:.1}x")),
         sizes.brain,
         sh2_ratio.map_or("-".into(), |s| format!("{s:.2}x")),
         elapsed.as_secs_f64()
-    );
+    ));
 
-    if let Some(path) = &args.json {
+    if let Some(path) = &config.json {
         let doc = json!({
             "fvr_version": env!("CARGO_PKG_VERSION"),
-            "quick": args.quick,
+            "quick": config.quick,
             "machine": machine,
             "raycast_speedup_256": {"value": speedup, "unit": "ratio", "what": "ray caster frame time over FVR trilinear sigma 2, blobs 256^3 -> 512^2, same view"},
             "sh2_over_unshaded_256": {"value": sh2_ratio, "unit": "ratio", "what": format!("SH order 2 frame over the unshaded frame, brain {0}^3 -> {0}^2, trilinear sigma 2", sizes.brain)},
@@ -1067,8 +1071,8 @@ pub(crate) fn run(args: &BenchArgs) -> Result<()> {
             "peer_cases": peers,
             "elapsed_s": elapsed.as_secs_f64(),
         });
-        write_atomic(path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
-        say!("JSON: {}", path.display());
+        write_atomic(path, format!("{doc:#}").as_bytes())?;
+        log.line(&format!("JSON: {}", path.display()));
     }
     Ok(())
 }

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use fvr_core::cache::SpectralCache;
 
-use crate::setup::note;
-use crate::PlanArgs;
+use crate::args::PlanArgs;
+use crate::console::note;
 
 /// Environment variable naming the cache directory (below `--cache`).
 pub const CACHE_ENV: &str = "FVR_CACHE_DIR";

@@ -10,13 +10,11 @@ use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 use fvr_core::cache::{EntryInfo, EntryState, SpectralCache, DEFAULT_MAX_BYTES};
 
-use crate::cache::{resolve_flags, CACHE_ENV, NO_CACHE_ENV};
-use crate::common::size;
-use crate::say;
+use fvr::common::size;
 
-/// The default of every `--cache-size` flag, as the flag spells it:
-/// [`DEFAULT_MAX_BYTES`] (4 GiB), whose documentation says why.
-pub(crate) const DEFAULT_CACHE_SIZE: &str = "4G";
+use crate::args::DEFAULT_CACHE_SIZE;
+use crate::cache::{resolve_flags, CACHE_ENV, NO_CACHE_ENV};
+use crate::console::say;
 
 /// Options of `fvr cache`.
 #[derive(Debug, Clone, Args)]

@@ -1,17 +1,17 @@
-//! Small helpers every command shares: sizes and durations in words, the
-//! median, the progress bar on stderr, the machine in words, and writing a
-//! file whole or not at all.
+//! Small helpers the library and every command of the binary share: sizes
+//! and durations in words, the median, the progress bar on stderr, the
+//! machine in words, and writing a file whole or not at all.
 
 use std::io::Write as _;
 use std::path::Path;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
-
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::{Error, Result};
+
 /// A duration in the unit that reads best (`us`, `ms`, `s`).
-pub(crate) fn ms(d: Duration) -> String {
+pub fn ms(d: Duration) -> String {
     let s = d.as_secs_f64();
     if s >= 10.0 {
         format!("{s:.1} s")
@@ -25,13 +25,13 @@ pub(crate) fn ms(d: Duration) -> String {
 }
 
 /// Bytes in MiB, one decimal.
-pub(crate) fn mib(bytes: u64) -> String {
+pub fn mib(bytes: u64) -> String {
     format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
 /// Bytes in the largest binary unit that keeps a whole number in front
 /// (`1.9 GiB`, `512 bytes`), for sizes a person reads.
-pub(crate) fn size(bytes: u64) -> String {
+pub fn size(bytes: u64) -> String {
     const UNITS: [(&str, u32); 4] = [("TiB", 40), ("GiB", 30), ("MiB", 20), ("KiB", 10)];
     for (unit, shift) in UNITS {
         if bytes >= 1 << shift {
@@ -43,7 +43,7 @@ pub(crate) fn size(bytes: u64) -> String {
 
 /// The median of `times` (the mean of the middle two for even counts;
 /// zero for none).
-pub(crate) fn median(times: &[Duration]) -> Duration {
+pub fn median(times: &[Duration]) -> Duration {
     let mut v = times.to_vec();
     v.sort();
     let mid = v.len() / 2;
@@ -56,7 +56,7 @@ pub(crate) fn median(times: &[Duration]) -> Duration {
 
 /// A progress bar on stderr whose line starts with `label`, drawn only
 /// when stderr is a terminal; positions are fractions via [`set_fraction`].
-pub(crate) fn progress_bar(label: &str) -> ProgressBar {
+pub fn progress_bar(label: &str) -> ProgressBar {
     let bar = ProgressBar::new(1000);
     let style = ProgressStyle::with_template("{prefix} {bar:40} {percent:>3}% {msg} ({elapsed})")
         .unwrap_or_else(|_| ProgressStyle::default_bar());
@@ -66,12 +66,12 @@ pub(crate) fn progress_bar(label: &str) -> ProgressBar {
 }
 
 /// Moves `bar` to `fraction` of its length.
-pub(crate) fn set_fraction(bar: &ProgressBar, fraction: f64) {
+pub fn set_fraction(bar: &ProgressBar, fraction: f64) {
     bar.set_position((fraction.clamp(0.0, 1.0) * 1000.0) as u64);
 }
 
 /// A [`fvr_core::pipeline::Fvr::prepare`] progress callback that drives `bar`.
-pub(crate) fn prepare_progress(bar: &ProgressBar) -> impl FnMut(fvr_core::pipeline::Progress) + '_ {
+pub fn prepare_progress(bar: &ProgressBar) -> impl FnMut(fvr_core::pipeline::Progress) + '_ {
     let mut last = None;
     move |p| {
         if last != Some(p.step) {
@@ -85,7 +85,7 @@ pub(crate) fn prepare_progress(bar: &ProgressBar) -> impl FnMut(fvr_core::pipeli
 /// Writes `bytes` to `path` through a hidden temporary file in the same
 /// directory, synced and renamed over it: a reader sees the old file or
 /// the new one, never half of it, and a failed write leaves no debris.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -100,23 +100,23 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
-    result.with_context(|| format!("{}: cannot write", path.display()))
+    result.map_err(|e| Error::io(path, "cannot write", e))
 }
 
 /// The machine measurements were taken on.
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Machine {
+pub struct Machine {
     /// The CPU model (`/proc/cpuinfo`'s model name).
-    pub(crate) cpu: String,
+    pub cpu: String,
     /// Logical cores.
-    pub(crate) logical_cores: usize,
+    pub logical_cores: usize,
     /// The CPU renderer's threads.
-    pub(crate) rayon_threads: usize,
+    pub rayon_threads: usize,
 }
 
 impl Machine {
     /// This machine.
-    pub(crate) fn here() -> Self {
+    pub fn here() -> Self {
         let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
         let cpu = info
             .lines()
@@ -135,7 +135,7 @@ impl Machine {
     }
 
     /// One line: model, cores, threads.
-    pub(crate) fn describe(&self) -> String {
+    pub fn describe(&self) -> String {
         let s = |n: usize| if n == 1 { "" } else { "s" };
         format!(
             "{}, {} logical core{} ({} rayon thread{})",

@@ -6,8 +6,12 @@ use fvr_core::kernel::KernelChoice;
 use fvr_core::plan::{PlanRequest, RenderPlan};
 use fvr_core::shading::{Scene, ShadingModel, TermSet};
 
-use crate::source::{display_path, fmt_spacing, load_options};
-use crate::{say, InfoArgs};
+use fvr::common::mib;
+use fvr::source::{display_path, fmt_spacing};
+
+use crate::args::InfoArgs;
+use crate::console::say;
+use crate::setup::load_options;
 
 /// `3.5 MB (3510351 bytes)`.
 fn human_bytes(n: u64) -> String {
@@ -22,10 +26,6 @@ fn human_bytes(n: u64) -> String {
         u += 1;
     }
     format!("{v:.1} {} ({n} bytes)", units[u])
-}
-
-fn mib(bytes: u64) -> String {
-    format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
 pub fn run(args: &InfoArgs) -> Result<()> {
@@ -61,8 +61,8 @@ pub fn run(args: &InfoArgs) -> Result<()> {
     let (lo, hi) = volume.value_range();
     say!("value range      {lo} .. {hi}");
     say!(
-        "background       {:.6} (mean of the border voxels)",
-        volume.border_mean()
+        "background       {:.6} (median of the border voxels)",
+        volume.background()
     );
     say!("bounding radius  {:.4}", volume.bounding_radius());
     // The default render: SH order 2 shading, one spectrum per term volume.

@@ -8,81 +8,112 @@
 //! paper's classic FVR kernel (trilinear, oversampling 2). Each term set's
 //! spectrum is built once per dataset and serves every panel, frame and
 //! error that uses it (the depth cue and the ambient weight only change the
-//! per-frame emission).
+//! per-frame emission). [`run`] does it all for a [`PaperConfig`].
 
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
-use clap::{Args, ValueEnum};
 use fvr_core::image::relative_rmse;
-use fvr_core::io::{percentile_window, save_image, SaveOptions};
+use fvr_core::io::{percentile_window, save_image, LoadOptions, SaveOptions};
 use fvr_core::kernel::KernelChoice;
 use fvr_core::phantom::PhantomKind;
 use fvr_core::pipeline::{FrameRenderer, Fvr};
-use fvr_core::plan::Precision;
+use fvr_core::plan::{PlanRequest, Precision, RenderPlan};
 use fvr_core::shading::{AutoDiffuse, Light, Scene, ShadingModel, TermSet};
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 
 use crate::common::{median, mib, ms, prepare_progress, progress_bar, set_fraction, write_atomic, Machine};
-use crate::parse::Diffuse;
-use crate::setup::{make_geometry, make_plan, make_scene, make_view, note, plan_request, DEFAULT_AMBIENT};
 use crate::source::Source;
-use crate::{say, InputArgs, PlanArgs, RawArgs, SceneArgs, ViewArgs};
+use crate::{Context as _, Diffuse, Error, Log, Result};
 
-/// Options of `fvr paper`.
-#[derive(Debug, Clone, Args)]
-pub(crate) struct PaperArgs {
+/// What [`run`] reproduces and where it writes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PaperConfig {
     /// Directory to write fig3.png .. fig7.png and figures.md into (created if missing).
-    #[arg(long, short, value_name = "DIR")]
-    pub(crate) out: PathBuf,
+    pub out: PathBuf,
     /// Panels of 128x128 instead of 256x256, and the median of 5 timed frames instead of 20.
-    #[arg(long)]
-    pub(crate) quick: bool,
-    /// The brain volume of figures 4 and 6 [default: the bundled assets/colin27_t1.nii.gz,
-    /// standing in for the paper's UNC brain].
-    #[arg(long, short, value_name = "PATH")]
-    pub(crate) input: Option<PathBuf>,
-    /// Skip the brain: figures 3, 5 and 7 and the spheres' measurements only.
-    #[arg(long, conflicts_with = "input")]
-    pub(crate) no_brain: bool,
-    /// Grey-level window of the panels: figure (one window, 0.5 and 99.5
-    /// percentiles, for all shaded panels of a figure, and one for its
-    /// unshaded row) or panel (each panel its own percentiles).
-    #[arg(long, value_enum, default_value_t = WindowMode::Figure)]
-    pub(crate) window: WindowMode,
-    /// Diffuse weight kd, or auto: the mean density over the mean smoothed
-    /// gradient magnitude of each volume, so that the diffuse part weighs as
-    /// much as the density on average whatever the volume's size and units
-    /// (kd = 1, `fvr render`'s default, lets the ambient part outweigh the
-    /// shading tens of times on a 128^3 volume).
-    #[arg(long, value_name = "KD|auto", value_parser = crate::parse::diffuse, default_value = "auto", allow_hyphen_values = true)]
-    pub(crate) diffuse: Diffuse,
-    /// Grid of the spheres phantom (the paper's is 128).
-    #[arg(long, hide = true, default_value_t = 128, value_parser = clap::value_parser!(u32).range(8..=512))]
-    pub(crate) spheres_size: u32,
-    /// Panel size in pixels [default: 256, 128 with --quick].
-    #[arg(long, hide = true, value_parser = clap::value_parser!(u32).range(16..=2048))]
-    pub(crate) panel_size: Option<u32>,
+    pub quick: bool,
+    /// The brain of figures 4 and 6.
+    pub brain: Brain,
+    /// How the panels of a figure are mapped to grey levels.
+    pub window: WindowMode,
+    /// The diffuse weight `kd` of every shaded panel and frame. `Auto`, the
+    /// volume's own, keeps the diffuse part as heavy as the density on
+    /// average (`kd = 1` lets the ambient part outweigh the shading tens of
+    /// times on a 128^3 volume).
+    pub diffuse: Diffuse,
+    /// Voxels a side of the spheres phantom, at least 1 (the paper's is [`SPHERES_SIZE`]).
+    pub spheres_size: usize,
+    /// Panel size in pixels [default: 256, 128 when `quick`].
+    pub panel_size: Option<usize>,
+}
+
+impl PaperConfig {
+    /// The paper's setup written into `out`: full-size panels, the bundled
+    /// head as the brain, one grey-level window per figure, `kd` auto.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        Self {
+            out: out.into(),
+            quick: false,
+            brain: Brain::default(),
+            window: WindowMode::default(),
+            diffuse: Diffuse::default(),
+            spheres_size: SPHERES_SIZE,
+            panel_size: None,
+        }
+    }
+}
+
+/// The brain volume of figures 4 and 6.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum Brain {
+    /// The bundled Colin27 head, standing in for the paper's UNC brain (not bundled).
+    #[default]
+    Bundled,
+    /// A volume file.
+    File(PathBuf),
+    /// No brain: figures 3, 5 and 7 and the spheres' measurements only.
+    Skip,
+}
+
+impl Brain {
+    /// The brain's source, its header read and checked; `None` for [`Brain::Skip`].
+    fn source(&self) -> Result<Option<Source>> {
+        let path = match self {
+            Brain::Skip => return Ok(None),
+            Brain::Bundled => None,
+            Brain::File(p) => Some(p.as_path()),
+        };
+        Source::open(path, LoadOptions::default()).map(Some)
+    }
 }
 
 /// How the panels of a figure are mapped to grey levels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub(crate) enum WindowMode {
-    /// One window for all shaded panels of a figure (and one for the unshaded row).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WindowMode {
+    /// One window for all shaded panels of a figure (and one for the unshaded
+    /// row), so brightness compares across models and columns.
+    #[default]
     Figure,
     /// Every panel windowed by its own percentiles.
     Panel,
 }
 
-/// Depth-cue strength of the figures' column (2) and of the timed "with depth cue" frames.
-pub(crate) const DEPTH_CUE: f64 = 0.5;
+/// The paper's grid of the spheres phantom: 128^3.
+pub const SPHERES_SIZE: usize = 128;
 
-/// The paper's classic FVR: trilinear interpolation at oversampling 2.
-const KERNEL: KernelChoice = KernelChoice::Trilinear;
-const SIGMA: f64 = 2.0;
+/// Depth-cue strength of the figures' column (2) and of the timed "with depth cue" frames.
+pub const DEPTH_CUE: f64 = 0.5;
+
+/// The paper's classic FVR kernel: trilinear interpolation ...
+pub const KERNEL: KernelChoice = KernelChoice::Trilinear;
+/// ... at oversampling 2.
+pub const SIGMA: f64 = 2.0;
+
+/// The paper's ambient weight `ka` (figures 3 to 6; figure 7 has none).
+const AMBIENT: f64 = fvr_core::defaults::AMBIENT;
 
 /// Frame sizes timed besides the panel size.
 const TIMED_SIZE: usize = 512;
@@ -136,7 +167,7 @@ const FIGURES: [FigureSpec; 5] = [
         number: 3,
         dataset: DatasetId::Spheres,
         rows: [NONE, HEMI, GCHS],
-        ambient: DEFAULT_AMBIENT,
+        ambient: AMBIENT,
         caption: "synthetic spheres: (a) traditional FVR without shading, (b) Totsuka and Levoy's hemispherical \
                   reflections, (c) the cubic shading term (GCHS); light from (1,1,1)",
     },
@@ -144,21 +175,21 @@ const FIGURES: [FigureSpec; 5] = [
         number: 4,
         dataset: DatasetId::Brain,
         rows: [NONE, HEMI, GCHS],
-        ambient: DEFAULT_AMBIENT,
+        ambient: AMBIENT,
         caption: "brain: (a) traditional FVR without shading, (b) hemispherical, (c) GCHS; light from the left",
     },
     FigureSpec {
         number: 5,
         dataset: DatasetId::Spheres,
         rows: [HEMI, GCHS, SH2],
-        ambient: DEFAULT_AMBIENT,
+        ambient: AMBIENT,
         caption: "synthetic spheres: (a) hemispherical, (b) GCHS, (c) spherical harmonics; light from (1,1,1)",
     },
     FigureSpec {
         number: 6,
         dataset: DatasetId::Brain,
         rows: [HEMI, GCHS, SH2],
-        ambient: DEFAULT_AMBIENT,
+        ambient: AMBIENT,
         caption: "brain: (a) hemispherical, (b) GCHS, (c) spherical harmonics; light from the left",
     },
     FigureSpec {
@@ -171,23 +202,48 @@ const FIGURES: [FigureSpec; 5] = [
     },
 ];
 
-/// The paper's frame rates (Pentium 4 2.2 GHz): per model, the spheres
-/// without and with depth cue, then the brain without and with.
-pub(crate) const PAPER_FPS: [(ShadingModel, [f64; 2], [f64; 2]); 4] = [
-    (NONE, [116.0, 79.0], [27.0, 17.0]),
-    (HEMI, [98.0, 64.0], [21.0, 14.0]),
-    (GCHS, [98.0, 64.0], [21.0, 14.0]),
-    (SH2, [21.0, 13.0], [5.0, 3.0]),
+/// One row of the paper's frame-rate table: frames per second without and
+/// with depth cue ([`DEPTH_CUE`]) on each dataset.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaperFps {
+    /// The shading model.
+    pub model: ShadingModel,
+    /// The spheres 128^3, without and with depth cue.
+    pub spheres: [f64; 2],
+    /// The UNC brain 256^3, without and with depth cue.
+    pub brain: [f64; 2],
+}
+
+/// The paper's frame rates (Pentium 4 2.2 GHz), in its table's order:
+/// plain FVR, linear (hemispherical), cubic (GCHS) and SH order 2 shading.
+pub const PAPER_FPS: [PaperFps; 4] = [
+    PaperFps {
+        model: NONE,
+        spheres: [116.0, 79.0],
+        brain: [27.0, 17.0],
+    },
+    PaperFps {
+        model: HEMI,
+        spheres: [98.0, 64.0],
+        brain: [21.0, 14.0],
+    },
+    PaperFps {
+        model: GCHS,
+        spheres: [98.0, 64.0],
+        brain: [21.0, 14.0],
+    },
+    PaperFps {
+        model: SH2,
+        spheres: [21.0, 13.0],
+        brain: [5.0, 3.0],
+    },
 ];
 
 fn paper_fps(dataset: DatasetId, model: ShadingModel) -> Option<[f64; 2]> {
-    PAPER_FPS
-        .iter()
-        .find(|(m, _, _)| *m == model)
-        .map(|(_, s, b)| match dataset {
-            DatasetId::Spheres => *s,
-            DatasetId::Brain => *b,
-        })
+    PAPER_FPS.iter().find(|r| r.model == model).map(|r| match dataset {
+        DatasetId::Spheres => r.spheres,
+        DatasetId::Brain => r.brain,
+    })
 }
 
 /// A loaded dataset with its view, images and light.
@@ -251,35 +307,48 @@ struct Results {
 /// The rendered panels of one figure, `[row][column]`.
 type Panels = [[Option<Image>; 2]; 3];
 
-pub(crate) fn run(args: &PaperArgs) -> Result<()> {
+/// Renders the figures into `config.out` (fig3.png .. fig7.png, the brain's
+/// 4 and 6 unless it is skipped) and writes figures.md there with the setup
+/// and the tables; the tables, one line per term set and the files written
+/// go to `log` as they are done. The output directory is checked before
+/// any work.
+pub fn run(config: &PaperConfig, log: &mut dyn Log) -> Result<()> {
     let t_start = Instant::now();
-    prepare_out_dir(&args.out)?;
-    let panel = args
-        .panel_size
-        .map_or(if args.quick { 128 } else { 256 }, |p| p as usize);
-    let frames = if args.quick { 5 } else { 20 };
+    if config.spheres_size == 0 {
+        return Err(Error::Invalid(
+            "spheres_size 0: the spheres phantom needs at least one voxel a side".into(),
+        ));
+    }
+    prepare_out_dir(&config.out)?;
+    let panel = config.panel_size.unwrap_or(if config.quick { 128 } else { 256 });
+    let frames = if config.quick { 5 } else { 20 };
     let machine = Machine::here().describe();
-    say!("machine     {machine}");
+    log.line(&format!("machine     {machine}"));
 
     // Both sources are resolved (the brain's header read) before any is loaded.
-    let mut sources = vec![(DatasetId::Spheres, resolve_source(DatasetId::Spheres, args)?)];
-    if !args.no_brain {
-        sources.push((DatasetId::Brain, resolve_source(DatasetId::Brain, args)?));
+    let spheres = Source::Phantom {
+        kind: PhantomKind::Spheres,
+        dims: [config.spheres_size; 3],
+        spacing: [1.0; 3],
+    };
+    let mut sources = vec![(DatasetId::Spheres, spheres)];
+    if let Some(brain) = config.brain.source()? {
+        sources.push((DatasetId::Brain, brain));
     }
     let datasets = sources
         .into_iter()
-        .map(|(id, source)| load_dataset(id, source, args, panel))
+        .map(|(id, source)| load_dataset(id, source, config, panel, log))
         .collect::<Result<Vec<_>>>()?;
     for ds in &datasets {
-        say!("{:<11} {}", ds.id.name(), ds.source.describe());
-        say!("{:<11} light {}", "", ds.light_text);
-        say!("{:<11} diffuse {}", "", ds.diffuse_text);
+        log.line(&format!("{:<11} {}", ds.id.name(), ds.source.describe()));
+        log.line(&format!("{:<11} light {}", "", ds.light_text));
+        log.line(&format!("{:<11} diffuse {}", "", ds.diffuse_text));
     }
 
     let mut panels: Vec<Panels> = FIGURES.iter().map(|_| Default::default()).collect();
     let mut results = Results::default();
     for ds in &datasets {
-        process_dataset(ds, frames, &mut panels, &mut results)?;
+        process_dataset(ds, frames, &mut panels, &mut results, log)?;
     }
 
     let mut written = Vec::new();
@@ -287,8 +356,8 @@ pub(crate) fn run(args: &PaperArgs) -> Result<()> {
         if !datasets.iter().any(|d| d.id == spec.dataset) {
             continue;
         }
-        let image = compose(spec, grid, args.window, gap(panel))?;
-        let path = args.out.join(format!("fig{}.png", spec.number));
+        let image = compose(spec, grid, config.window, gap(panel));
+        let path = config.out.join(format!("fig{}.png", spec.number));
         let opts = SaveOptions {
             window: Some((0.0, 1.0)),
             ..SaveOptions::default()
@@ -298,92 +367,78 @@ pub(crate) fn run(args: &PaperArgs) -> Result<()> {
     }
 
     let total = t_start.elapsed();
-    let md = markdown(args, &datasets, &results, &machine, panel, frames, total);
-    let md_path = args.out.join("figures.md");
+    let md = markdown(config, &datasets, &results, &machine, panel, frames, total);
+    let md_path = config.out.join("figures.md");
     write_atomic(&md_path, md.as_bytes())?;
     written.push(md_path);
 
-    say!("");
-    say!("{}", fps_table(&results, &datasets));
-    say!("{}", error_table(&results));
+    log.line("");
+    log.line(&fps_table(&results, &datasets));
+    log.line(&error_table(&results));
     for p in &written {
-        say!("wrote       {}", p.display());
+        log.line(&format!("wrote       {}", p.display()));
     }
-    say!("total       {}", ms(total));
+    log.line(&format!("total       {}", ms(total)));
     Ok(())
 }
 
 /// Creates `dir` if missing and checks it takes files, before any work.
 fn prepare_out_dir(dir: &Path) -> Result<()> {
-    fs::create_dir_all(dir).with_context(|| format!("--out {}: cannot create the directory", dir.display()))?;
+    fs::create_dir_all(dir).map_err(|e| Error::io(dir, "cannot create the directory", e))?;
     if !dir.is_dir() {
-        bail!("--out {}: not a directory", dir.display());
+        return Err(Error::Path {
+            path: dir.to_path_buf(),
+            what: "not a directory".into(),
+        });
     }
     let probe = dir.join(format!(".fvr-paper-probe-{}", std::process::id()));
     fs::OpenOptions::new()
         .write(true)
         .create_new(true)
         .open(&probe)
-        .with_context(|| format!("--out {}: the directory is not writable", dir.display()))?;
+        .map_err(|e| Error::io(dir, "the directory is not writable", e))?;
     let _ = fs::remove_file(&probe);
     Ok(())
 }
 
 /// The gap between panels in pixels.
-pub(crate) fn gap(panel: usize) -> usize {
+fn gap(panel: usize) -> usize {
     (panel / 64).max(2)
 }
 
-/// The dataset's source through the CLI's source resolution: the spheres
-/// phantom, or the brain file (the bundled one by default).
-fn resolve_source(id: DatasetId, args: &PaperArgs) -> Result<Source> {
-    let n = args.spheres_size as usize;
-    let input = InputArgs {
-        input: match id {
-            DatasetId::Spheres => None,
-            DatasetId::Brain => args.input.clone(),
-        },
-        raw: RawArgs {
-            dims: None,
-            dtype: None,
-            endian: None,
-            spacing: None,
-        },
-        phantom: (id == DatasetId::Spheres).then_some(PhantomKind::Spheres),
-        phantom_size: [n; 3],
-    };
-    Source::resolve(&input)
-}
-
 /// Loads a dataset, with the default view of `fvr render` and the paper's light.
-fn load_dataset(id: DatasetId, source: Source, args: &PaperArgs, panel: usize) -> Result<Dataset> {
+fn load_dataset(
+    id: DatasetId,
+    source: Source,
+    config: &PaperConfig,
+    panel: usize,
+    log: &mut dyn Log,
+) -> Result<Dataset> {
     let (volume, warnings) = source.load()?;
     for w in &warnings {
-        note(w);
+        log.note(w);
     }
     // The panels show the disc of the largest half-extent: the whole
     // object (the spheres fill 0.8 of the smallest half-extent, the head its
     // box), twice as large as `fvr render`'s default, which fits the box's
     // bounding sphere.
     let fov_radius = volume.half_extent().into_iter().fold(0.0, f64::max);
-    let view_args = |size: usize| ViewArgs {
-        view: None,
-        up: None,
-        size: (size, size),
-        pixel_size: Some(2.0 * fov_radius / size as f64),
+    let geometry = |size: usize| {
+        ImageGeometry::new(size, size, 2.0 * fov_radius / size as f64).context(format!("a {size}x{size} image"))
     };
-    let view = make_view(&view_args(panel))?;
-    let radius = source.bounding_radius();
-    let geom = make_geometry(&view_args(panel), radius)?;
+    let view = fvr_core::defaults::view();
+    let geom = geometry(panel)?;
     let mut timed = vec![geom];
     if panel != TIMED_SIZE {
-        timed.push(make_geometry(&view_args(TIMED_SIZE), radius)?);
+        timed.push(geometry(TIMED_SIZE)?);
     }
-    let (diffuse, diffuse_text) = match args.diffuse {
+    let (diffuse, diffuse_text) = match config.diffuse {
         Diffuse::Fixed(kd) => (kd, format!("kd = {kd} (--diffuse)")),
         Diffuse::Auto => {
-            let smoothing = volume.spacing().into_iter().fold(f64::INFINITY, f64::min);
-            let auto = AutoDiffuse::compute(&volume, smoothing).context("cannot compute the smoothed gradient")?;
+            // One kd for every row, as the paper compares the models at one
+            // weight: the balance of GCHS's and SH's mean response (1/4).
+            let reference = Scene::gchs().smoothing(min_spacing(&volume));
+            let auto = AutoDiffuse::compute(&volume, &reference).context("cannot compute the smoothed gradient")?;
             (auto.kd, format!("kd = {auto}, world units"))
         }
     };
@@ -420,22 +475,32 @@ fn load_dataset(id: DatasetId, source: Source, args: &PaperArgs, panel: usize) -
     })
 }
 
-/// The scene of `model` on `ds` with ambient `ka` and depth cue `cue`,
-/// built by the CLI's scene construction (defaults and checks of `render`).
+/// The smallest voxel spacing: the gradient smoothing of every scene.
+fn min_spacing(volume: &Volume) -> f64 {
+    volume.spacing().into_iter().fold(f64::INFINITY, f64::min)
+}
+
+/// The scene of `model` on `ds` with ambient `ka` and depth cue `cue`, as
+/// `fvr render` builds it: the dataset's light and `kd`, the gradient
+/// smoothed by one voxel; an unshaded scene is the density alone.
 fn scene(ds: &Dataset, model: ShadingModel, ka: f64, cue: f64) -> Result<Scene> {
-    let shaded = model.is_shaded();
-    let args = SceneArgs {
-        shading: model,
-        sh_order: None,
-        lights: if shaded { vec![ds.light] } else { Vec::new() },
-        ambient: shaded.then_some(ka),
-        diffuse: shaded.then_some(Diffuse::Fixed(ds.diffuse)),
-        smooth: None,
-        depth_cue: cue,
-        env_map: None,
-        relightable: false,
+    let smoothing = min_spacing(&ds.volume);
+    let scene = if model.is_shaded() {
+        Scene {
+            model,
+            ambient: ka,
+            diffuse: ds.diffuse,
+            smoothing,
+            lights: vec![ds.light],
+            environment: None,
+            depth_cue: cue,
+            noise_floor: 0.0,
+        }
+    } else {
+        Scene::unshaded(smoothing).depth_cue(cue)
     };
-    Ok(make_scene(&args, &ds.view, ds.volume.spacing())?.0)
+    scene.validate().context("the shading scene")?;
+    Ok(scene)
 }
 
 /// Renders one frame of `scene` into a new image.
@@ -473,19 +538,22 @@ fn time_frames(
 
 /// Builds every term set `ds` needs, once each, and renders from it the
 /// figure panels, the timed frames and the error images.
-fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: &mut Results) -> Result<()> {
+fn process_dataset(
+    ds: &Dataset,
+    frames: usize,
+    panels: &mut [Panels],
+    results: &mut Results,
+    log: &mut dyn Log,
+) -> Result<()> {
     let name = ds.id.name();
-    let plan_args = PlanArgs {
+    // The paper's classic FVR in f32, the whole spectrum, planned for the
+    // depth cue its frames use at most, so the error budget covers the cued frames.
+    let request = PlanRequest {
         kernel: Some(KERNEL),
         oversampling: Some(SIGMA),
-        tolerance: None,
         precision: Some(Precision::F32),
-        memory_limit: fvr_core::plan::DEFAULT_MEMORY_LIMIT >> 20,
-        memory: None,
-        band: crate::Band::Full,
-        cache: None,
-        no_cache: true,
-        cache_size: 0,
+        depth_cue: DEPTH_CUE,
+        ..PlanRequest::default()
     };
     let mut reference: Option<[Image; 2]> = None;
     for model in MODELS {
@@ -495,29 +563,29 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
         if !(in_figures || timed || measured) {
             continue;
         }
-        // The scene is prepared with the depth cue its frames use at most,
-        // so the plan's error budget covers the cued frames.
-        let base = scene(ds, model, DEFAULT_AMBIENT, DEPTH_CUE)?;
+        let base = scene(ds, model, AMBIENT, DEPTH_CUE)?;
         let terms = TermSet::plan(&base, false).context("cannot plan the shading terms")?;
-        if let Err(e) = make_plan(&plan_args, ds.volume.dims(), &terms, None, DEPTH_CUE) {
+        let what = || format!("{name}, {}", terms.describe());
+        if let Err(e) = RenderPlan::choose(ds.volume.dims(), terms.terms().len(), &request) {
+            // Only an approximation's error may be left out of the tables.
             if !(in_figures || timed) && model != DIFFUSE {
-                let why = format!("{name} {model}: skipped: {e:#}");
-                note(&why);
+                let why = format!("{name} {model}: skipped: {e}");
+                log.note(&why);
                 results.skipped.push(why);
                 continue;
             }
-            return Err(e);
+            return Err(e).context(what());
         }
         let bar = progress_bar(&format!("{name} {model}"));
         let prepared = Fvr::new(&ds.volume)
             .scene(base)
-            .request(plan_request(&plan_args, None, DEPTH_CUE))
+            .request(request)
             .prepare(prepare_progress(&bar));
         let prepared = match prepared {
             Ok(p) => p,
             Err(e) => {
                 bar.finish_and_clear();
-                return Err(anyhow::Error::new(e).context(format!("{name}, {}", terms.describe())));
+                return Err(e).context(what());
             }
         };
         let n_terms = terms.terms().len();
@@ -554,11 +622,8 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
         // The diffuse part against exact diffuse shading.
         if measured {
             bar.set_message("error images");
-            let mut imgs = Vec::with_capacity(2);
-            for cue in [0.0, DEPTH_CUE] {
-                imgs.push(render_one(&mut renderer, &scene(ds, model, 0.0, cue)?, &ds.view)?);
-            }
-            let imgs: [Image; 2] = imgs.try_into().map_err(|_| anyhow::anyhow!("two error images"))?;
+            let mut diffuse_part = |cue| render_one(&mut renderer, &scene(ds, model, 0.0, cue)?, &ds.view);
+            let imgs = [diffuse_part(0.0)?, diffuse_part(DEPTH_CUE)?];
             if model == DIFFUSE {
                 reference = Some(imgs);
             } else if let Some(r) = &reference {
@@ -581,7 +646,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
                 renderer.set_geometry(geom);
                 let mut pair = [0.0; 2];
                 for (i, cue) in [0.0, DEPTH_CUE].into_iter().enumerate() {
-                    let sc = scene(ds, model, DEFAULT_AMBIENT, cue)?;
+                    let sc = scene(ds, model, AMBIENT, cue)?;
                     pair[i] = time_frames(&mut renderer, &sc, &ds.view, frames, || {
                         done += 1;
                         set_fraction(&bar, done as f64 / total);
@@ -597,7 +662,7 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
             });
         }
         bar.finish_and_clear();
-        say!(
+        log.line(&format!(
             "{:<11} {}: shading terms {}, FFT {}, spectrum {}, renders {}",
             name,
             terms.describe(),
@@ -605,23 +670,23 @@ fn process_dataset(ds: &Dataset, frames: usize, panels: &mut [Panels], results: 
             ms(report.spectrum),
             mib(spectrum_bytes),
             ms(t_render.elapsed())
-        );
+        ));
     }
     Ok(())
 }
 
 /// Lays out a figure's panels, rows top to bottom and the two columns left
 /// to right, separated by white gaps of `gap` pixels; values 0..1.
-fn compose(spec: &FigureSpec, grid: &Panels, mode: WindowMode, gap: usize) -> Result<Image> {
-    let mut imgs: Vec<&Image> = Vec::with_capacity(6);
-    for row in grid {
-        for p in row {
-            imgs.push(
-                p.as_ref()
-                    .with_context(|| format!("figure {}: a panel was not rendered", spec.number))?,
-            );
-        }
-    }
+///
+/// # Panics
+/// If a panel was not rendered: every model of a figure whose dataset ran
+/// is built (a plan that does not fit is an error, not a skip).
+fn compose(spec: &FigureSpec, grid: &Panels, mode: WindowMode, gap: usize) -> Image {
+    let imgs: Vec<&Image> = grid
+        .iter()
+        .flatten()
+        .map(|p| p.as_ref().expect("every panel of a figure that ran is rendered"))
+        .collect();
     let (pw, ph) = (imgs[0].width(), imgs[0].height());
     // One window per group of panels: a row of the unshaded model is its own
     // group (a different quantity: the density's line integral).
@@ -663,7 +728,7 @@ fn compose(spec: &FigureSpec, grid: &Panels, mode: WindowMode, gap: usize) -> Re
             }
         }
     }
-    Ok(Image::from_vec(w, h, data))
+    Image::from_vec(w, h, data)
 }
 
 fn model_name(model: ShadingModel) -> String {
@@ -740,7 +805,7 @@ fn error_table(results: &Results) -> String {
 
 /// figures.md: the setup, the figures with their panel order, the tables.
 fn markdown(
-    args: &PaperArgs,
+    config: &PaperConfig,
     datasets: &[Dataset],
     results: &Results,
     machine: &str,
@@ -755,8 +820,8 @@ fn markdown(
         w,
         "Entezari, Scoggins, Möller and Machiraju, *Shading for Fourier Volume Rendering* (2002), \
          figures 3 to 7 and its frame rates, rendered by `fvr paper{}{}` (panels {panel}x{panel}).\n",
-        if args.quick { " --quick" } else { "" },
-        if args.no_brain { " --no-brain" } else { "" }
+        if config.quick { " --quick" } else { "" },
+        if config.brain == Brain::Skip { " --no-brain" } else { "" }
     );
     let _ = writeln!(w, "## Setup\n");
     for ds in datasets {
@@ -800,7 +865,7 @@ fn markdown(
     );
     let _ = writeln!(
         w,
-        "- Shading: ambient ka = {DEFAULT_AMBIENT} (figures 3 to 6; 0 in figure 7), diffuse kd as above, gradient \
+        "- Shading: ambient ka = {AMBIENT} (figures 3 to 6; 0 in figure 7), diffuse kd as above, gradient \
          smoothing 1 voxel; depth cue C = {DEPTH_CUE} in column (2) (the back of the bounding sphere weighted \
          1 - C); GCHS and exact diffuse baked for the fixed light, SH of order 2."
     );
@@ -809,7 +874,7 @@ fn markdown(
         "- Layout: each figure is one PNG, rows (a), (b), (c) top to bottom, column (1) without depth cue on \
          the left, column (2) with depth cue on the right, {} px white gaps. {}\n",
         gap(panel),
-        match args.window {
+        match config.window {
             WindowMode::Figure => format!(
                 "Grey levels: one window for all shaded panels of a figure (the {} and {} percentiles of their \
                  pixels together), so brightness compares across models and columns as in the paper's text \

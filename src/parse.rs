@@ -4,6 +4,7 @@
 //! the flag and the value, e.g.
 //! `invalid value '1,2' for '--view <X,Y,Z>': expected three comma-separated numbers X,Y,Z`.
 
+use fvr::Diffuse;
 use fvr_core::geometry::MAX_IMAGE_SIDE;
 use fvr_core::io::BitDepth;
 use fvr_core::raycast::RayCaster;
@@ -186,14 +187,33 @@ pub fn backend() -> impl clap::builder::TypedValueParser<Value = fvr_gpu::Backen
         .map(|s| s.parse().unwrap_or_default())
 }
 
-/// A diffuse weight: `auto` or a number.
+/// A gradient noise floor (`--noise-floor`).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Diffuse {
-    /// Mean density over mean smoothed gradient magnitude of the volume
-    /// (`fvr_core::shading::AutoDiffuse`).
+pub enum NoiseFloor {
+    /// Measured on the volume's background
+    /// (`fvr_core::shading::AutoNoiseFloor`).
     Auto,
-    /// This weight.
+    /// None.
+    Off,
+    /// This floor, value units per world unit.
     Fixed(f64),
+}
+
+/// `--noise-floor`: `auto`, `off` or a finite number >= 0.
+pub fn noise_floor(s: &str) -> Result<NoiseFloor, String> {
+    match s.trim().to_ascii_lowercase().as_str() {
+        "auto" => return Ok(NoiseFloor::Auto),
+        "off" | "none" => return Ok(NoiseFloor::Off),
+        _ => {}
+    }
+    let v = number(s)?;
+    if v.is_finite() && v >= 0.0 {
+        Ok(NoiseFloor::Fixed(v))
+    } else {
+        Err(format!(
+            "{s}: the noise floor must be auto, off or a finite number >= 0"
+        ))
+    }
 }
 
 /// `--diffuse`: `auto` or a finite number >= 0.
@@ -212,6 +232,17 @@ pub fn diffuse(s: &str) -> Result<Diffuse, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn noise_floors() {
+        assert_eq!(noise_floor("auto"), Ok(NoiseFloor::Auto));
+        assert_eq!(noise_floor("Off"), Ok(NoiseFloor::Off));
+        assert_eq!(noise_floor("2.5"), Ok(NoiseFloor::Fixed(2.5)));
+        assert!(noise_floor("-1")
+            .unwrap_err()
+            .contains("auto, off or a finite number >= 0"));
+        assert!(noise_floor("x").is_err());
+    }
 
     #[test]
     fn vectors_and_sizes() {

@@ -4,10 +4,12 @@
 use anyhow::Result;
 use serde_json::json;
 
-use crate::common::mib;
+use fvr::common::mib;
+use fvr::source::fmt_spacing;
+
+use crate::args::PlanCmdArgs;
+use crate::console::say;
 use crate::setup::{FrameWork, Setup};
-use crate::source::fmt_spacing;
-use crate::{say, PlanCmdArgs};
 
 pub fn run(args: &PlanCmdArgs) -> Result<()> {
     let setup = Setup::resolve(&args.setup)?;
@@ -49,6 +51,7 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
                 "term_set": setup.terms.describe(),
                 "ambient": scene.ambient,
                 "diffuse": if setup.auto_diffuse { json!("auto") } else { json!(scene.diffuse) },
+                "noise_floor": if setup.auto_noise_floor { json!("auto") } else { json!(scene.noise_floor) },
                 "smoothing": scene.smoothing,
                 "depth_cue": scene.depth_cue,
                 "lights": lights,
@@ -104,10 +107,21 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
         setup.geom.pixel_size
     );
     say!("shading      {}", setup.describe_scene(None));
+    if let Some(floor) = setup.describe_noise_floor(None) {
+        say!("noise floor  {floor}");
+    }
     for l in setup.describe_lights() {
         say!("light        {l}");
     }
     say!("term set     {}", setup.terms.describe());
+    if setup.auto_noise_floor
+        && setup
+            .terms
+            .terms()
+            .contains(&fvr_core::shading::Term::GradientMagnitude)
+    {
+        say!("             (a noise floor measured above 0 adds the floored gradient's 3 components)");
+    }
     let width = terms.iter().map(|t| t.to_string().len()).max().unwrap_or(0);
     for (i, t) in terms.iter().enumerate() {
         say!(

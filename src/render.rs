@@ -13,16 +13,18 @@ use fvr_core::pipeline::{CacheOutcome, Fvr, PrepareReport};
 use fvr_core::plan::RenderPlan;
 use fvr_core::raycast::{RayCaster, RaycastError};
 use fvr_core::renderer::{FrameGrid, FrameTimings};
-use fvr_core::shading::{AutoDiffuse, Scene};
+use fvr_core::shading::{AutoDiffuse, AutoNoiseFloor, TermSet};
 use fvr_core::tonemap::Colormap;
 use fvr_core::{DVec3, Image, Volume};
 use fvr_gpu::{Backend, Device, GpuError, SpectrumFormat};
 use rayon::prelude::*;
 
-use crate::common::{median, mib, ms, prepare_progress, progress_bar, set_fraction};
-use crate::setup::{note, FrameWork, Setup};
-use crate::source::fmt_spacing;
-use crate::{say, GpuTextures, Method, RenderArgs};
+use fvr::common::{median, mib, ms, prepare_progress, progress_bar, set_fraction};
+use fvr::source::fmt_spacing;
+
+use crate::args::{Band, GpuTextures, Method, RenderArgs};
+use crate::console::{note, say};
+use crate::setup::{FrameWork, Setup};
 
 /// What a frame loop produced.
 struct Rendered {
@@ -44,6 +46,11 @@ struct Rendered {
     cache_write: Duration,
     /// kd, when `auto` computed it.
     diffuse: Option<AutoDiffuse>,
+    /// The gradient noise floor, when `auto` measured it.
+    noise_floor: Option<AutoNoiseFloor>,
+    /// The term volumes the frames sliced (FVR only: a measured noise
+    /// floor may add three to those planned from the header).
+    terms: Option<TermSet>,
 }
 
 /// The wall times of GPU frames and whether `Rendered::frames` are timestamps.
@@ -98,7 +105,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
                 || plan_args.tolerance.is_some()
                 || plan_args.precision.is_some()
                 || plan_args.memory.is_some()
-                || plan_args.band != crate::Band::Auto
+                || plan_args.band != Band::Auto
                 || plan_args.cache.is_some()
             {
                 note(
@@ -221,6 +228,7 @@ fn render_fvr(
         .scene(setup.scene.clone())
         .relightable(setup.relightable)
         .auto_diffuse(setup.auto_diffuse)
+        .auto_noise_floor(setup.auto_noise_floor)
         .request(setup.request(&args.setup.plan))
         .cache(cache);
     let fvr = device.fit(fvr).map_err(|e| gpu_error(e, setup, args))?;
@@ -288,6 +296,8 @@ fn render_fvr(
         cache: report.cache.clone(),
         cache_write: report.cache_write,
         diffuse: report.diffuse,
+        noise_floor: report.noise_floor,
+        terms: Some(prepared.terms().clone()),
     };
     Ok((*prepared.plan(), rendered))
 }
@@ -309,20 +319,25 @@ fn prep_stages(report: &PrepareReport, t_setup: Duration) -> Vec<(&'static str, 
 /// `--shading none`, else `Scene::shade(f, grad_s f)` with the smoothed
 /// gradient at each voxel centre. The spatial-domain reference of FVR's
 /// term volumes (the ray caster interpolates it and applies the depth cue).
-/// With `auto_diffuse`, kd is the volume's balanced weight, returned too.
+/// The noise floor and kd are measured as FVR measures them when the
+/// setup asks for `auto`, and returned too.
 fn emission_volume<'a>(
     volume: &'a Volume,
-    scene: &Scene,
-    auto_diffuse: bool,
+    setup: &Setup,
     mut progress: impl FnMut(f64),
-) -> Result<(Cow<'a, Volume>, Option<AutoDiffuse>)> {
+) -> Result<(Cow<'a, Volume>, Option<AutoDiffuse>, Option<AutoNoiseFloor>)> {
+    let scene = &setup.scene;
     if !scene.model.is_shaded() {
-        return Ok((Cow::Borrowed(volume), None));
+        return Ok((Cow::Borrowed(volume), None, None));
     }
     let grad = smoothed_gradient(volume, scene.smoothing, |f| progress(0.8 * f))
         .context("cannot compute the smoothed gradient")?;
     let mut scene = scene.clone();
-    let auto = auto_diffuse.then(|| AutoDiffuse::of(volume, &grad));
+    let floor = setup.auto_noise_floor.then(|| AutoNoiseFloor::of(volume, &grad));
+    if let Some(f) = &floor {
+        scene.noise_floor = f.threshold;
+    }
+    let auto = setup.auto_diffuse.then(|| AutoDiffuse::of(volume, &grad, &scene));
     if let Some(a) = &auto {
         scene.diffuse = a.kd;
     }
@@ -336,7 +351,7 @@ fn emission_volume<'a>(
     let v = Volume::from_vec(volume.dims(), volume.spacing(), values).context("cannot build the emission volume")?;
     v.check_finite()
         .context("the shaded emission is not finite (check --ambient, --diffuse and the lights)")?;
-    Ok((Cow::Owned(v), auto))
+    Ok((Cow::Owned(v), auto, floor))
 }
 
 fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usize) -> Result<Rendered> {
@@ -349,9 +364,9 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
     let bar = progress_bar("preprocessing");
     bar.set_message(SHADING_STAGE);
     let t = Instant::now();
-    let emission = emission_volume(volume, &setup.scene, setup.auto_diffuse, |f| set_fraction(&bar, f));
+    let emission = emission_volume(volume, setup, |f| set_fraction(&bar, f));
     bar.finish_and_clear();
-    let (emission, diffuse) = emission?;
+    let (emission, diffuse, noise_floor) = emission?;
     let t_emission = t.elapsed();
     let t = Instant::now();
     let prepared = caster.prepare(&emission);
@@ -385,6 +400,8 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
         cache: CacheOutcome::Off,
         cache_write: Duration::ZERO,
         diffuse,
+        noise_floor,
+        terms: None,
     })
 }
 
@@ -440,17 +457,21 @@ fn report(
         }
     );
     say!("shading     {}", setup.describe_scene(rendered.diffuse.as_ref()));
+    if let Some(floor) = setup.describe_noise_floor(rendered.noise_floor.as_ref()) {
+        say!("noise floor {floor}");
+    }
     for l in setup.describe_lights() {
         say!("light       {l}");
     }
     match plan {
         Some(p) => {
             let g = p.shape.grid;
-            let n = setup.terms.terms().len();
-            let names: Vec<String> = setup.terms.terms().iter().map(|t| t.to_string()).collect();
+            let terms = rendered.terms.as_ref().unwrap_or(&setup.terms);
+            let n = terms.terms().len();
+            let names: Vec<String> = terms.terms().iter().map(|t| t.to_string()).collect();
             say!(
                 "terms       {}: {} ({} of spectrum each)",
-                setup.terms.describe(),
+                terms.describe(),
                 names.join(", "),
                 mib(p.spectrum_bytes() / n as u64)
             );

@@ -1,20 +1,24 @@
 //! What `render` and `plan` share: the source, the view and image, the
 //! shading scene, its term set, the FVR plan and the predicted frame work,
-//! all resolved from the command line before any sample is loaded.
+//! all resolved from the command line before any sample is loaded; and the
+//! libraries' errors back to the flags they come from.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
+use fvr::source::Source;
+use fvr::Diffuse;
 use fvr_core::geometry::GeometryError;
+use fvr_core::io::{LoadOptions, RawLayout, DEFAULT_MAX_VOXELS};
 use fvr_core::pipeline;
 use fvr_core::plan::{Crop, PlanError, PlanRequest, RenderPlan};
 use fvr_core::renderer::FrameGrid;
-use fvr_core::shading::{AutoDiffuse, Light, Scene, ShadingError, ShadingModel, TermSet};
+use fvr_core::shading::{AutoDiffuse, AutoNoiseFloor, Light, Scene, ShadingError, ShadingModel, TermSet};
 use fvr_core::{DVec3, ImageGeometry, View};
 
-use crate::parse::Diffuse;
-use crate::source::Source;
-use crate::{Band, PlanArgs, SceneArgs, SetupArgs, ViewArgs};
+use crate::args::{Band, InputArgs, PlanArgs, RawArgs, SceneArgs, SetupArgs, ViewArgs};
+use crate::console::note;
+use crate::parse::NoiseFloor;
 
 /// Rays travel this way by default (`fvr_core::defaults`, shared with the viewer).
 pub const DEFAULT_VIEW: [f64; 3] = fvr_core::defaults::VIEW_DIRECTION;
@@ -24,12 +28,6 @@ pub const DEFAULT_AMBIENT: f64 = fvr_core::defaults::AMBIENT;
 
 /// Default diffuse weight `kd`.
 pub const DEFAULT_DIFFUSE: f64 = fvr_core::defaults::DIFFUSE;
-
-/// A note on stderr.
-pub fn note(msg: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr().lock(), "fvr: note: {msg}");
-}
 
 /// Where the scene's lights came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +61,9 @@ pub struct Setup {
     /// Whether kd is the volume's balanced weight (`--diffuse auto`, the
     /// default), computed once the volume is loaded.
     pub auto_diffuse: bool,
+    /// Whether the noise floor is measured on the volume's background
+    /// (`--noise-floor auto`, the default), once the volume is loaded.
+    pub auto_noise_floor: bool,
 }
 
 impl Setup {
@@ -70,10 +71,12 @@ impl Setup {
     /// but the file header and the environment map.
     pub fn resolve(args: &SetupArgs) -> Result<Self> {
         let view = make_view(&args.view)?;
-        let source = Source::resolve(&args.input)?;
+        let source = resolve_source(&args.input)?;
         let geom = make_geometry(&args.view, source.bounding_radius())?;
         let (scene, lights) = make_scene(&args.scene, &view, source.spacing())?;
         let auto_diffuse = scene.model.is_shaded() && !matches!(args.scene.diffuse, Some(Diffuse::Fixed(_)));
+        let auto_noise_floor =
+            scene.model.is_shaded() && matches!(args.scene.noise_floor, None | Some(NoiseFloor::Auto));
         let terms = TermSet::plan(&scene, args.scene.relightable).map_err(|e| scene_error(e, &args.scene))?;
         Ok(Self {
             source,
@@ -85,6 +88,7 @@ impl Setup {
             terms,
             relightable: args.scene.relightable,
             auto_diffuse,
+            auto_noise_floor,
         })
     }
 
@@ -126,7 +130,9 @@ impl Setup {
         let s = &self.scene;
         let diffuse = match auto {
             Some(a) => a.to_string(),
-            None if self.auto_diffuse => "auto (mean density / mean |grad f|, from the volume)".to_string(),
+            None if self.auto_diffuse => {
+                "auto (0.3 x mean density / (mean response x mean |grad f|), from the volume)".to_string()
+            }
             None => s.diffuse.to_string(),
         };
         let cue = if s.depth_cue > 0.0 {
@@ -141,6 +147,20 @@ impl Setup {
             "{}, ambient {}, diffuse {diffuse}, gradient smoothing {} world units, {cue}",
             s.model, s.ambient, s.smoothing
         )
+    }
+
+    /// The gradient noise floor for the report (`None` for plain FVR): as
+    /// measured when `auto` is given, else as the flags set it.
+    pub fn describe_noise_floor(&self, auto: Option<&AutoNoiseFloor>) -> Option<String> {
+        if !self.scene.model.is_shaded() {
+            return None;
+        }
+        Some(match auto {
+            Some(a) => a.to_string(),
+            None if self.auto_noise_floor => "auto (3 x the median |grad f| of the background, from the volume)".into(),
+            None if self.scene.noise_floor > 0.0 => self.scene.noise_floor.to_string(),
+            None => "off".into(),
+        })
     }
 
     /// One line per light (and the environment), for the report.
@@ -177,6 +197,61 @@ impl Setup {
 
 fn fmt_vec(v: [f64; 3]) -> String {
     format!("{},{},{}", v[0], v[1], v[2])
+}
+
+/// The loader options the raw flags and `--spacing` ask for.
+pub fn load_options(raw: &RawArgs) -> LoadOptions {
+    LoadOptions {
+        spacing: raw.spacing,
+        raw: raw.dims.map(|dims| RawLayout {
+            dims,
+            dtype: raw.dtype.unwrap_or(fvr_core::io::DType::F32),
+            endian: raw.endian.unwrap_or_default(),
+        }),
+        ..LoadOptions::default()
+    }
+}
+
+/// The source the input flags name, its header read and checked (or the
+/// phantom grid) without reading the samples.
+pub fn resolve_source(args: &InputArgs) -> Result<Source> {
+    if let Some(kind) = args.phantom {
+        let dims = args.phantom_size;
+        let voxels = dims.iter().try_fold(1usize, |a, &n| a.checked_mul(n));
+        if voxels.is_none_or(|v| v > DEFAULT_MAX_VOXELS) {
+            bail!(
+                "--phantom-size {}x{}x{}: more than {DEFAULT_MAX_VOXELS} voxels",
+                dims[0],
+                dims[1],
+                dims[2]
+            );
+        }
+        let spacing = args.raw.spacing.unwrap_or([1.0; 3]);
+        return Ok(Source::Phantom { kind, dims, spacing });
+    }
+    let opts = load_options(&args.raw);
+    if args.input.is_none() && opts.raw.is_some() {
+        bail!("--dims, --dtype and --endian describe a raw file: give it with --input");
+    }
+    Source::open(args.input.as_deref(), opts).map_err(|e| match e {
+        fvr::Error::Input { path: Some(_), .. } => anyhow::Error::new(e).context("cannot read --input"),
+        e => e.into(),
+    })
+}
+
+/// A library error, prefixed with the flag whose path (or a path below it)
+/// it is about, as `flags` pairs them; any other error as it is.
+pub fn flag_error(e: fvr::Error, flags: &[(&str, Option<&Path>)]) -> anyhow::Error {
+    let flag = e.path().and_then(|p| {
+        flags
+            .iter()
+            .find(|(_, given)| given.is_some_and(|g| p.starts_with(g)))
+            .map(|(flag, _)| *flag)
+    });
+    match flag {
+        Some(flag) => anyhow!("{flag} {e}"),
+        None => e.into(),
+    }
 }
 
 /// The view from `--view` and `--up`.
@@ -235,9 +310,13 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
         }
     }
     if !model.is_shaded()
-        && (!args.lights.is_empty() || args.ambient.is_some() || args.diffuse.is_some() || args.smooth.is_some())
+        && (!args.lights.is_empty()
+            || args.ambient.is_some()
+            || args.diffuse.is_some()
+            || args.smooth.is_some()
+            || args.noise_floor.is_some())
     {
-        note("--light, --ambient, --diffuse and --smooth apply to shaded models only (not --shading none)");
+        note("--light, --ambient, --diffuse, --smooth and --noise-floor apply to shaded models only (not --shading none)");
     }
     if args.relightable && model != ShadingModel::Gchs {
         note("--relightable applies to --shading gchs only");
@@ -261,6 +340,11 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
         lights,
         environment: None,
         depth_cue: args.depth_cue,
+        // auto: measured once the volume is loaded.
+        noise_floor: match args.noise_floor {
+            Some(NoiseFloor::Fixed(t)) if model.is_shaded() => t,
+            _ => 0.0,
+        },
     };
     scene.validate().map_err(|e| scene_error(e, args))?;
     if let Some(path) = &args.env_map {
@@ -290,6 +374,7 @@ pub fn scene_error(e: ShadingError, args: &SceneArgs) -> anyhow::Error {
                 "diffuse" => "--diffuse",
                 "smoothing" => "--smooth",
                 "depth cue" => "--depth-cue",
+                "noise floor" => "--noise-floor",
                 _ => return anyhow!("{e}"),
             };
             anyhow!("{flag} {value}: {e}")
@@ -305,7 +390,7 @@ pub fn scene_error(e: ShadingError, args: &SceneArgs) -> anyhow::Error {
 }
 
 /// The plan request of the flags, for `crop` and frames with `depth_cue`.
-pub fn plan_request(args: &PlanArgs, crop: Option<Crop>, depth_cue: f64) -> PlanRequest {
+fn plan_request(args: &PlanArgs, crop: Option<Crop>, depth_cue: f64) -> PlanRequest {
     PlanRequest {
         kernel: args.kernel,
         oversampling: args.oversampling,
@@ -315,20 +400,6 @@ pub fn plan_request(args: &PlanArgs, crop: Option<Crop>, depth_cue: f64) -> Plan
         crop,
         depth_cue,
     }
-}
-
-/// The FVR plan for a volume of `dims` and the term volumes of `terms`,
-/// for frames with `depth_cue` (plain FVR of benchmarks and the paper's
-/// table, planned for term counts without a scene).
-pub fn make_plan(
-    args: &PlanArgs,
-    dims: [usize; 3],
-    terms: &TermSet,
-    crop: Option<Crop>,
-    depth_cue: f64,
-) -> Result<RenderPlan> {
-    RenderPlan::choose(dims, terms.terms().len(), &plan_request(args, crop, depth_cue))
-        .map_err(|e| plan_error(e, args, terms, crop))
 }
 
 /// A plan error, prefixed with the flag it comes from and what would help.
@@ -381,8 +452,8 @@ pub fn band_text(plan: &RenderPlan, dims: [usize; 3]) -> String {
         nyq[1],
         nyq[2],
         100.0 * sh.len() as f64 / whole.len() as f64,
-        crate::common::mib(whole.bytes(plan.precision.bytes())),
-        crate::common::mib(plan.peak_bytes(dims)),
+        fvr::common::mib(whole.bytes(plan.precision.bytes())),
+        fvr::common::mib(plan.peak_bytes(dims)),
     )
 }
 
@@ -414,7 +485,7 @@ impl FrameWork {
         terms: usize,
         depth_cue: f64,
     ) -> Self {
-        let radius = crate::source::bounding_radius(dims, spacing);
+        let radius = fvr::source::bounding_radius(dims, spacing);
         let grid = FrameGrid::for_tolerance(geom, radius, spacing, plan.band_error());
         let w = plan.kernel.width() as u64;
         Self {

@@ -1,29 +1,17 @@
-//! Where the volume comes from: a file, the bundled head (the default, built
-//! into the binary) or a phantom.
+//! Where a volume comes from: a file, the bundled head (built into the
+//! binary) or a phantom, with its dimensions and spacing known from the
+//! header before any sample is read.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
-use fvr_core::io::{self, LoadOptions, RawLayout, VolumeInfo, DEFAULT_MAX_VOXELS};
+use fvr_core::io::{self, LoadOptions, VolumeInfo};
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::Volume;
 
-use crate::{InputArgs, RawArgs};
-
-/// The loader options the raw flags and `--spacing` ask for.
-pub fn load_options(raw: &RawArgs) -> LoadOptions {
-    LoadOptions {
-        spacing: raw.spacing,
-        raw: raw.dims.map(|dims| RawLayout {
-            dims,
-            dtype: raw.dtype.unwrap_or(fvr_core::io::DType::F32),
-            endian: raw.endian.unwrap_or_default(),
-        }),
-        ..LoadOptions::default()
-    }
-}
+use crate::{Error, Result};
 
 /// A volume source, with its dimensions and spacing known before loading.
+#[derive(Debug, Clone)]
 pub enum Source {
     /// A file, probed (header read and checked) but not yet loaded.
     File {
@@ -45,48 +33,32 @@ pub enum Source {
     Phantom {
         /// Which.
         kind: PhantomKind,
-        /// Grid.
+        /// Grid; no side zero.
         dims: [usize; 3],
-        /// Spacing.
+        /// Spacing; positive and finite.
         spacing: [f64; 3],
     },
 }
 
 impl Source {
-    /// Resolves `render`'s input flags and checks the header (or the phantom
-    /// grid) without reading the samples.
-    pub fn resolve(args: &InputArgs) -> Result<Self> {
-        if let Some(kind) = args.phantom {
-            let dims = args.phantom_size;
-            let voxels = dims.iter().try_fold(1usize, |a, &n| a.checked_mul(n));
-            if voxels.is_none_or(|v| v > DEFAULT_MAX_VOXELS) {
-                bail!(
-                    "--phantom-size {}x{}x{}: more than {DEFAULT_MAX_VOXELS} voxels",
-                    dims[0],
-                    dims[1],
-                    dims[2]
-                );
-            }
-            let spacing = args.raw.spacing.unwrap_or([1.0; 3]);
-            return Ok(Source::Phantom { kind, dims, spacing });
-        }
-        let opts = load_options(&args.raw);
-        let Some(path) = args.input.clone() else {
-            if opts.raw.is_some() {
-                bail!("--dims, --dtype and --endian describe a raw file: give it with --input");
-            }
-            let info = fvr_core::defaults::bundled_volume_info(&opts).context("cannot read the bundled dataset")?;
-            return Ok(Source::Bundled {
-                info: Box::new(info),
-                opts,
-            });
+    /// The file at `path`, or the bundled head without one, its header read
+    /// and checked with `opts` (the samples are not read).
+    pub fn open(path: Option<&Path>, opts: LoadOptions) -> Result<Self> {
+        let input = |source: fvr_core::io::LoadError| Error::Input {
+            path: path.map(Path::to_path_buf),
+            source: Box::new(source.into()),
         };
-        let info = io::probe(&path, &opts).context("cannot read --input")?;
-        Ok(Source::File {
-            path,
-            info: Box::new(info),
-            opts,
-        })
+        match path {
+            Some(p) => Ok(Source::File {
+                path: p.to_path_buf(),
+                info: Box::new(io::probe(p, &opts).map_err(input)?),
+                opts,
+            }),
+            None => Ok(Source::Bundled {
+                info: Box::new(fvr_core::defaults::bundled_volume_info(&opts).map_err(input)?),
+                opts,
+            }),
+        }
     }
 
     /// `(nx, ny, nz)`.
@@ -130,20 +102,27 @@ impl Source {
     }
 
     /// Loads the file or samples the phantom; returns the loader's warnings.
+    ///
+    /// # Panics
+    /// For a phantom with a zero side or a spacing that is not positive and
+    /// finite ([`phantom::build`]).
     pub fn load(&self) -> Result<(Volume, Vec<String>)> {
         match self {
             Source::File { path, opts, .. } => {
-                // The loader's errors start with the path.
-                let (v, info) = io::load_volume_with_info(path, opts)?;
+                let (v, info) = io::load_volume_with_info(path, opts).map_err(|e| Error::Input {
+                    path: Some(path.clone()),
+                    source: Box::new(e.into()),
+                })?;
                 Ok((v, info.warnings))
             }
             Source::Bundled { opts, .. } => {
-                let (v, info) =
-                    fvr_core::defaults::bundled_volume_with(opts).context("cannot read the bundled dataset")?;
+                let (v, info) = fvr_core::defaults::bundled_volume_with(opts).map_err(|e| Error::Input {
+                    path: None,
+                    source: Box::new(e.into()),
+                })?;
                 Ok((v, info.warnings))
             }
             Source::Phantom { kind, dims, spacing } => {
-                // Dimensions and spacing were checked by the parsers, so `build` cannot panic.
                 let (_, v) = phantom::build(*kind, *dims, *spacing);
                 Ok((v, Vec::new()))
             }

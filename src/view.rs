@@ -55,7 +55,7 @@ pub(crate) struct ViewCmdArgs {
     #[arg(long, conflicts_with = "cache")]
     pub(crate) no_cache: bool,
     /// Most bytes the spectral cache may hold (binary suffixes K, M, G, T).
-    #[arg(long, value_name = "BYTES", value_parser = crate::parse::bytes, default_value = crate::cache_cmd::DEFAULT_CACHE_SIZE)]
+    #[arg(long, value_name = "BYTES", value_parser = crate::parse::bytes, default_value = crate::args::DEFAULT_CACHE_SIZE)]
     pub(crate) cache_size: u64,
     /// Window size in points: WxH.
     #[arg(long, value_name = "WxH", value_parser = crate::parse::image_size, default_value = "1100x720")]

@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use fvr::paper::PAPER_FPS;
 use ndarray::Array3;
 use ndarray_npy::WriteNpyExt;
 
@@ -13,9 +14,6 @@ fn temp_dir_paper(name: &str) -> PathBuf {
     common::temp_dir("paper", name)
 }
 
-/// The paper's frame rates: spheres (no cue, cue) per model, then the brain.
-const PAPER_SPHERES: [[f64; 2]; 4] = [[116.0, 79.0], [98.0, 64.0], [98.0, 64.0], [21.0, 13.0]];
-const PAPER_BRAIN: [[f64; 2]; 4] = [[27.0, 17.0], [21.0, 14.0], [21.0, 14.0], [5.0, 3.0]];
 /// The paper's models in its table's order (plain, linear, cubic, SH).
 const MODEL_PREFIXES: [&str; 4] = ["none", "hemispherical", "gchs", "sh"];
 
@@ -161,7 +159,8 @@ fn paper_quick_writes_every_figure_and_the_tables() {
         check_figure(&out.join(format!("fig{n}.png")), 128, 2);
     }
     let md = std::fs::read_to_string(out.join("figures.md")).expect("figures.md");
-    check_tables(&md, &[("spheres", PAPER_SPHERES), ("brain", PAPER_BRAIN)]);
+    let (spheres, brain) = (PAPER_FPS.map(|r| r.spheres), PAPER_FPS.map(|r| r.brain));
+    check_tables(&md, &[("spheres", spheres), ("brain", brain)]);
     assert!(md.contains("Pentium 4") && md.contains("depth cue C = 0.5"), "{md}");
     for n in 3..=7 {
         assert!(
@@ -209,7 +208,7 @@ fn paper_without_the_brain_writes_the_spheres_figures() {
     }
     assert!(!dir.join("fig4.png").exists() && !dir.join("fig6.png").exists());
     let md = std::fs::read_to_string(dir.join("figures.md")).expect("figures.md");
-    check_tables(&md, &[("spheres", PAPER_SPHERES)]);
+    check_tables(&md, &[("spheres", PAPER_FPS.map(|r| r.spheres))]);
     assert!(md.contains("**Figure 4**: skipped"), "{md}");
     let _ = std::fs::remove_dir_all(&dir);
 }

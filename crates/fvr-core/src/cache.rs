@@ -408,7 +408,8 @@ impl EntryHeader {
     /// e.g. `["sh order 2"]`: the header stores the term count, not the
     /// terms (the key covers them, hashed), and the count alone tells
     /// every model apart except the three of two terms (hemispherical, and
-    /// GCHS and diffuse baked for fixed lights). Empty when no model
+    /// GCHS and diffuse baked for fixed lights), with or without a noise
+    /// floor (which adds three terms where it applies). Empty when no model
     /// plans this many terms (a spectrum stored through the library).
     pub fn shading(&self) -> Vec<String> {
         use crate::shading::{Light, Scene, ShadingModel, Term};
@@ -423,11 +424,18 @@ impl EntryHeader {
         ];
         models
             .into_iter()
-            .filter_map(|(model, relightable)| {
-                let scene = Scene::shaded(model).light(Light::towards(0.0, 0.0, 1.0));
+            .flat_map(|m| [(m, 0.0), (m, 1.0)])
+            .filter_map(|((model, relightable), floor)| {
+                let scene = Scene::shaded(model)
+                    .light(Light::towards(0.0, 0.0, 1.0))
+                    .noise_floor(floor);
                 let set = TermSet::plan(&scene, relightable).ok()?;
+                let floored = set.terms().contains(&Term::Linear(0));
+                if floor > 0.0 && !floored {
+                    return None; // the same set as without a floor
+                }
                 (set.terms().len() == self.terms).then(|| {
-                    if model == ShadingModel::None {
+                    let name = if model == ShadingModel::None {
                         "none (unshaded)".to_string()
                     } else if set.terms().contains(&Term::Baked) {
                         format!("{model} baked for its lights")
@@ -435,6 +443,11 @@ impl EntryHeader {
                         format!("{model} relightable")
                     } else {
                         model.to_string()
+                    };
+                    if floored {
+                        format!("{name} with a noise floor")
+                    } else {
+                        name
                     }
                 })
             })

@@ -63,7 +63,7 @@ pub fn smoothed_gradient(volume: &Volume, s: f64, mut progress: impl FnMut(f64))
     let [nx, ny, nz] = dims;
     let [px, py, pz] = grid;
     let pxh = px / 2 + 1;
-    let background = volume.border_mean();
+    let background = volume.background();
     let src = volume.as_slice();
     let zero = Complex::new(0.0f32, 0.0);
     progress(0.0);

@@ -35,7 +35,7 @@ use crate::kernel::KernelChoice;
 use crate::plan::{Crop, PlanRequest, Precision, RenderPlan};
 use crate::real::Real;
 use crate::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
-use crate::shading::{AutoDiffuse, Scene, Term, TermSet};
+use crate::shading::{AutoDiffuse, AutoNoiseFloor, Scene, Term, TermSet};
 use crate::spectrum::{self, SpectralVolume};
 use crate::volume::{PlaneSource, Volume};
 
@@ -47,6 +47,7 @@ pub struct Fvr<'a> {
     scene: Scene,
     relightable: bool,
     auto_diffuse: bool,
+    auto_noise_floor: bool,
     request: PlanRequest,
     cache: Option<SpectralCache>,
 }
@@ -61,6 +62,7 @@ impl<'a> Fvr<'a> {
             scene: Scene::unshaded(s[0].min(s[1]).min(s[2])),
             relightable: false,
             auto_diffuse: false,
+            auto_noise_floor: false,
             request: PlanRequest::default(),
             cache: None,
         }
@@ -80,11 +82,21 @@ impl<'a> Fvr<'a> {
     }
 
     /// Replace the scene's diffuse weight `kd` by the volume's balanced one,
-    /// [`AutoDiffuse`] (`mean f / mean |grad_s f|`), computed from the
+    /// [`AutoDiffuse`] (`0.3 mean f / (S_mean mean |grad_s f|)`), computed from the
     /// gradient the term volumes are built from (shaded models only; the
     /// value used is in [`PrepareReport::diffuse`] and the prepared scene).
     pub fn auto_diffuse(mut self, on: bool) -> Self {
         self.auto_diffuse = on;
+        self
+    }
+
+    /// Replace the scene's gradient noise floor by the one measured on the
+    /// volume's background, [`AutoNoiseFloor`] (shaded models only; 0 for
+    /// a background without noise; the value used is in
+    /// [`PrepareReport::noise_floor`] and the prepared scene). A kd auto
+    /// balances the floored gradient.
+    pub fn auto_noise_floor(mut self, on: bool) -> Self {
+        self.auto_noise_floor = on;
         self
     }
 
@@ -143,36 +155,58 @@ impl<'a> Fvr<'a> {
         &self.request
     }
 
-    /// The term volumes the scene needs.
+    /// The term volumes the scene needs. With an automatic noise floor not
+    /// measured yet, they hold the floor's linear volumes when the
+    /// volume's background has noise (the floor will then be positive).
     pub fn terms(&self) -> Result<TermSet> {
-        Ok(TermSet::plan(&self.scene, self.relightable)?)
+        let floored = self.scene.noise_floor > 0.0 || (self.measures_floor() && background_is_noisy(self.volume));
+        Ok(TermSet::plan_floored(&self.scene, self.relightable, floored)?)
     }
 
-    /// The term set and the plan, without building anything.
+    /// Whether [`Fvr::prepare`] measures the noise floor.
+    fn measures_floor(&self) -> bool {
+        self.auto_noise_floor && self.scene.model.is_shaded()
+    }
+
+    /// The term set and the plan, without building anything (see
+    /// [`Fvr::terms`] for an automatic noise floor).
     pub fn plan(&self) -> Result<(TermSet, RenderPlan)> {
-        plan(self.volume.dims(), &self.scene, self.relightable, &self.request)
+        let terms = self.terms()?;
+        let plan = plan_terms(self.volume.dims(), &terms, &self.scene, &self.request)?;
+        Ok((terms, plan))
     }
 
     /// Plans, then builds the term volumes and their spectrum (or reads it
     /// from the cache), reporting each step to `progress` from this thread.
     pub fn prepare(self, mut progress: impl FnMut(Progress)) -> Result<Prepared> {
-        let (terms, plan) = self.plan()?;
         let mut report = PrepareReport::default();
-        let mut scene = self.scene;
-        // kd auto needs the smoothed gradient: computed once, and handed to
-        // the term volumes unless the cache holds their spectrum.
-        let gradient = if self.auto_diffuse && scene.model.is_shaded() {
+        let mut scene = self.scene.clone();
+        scene.validate().map_err(crate::Error::from)?;
+        // kd auto and the noise floor need the smoothed gradient: computed
+        // once, and handed to the term volumes unless the cache holds their
+        // spectrum.
+        let gradient = if (self.auto_diffuse || self.auto_noise_floor) && scene.model.is_shaded() {
             progress(Progress::at(Step::TermVolumes, 0.0));
             let t = Instant::now();
-            let g = terms.gradient(self.volume, |f| progress(Progress::at(Step::TermVolumes, 0.6 * f)))?;
-            let auto = AutoDiffuse::of(self.volume, &g);
-            scene.diffuse = auto.kd;
-            report.diffuse = Some(auto);
+            let g = TermSet::plan(&scene, self.relightable)?
+                .gradient(self.volume, |f| progress(Progress::at(Step::TermVolumes, 0.6 * f)))?;
+            if self.auto_noise_floor {
+                let floor = AutoNoiseFloor::of(self.volume, &g);
+                scene.noise_floor = floor.threshold;
+                report.noise_floor = Some(floor);
+            }
+            if self.auto_diffuse {
+                let auto = AutoDiffuse::of(self.volume, &g, &scene);
+                scene.diffuse = auto.kd;
+                report.diffuse = Some(auto);
+            }
             report.term_volumes = t.elapsed();
             Some(g)
         } else {
             None
         };
+        let terms = TermSet::plan(&scene, self.relightable)?;
+        let plan = plan_terms(self.volume.dims(), &terms, &scene, &self.request)?;
         let inputs = Inputs {
             volume: self.volume,
             terms: &terms,
@@ -205,12 +239,24 @@ pub fn plan(
     request: &PlanRequest,
 ) -> Result<(TermSet, RenderPlan)> {
     let terms = TermSet::plan(scene, relightable)?;
+    let plan = plan_terms(dims, &terms, scene, request)?;
+    Ok((terms, plan))
+}
+
+/// The plan of `terms` for a volume of `dims`, the request's depth cue
+/// replaced by `scene`'s.
+fn plan_terms(dims: [usize; 3], terms: &TermSet, scene: &Scene, request: &PlanRequest) -> Result<RenderPlan> {
     let request = PlanRequest {
         depth_cue: scene.depth_cue,
         ..*request
     };
-    let plan = RenderPlan::choose(dims, terms.terms().len(), &request)?;
-    Ok((terms, plan))
+    Ok(RenderPlan::choose(dims, terms.terms().len(), &request)?)
+}
+
+/// Whether `volume`'s background has noise, so that an automatic noise
+/// floor will be positive ([`AutoNoiseFloor`]).
+fn background_is_noisy(volume: &Volume) -> bool {
+    AutoNoiseFloor::background_noise(volume).1 > 0.0
 }
 
 /// What [`build`] works from.
@@ -429,6 +475,9 @@ pub struct PrepareReport {
     /// The diffuse weight computed for [`Fvr::auto_diffuse`] (`None` when
     /// the scene's own was used).
     pub diffuse: Option<AutoDiffuse>,
+    /// The noise floor measured for [`Fvr::auto_noise_floor`] (`None`
+    /// when the scene's own was used).
+    pub noise_floor: Option<AutoNoiseFloor>,
     /// Writing the spectrum to the cache (zero without a store).
     pub cache_write: Duration,
     /// The cache's part.

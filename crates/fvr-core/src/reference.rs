@@ -93,7 +93,7 @@ pub fn taper_by_quadrature(x: f64) -> f64 {
 /// projection along `view` of the depth-cued samples interpolated with
 /// the band-edge window's kernel, filtered by the window's image factor
 /// (see [`crate::window`]), at the pixel centres of `image`, plus the
-/// background (the border mean) times the depth-cued chord through the
+/// background (the border median) times the depth-cued chord through the
 /// volume's cell box.
 ///
 /// The slice spectrum `F_g(w) = V sum_n g(x_n) (f[n] - b) exp(-2 pi i w.x_n)`
@@ -131,7 +131,7 @@ pub fn windowed_projection(volume: &Volume, view: &View, image: &ImageGeometry, 
     let nv = (vmax / step).ceil() as i64;
     let us: Vec<f64> = (-nu..nu).map(|i| (i as f64 + 0.5) * step).collect();
     let vs: Vec<f64> = (-nv..nv).map(|j| (j as f64 + 0.5) * step).collect();
-    let bg = volume.border_mean();
+    let bg = volume.background();
     let depth = 2.0 * radius;
     // Depth-cued samples g(x_n) (f[n] - b) in f64, and each axis's world coordinates.
     let [nx, ny, nz] = volume.dims();

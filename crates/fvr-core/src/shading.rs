@@ -32,6 +32,14 @@
 //!
 //! Where `|grad f| = 0` every term is 0: each is bounded by `|grad f|`
 //! (times a constant), so the terms are continuous there.
+//!
+//! ## The noise floor
+//! With a noise floor `t` ([`Scene::noise_floor`], estimated by
+//! [`AutoNoiseFloor`]) every term is built from the floored gradient
+//! `g (|g| - t)+ / |g|`: its direction kept, its magnitude less `t`, zero
+//! below. The floored gradient is not the gradient of anything, so its
+//! linear part cannot come from the density's spectrum: a floored set
+//! holds its three components as volumes ([`Term::Linear`], three more).
 
 use std::fmt;
 use std::str::FromStr;
@@ -152,6 +160,19 @@ impl ShadingModel {
             }
         }
     }
+
+    /// The mean of `S(N . L)` over all normals (`N . L` uniform on
+    /// `[-1, 1]`) for one light of intensity 1: 1/2 hemispherical, 1/4
+    /// GCHS and exact diffuse, and 1/4 for SH too (its band 0, the mean,
+    /// is the clamped cosine's own); 0 for plain FVR.
+    pub fn mean_response(self) -> f64 {
+        match self {
+            ShadingModel::None => 0.0,
+            ShadingModel::Hemispherical => 0.5,
+            ShadingModel::Gchs | ShadingModel::Diffuse => 0.25,
+            ShadingModel::Sh { .. } => sh::clamped_cosine_band(0) / (4.0 * std::f64::consts::PI),
+        }
+    }
 }
 
 impl fmt::Display for ShadingModel {
@@ -240,6 +261,11 @@ pub struct Scene {
     pub environment: Option<ShLighting>,
     /// Depth-cue strength `C`, 0..=1.
     pub depth_cue: f64,
+    /// `t`, the gradient noise floor in the volume's value unit per world
+    /// unit (0: none): the diffuse part sees `max(|grad_s f| - t, 0)`, the
+    /// normal kept, so the background's noise does not light the volume's
+    /// box ([`AutoNoiseFloor`] estimates it).
+    pub noise_floor: f64,
 }
 
 impl Scene {
@@ -294,6 +320,13 @@ impl Scene {
         self
     }
 
+    /// The scene with gradient noise floor `t` (0: none; see
+    /// [`Scene::noise_floor`]).
+    pub fn noise_floor(mut self, t: f64) -> Self {
+        self.noise_floor = t;
+        self
+    }
+
     /// Plain FVR (`e = f`) with smoothing `s`.
     pub fn unshaded(smoothing: f64) -> Self {
         Self {
@@ -304,7 +337,15 @@ impl Scene {
             lights: Vec::new(),
             environment: None,
             depth_cue: 0.0,
+            noise_floor: 0.0,
         }
+    }
+
+    /// `(|g| - t)+ / |g|`: the factor the noise floor scales a smoothed
+    /// gradient `g` of magnitude `m` by (1 without a floor, 0 at or below it).
+    #[inline]
+    pub fn floor_factor(&self, m: f64) -> f64 {
+        floor_factor(self.noise_floor, m)
     }
 
     /// Checks every number and combination.
@@ -334,6 +375,12 @@ impl Scene {
             (0.0..=1.0).contains(&self.depth_cue),
             "between 0 and 1",
         )?;
+        check(
+            "noise floor",
+            self.noise_floor,
+            self.noise_floor.is_finite() && self.noise_floor >= 0.0,
+            "finite and >= 0 (value units per world unit)",
+        )?;
 
         for l in &self.lights {
             Light::new(l.direction, l.intensity)?;
@@ -348,7 +395,7 @@ impl Scene {
         Ok(())
     }
 
-    /// The direct (spatial-domain) shading of one point: `ka f + kd |grad| S`
+    /// The direct (spatial-domain) shading of one point: `ka f + kd (|grad| - t)+ S`
     /// for gradient `grad = grad_s f` (no depth cue), or `f` for
     /// [`ShadingModel::None`]. The reference every term set is measured
     /// against. For many points use [`Scene::shader`], which builds the SH
@@ -395,17 +442,18 @@ pub struct Shader<'a> {
 }
 
 impl Shader<'_> {
-    /// `ka f + kd |grad| S(N . L)` (or `f` for [`ShadingModel::None`]).
+    /// `ka f + kd (|grad| - t)+ S(N . L)` (or `f` for [`ShadingModel::None`]).
     pub fn shade(&self, f: f64, grad: DVec3) -> f64 {
         let sc = self.scene;
         if sc.model == ShadingModel::None {
             return f;
         }
-        let m = grad.length();
+        let full = grad.length();
+        let m = full * sc.floor_factor(full);
         if m.is_nan() || m <= 0.0 {
             return sc.ambient * f;
         }
-        let n = -grad / m;
+        let n = -grad / full;
         let diffuse = match &self.sh {
             Some(light) => light.irradiance(n),
             None => sc
@@ -429,6 +477,9 @@ pub enum Term {
     Quadratic(usize, usize),
     /// `f_i f_j f_k / |grad_s f|^2`, `i <= j <= k`.
     Cubic(usize, usize, usize),
+    /// `f_i`, a component of the floored gradient: with a noise floor the
+    /// linear part no longer comes from the density's spectrum.
+    Linear(usize),
     /// `|grad_s f| Y_lm(N)`.
     Harmonic {
         /// Band.
@@ -455,6 +506,7 @@ impl Term {
         match *self {
             Term::Density => f,
             Term::GradientMagnitude => m,
+            Term::Linear(i) => a[i],
             Term::Quadratic(i, j) => a[i] * a[j] / m,
             Term::Cubic(i, j, k) => a[i] * a[j] / m * a[k] / m,
             Term::Harmonic { l, m: mm } => {
@@ -473,11 +525,24 @@ impl fmt::Display for Term {
         match *self {
             Term::Density => write!(f, "f"),
             Term::GradientMagnitude => write!(f, "|grad f|"),
+            Term::Linear(i) => write!(f, "f{}", AX[i]),
             Term::Quadratic(i, j) => write!(f, "f{} f{} / |grad f|", AX[i], AX[j]),
             Term::Cubic(i, j, k) => write!(f, "f{} f{} f{} / |grad f|^2", AX[i], AX[j], AX[k]),
             Term::Harmonic { l, m } => write!(f, "|grad f| Y({l},{m})"),
             Term::Baked => write!(f, "baked shading"),
         }
+    }
+}
+
+/// `(m - t)+ / m`: the noise floor's factor for a gradient of magnitude `m`.
+#[inline]
+fn floor_factor(t: f64, m: f64) -> f64 {
+    if t <= 0.0 {
+        1.0
+    } else if m > t {
+        (m - t) / m
+    } else {
+        0.0
     }
 }
 
@@ -487,6 +552,8 @@ pub struct TermSet {
     model: ShadingModel,
     terms: Vec<Term>,
     smoothing: f64,
+    /// The gradient noise floor the volumes are built with.
+    noise_floor: f64,
     /// The lights a baked term holds.
     baked_lights: Vec<Light>,
 }
@@ -494,11 +561,20 @@ pub struct TermSet {
 impl TermSet {
     /// The fewest term volumes that render `scene`. GCHS is baked for the
     /// scene's lights unless `relightable` (then 18 volumes that serve any
-    /// light); exact diffuse is always baked.
+    /// light); exact diffuse is always baked. With a noise floor the
+    /// models whose linear part comes from the density's spectrum
+    /// (hemispherical, relightable GCHS, SH) take the floored gradient's
+    /// three components as volumes instead.
     pub fn plan(scene: &Scene, relightable: bool) -> Result<Self, ShadingError> {
+        Self::plan_floored(scene, relightable, scene.noise_floor > 0.0)
+    }
+
+    /// [`TermSet::plan`], with the floored gradient's linear volumes when
+    /// `floored` (a plan made before an automatic floor is measured).
+    pub(crate) fn plan_floored(scene: &Scene, relightable: bool, floored: bool) -> Result<Self, ShadingError> {
         scene.validate()?;
         use Term::*;
-        let terms = match scene.model {
+        let mut terms = match scene.model {
             ShadingModel::None => vec![Density],
             ShadingModel::Hemispherical => vec![Density, GradientMagnitude],
             ShadingModel::Gchs if relightable => {
@@ -528,6 +604,9 @@ impl TermSet {
                 t
             }
         };
+        if floored && terms.contains(&GradientMagnitude) {
+            terms.extend((0..3).map(Linear));
+        }
         let baked_lights = if terms.contains(&Baked) {
             scene.lights.clone()
         } else {
@@ -537,6 +616,11 @@ impl TermSet {
             model: scene.model,
             terms,
             smoothing: scene.smoothing,
+            noise_floor: if scene.model.is_shaded() {
+                scene.noise_floor
+            } else {
+                0.0
+            },
             baked_lights,
         })
     }
@@ -556,6 +640,11 @@ impl TermSet {
         self.smoothing
     }
 
+    /// The gradient noise floor the volumes are built with (0: none).
+    pub fn noise_floor(&self) -> f64 {
+        self.noise_floor
+    }
+
     /// The smoothed gradient the term volumes are built from: `grad_s f`
     /// at the set's smoothing.
     pub fn gradient(&self, volume: &Volume, progress: impl FnMut(f64)) -> Result<Gradient, ShadingError> {
@@ -563,11 +652,13 @@ impl TermSet {
     }
 
     /// Whether the set can render `scene` without rebuilding its volumes
-    /// (same model and smoothing, and for baked terms the same lights).
+    /// (same model, smoothing and noise floor, and for baked terms the same
+    /// lights).
     pub fn serves(&self, scene: &Scene) -> bool {
         let baked_ok = !self.terms.contains(&Term::Baked) || self.baked_lights == scene.lights;
         let model_ok = self.model == scene.model || (!self.model.is_shaded() && !scene.model.is_shaded());
-        let gradient_ok = self.terms.len() == 1 || self.smoothing == scene.smoothing;
+        let gradient_ok =
+            self.terms.len() == 1 || (self.smoothing == scene.smoothing && self.noise_floor == scene.noise_floor);
         model_ok && gradient_ok && baked_ok
     }
 
@@ -618,9 +709,11 @@ impl TermSet {
                 (Term::Density, _) | (_, None) => volume.clone(),
                 (term, Some(g)) => {
                     let src = volume.as_slice();
+                    let t = self.noise_floor;
                     let mut values = vec![0.0f32; src.len()];
                     values.par_iter_mut().enumerate().for_each(|(idx, o)| {
                         let gv = DVec3::from_array(g.at_index(idx));
+                        let gv = gv * floor_factor(t, gv.length());
                         *o = term.value(src[idx] as f64, gv, &baked) as f32;
                     });
                     Volume::from_vec(volume.dims(), volume.spacing(), values).expect("same dimensions as the input")
@@ -650,9 +743,10 @@ impl TermSet {
             return Err(ShadingError::Stale {
                 built: self.describe(),
                 wanted: format!(
-                    "{} (smoothing {}, {} lights)",
+                    "{} (smoothing {}, noise floor {}, {} lights)",
                     scene.model,
                     scene.smoothing,
+                    scene.noise_floor,
                     scene.lights.len()
                 ),
             });
@@ -738,6 +832,13 @@ impl TermSet {
                 }
             }
         }
+        // A floored set holds the linear part as volumes of its own.
+        if let Some(first) = index(Term::Linear(0)) {
+            let g = std::mem::replace(&mut out[density].gradient, DVec3::ZERO).to_array();
+            for (a, ga) in g.into_iter().enumerate() {
+                out[first + a].constant = ga;
+            }
+        }
         Ok(())
     }
 
@@ -761,39 +862,55 @@ impl TermSet {
         };
         let n = self.terms.len();
         let plural = if n == 1 { "" } else { "s" };
-        format!("{} ({n} term volume{plural}{how})", self.model)
+        let floor = if self.noise_floor > 0.0 {
+            format!(", noise floor {:.4}", self.noise_floor)
+        } else {
+            String::new()
+        };
+        format!("{} ({n} term volume{plural}{how}{floor})", self.model)
     }
 }
 
-/// The diffuse weight that balances the diffuse part against the density:
-/// `kd = mean f / mean |grad_s f|` over the volume, so that with one light
-/// of intensity 1 the diffuse emission weighs about as much as the ambient
-/// one whatever the volume's size, units and value range (`kd = 1` lets the
-/// density outweigh a head's diffuse part ninefold). Both means are over
-/// every voxel, world units.
+/// The diffuse weight that balances the diffuse part against the ambient
+/// one: `kd = 0.3 mean f / (S_mean mean |grad_s f|)` over the volume, with
+/// `S_mean` the model's mean response ([`ShadingModel::mean_response`]),
+/// so that with one light of intensity 1 the diffuse emission averages the
+/// paper's ambient emission `0.3 f` whatever the volume's size, units and
+/// value range and whatever the scene's own `ka` (`kd = 1` lets the density
+/// outweigh a head's diffuse part ninefold). The means are over every
+/// voxel, world units; `|grad_s f|` is taken above the scene's noise floor,
+/// as the diffuse part sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AutoDiffuse {
-    /// The weight: the ratio of the means, or 1 when either is not positive.
+    /// The weight, or 1 when a mean is not positive.
     pub kd: f64,
     /// The mean density.
     pub mean_density: f64,
-    /// The mean smoothed gradient magnitude.
+    /// The mean smoothed gradient magnitude (above the noise floor).
     pub mean_gradient: f64,
+    /// The model's mean response `S_mean`.
+    pub mean_response: f64,
 }
 
 impl AutoDiffuse {
-    /// The weight of `volume` whose smoothed gradient is `gradient`.
-    pub fn of(volume: &Volume, gradient: &Gradient) -> Self {
+    /// The ambient weight the diffuse part is balanced against: the paper's.
+    pub const REFERENCE_AMBIENT: f64 = 0.3;
+
+    /// The weight for `scene`'s model and noise floor on `volume`, whose
+    /// smoothed gradient is `gradient`.
+    pub fn of(volume: &Volume, gradient: &Gradient, scene: &Scene) -> Self {
+        let noise_floor = scene.noise_floor;
         let n = volume.len().max(1) as f64;
         let mean_density = volume.as_slice().par_iter().map(|&v| v as f64).sum::<f64>() / n;
         let [gx, gy, gz] = &gradient.components;
         let mean_gradient = (gx.as_slice(), gy.as_slice(), gz.as_slice())
             .into_par_iter()
-            .map(|(&x, &y, &z)| DVec3::new(x as f64, y as f64, z as f64).length())
+            .map(|(&x, &y, &z)| (DVec3::new(x as f64, y as f64, z as f64).length() - noise_floor).max(0.0))
             .sum::<f64>()
             / n;
-        let kd = if mean_density > 0.0 && mean_gradient > 0.0 {
-            mean_density / mean_gradient
+        let mean_response = scene.model.mean_response();
+        let kd = if mean_density > 0.0 && mean_gradient > 0.0 && mean_response > 0.0 {
+            Self::REFERENCE_AMBIENT * mean_density / (mean_response * mean_gradient)
         } else {
             1.0
         };
@@ -801,12 +918,127 @@ impl AutoDiffuse {
             kd,
             mean_density,
             mean_gradient,
+            mean_response,
         }
     }
 
-    /// The weight of `volume` at gradient smoothing `smoothing`.
-    pub fn compute(volume: &Volume, smoothing: f64) -> Result<Self, ShadingError> {
-        Ok(Self::of(volume, &smoothed_gradient(volume, smoothing, |_| {})?))
+    /// The weight for `scene` on `volume`, its smoothed gradient computed.
+    pub fn compute(volume: &Volume, scene: &Scene) -> Result<Self, ShadingError> {
+        Ok(Self::of(
+            volume,
+            &smoothed_gradient(volume, scene.smoothing, |_| {})?,
+            scene,
+        ))
+    }
+}
+
+/// The gradient noise floor measured on a volume's background: a scanner's
+/// noise has a gradient too, so `kd |grad_s f| S` would light every voxel
+/// of the air and fill the volume's box with a fog whose faces show in the
+/// image (in ray casting too: it is the emission model). The floor is
+/// [`AutoNoiseFloor::FACTOR`] times the median `|grad_s f|` over the
+/// background's voxels: those within three noise deviations of the
+/// background level ([`Volume::background`], the border's median), the
+/// deviation being the border's median absolute deviation x 1.4826 (the
+/// std of Gaussian noise). A background without noise (a template's mask,
+/// a phantom: a border of one value, to [`AutoNoiseFloor::NOISE_RESOLUTION`])
+/// gets no floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AutoNoiseFloor {
+    /// The floor `t`, value units per world unit (0: none).
+    pub threshold: f64,
+    /// The background level.
+    pub background: f64,
+    /// The background's noise deviation (robust std).
+    pub noise: f64,
+    /// How many voxels were taken as the background.
+    pub voxels: usize,
+    /// Their median smoothed gradient magnitude.
+    pub median_gradient: f64,
+}
+
+impl AutoNoiseFloor {
+    /// The floor in medians of the background's `|grad_s f|`: for Gaussian
+    /// noise the smoothed gradient is a 3-vector of normals, whose
+    /// magnitude has its median at 1.54 of their std and exceeds 4.6 (three
+    /// medians) with probability 4e-4, so the fog goes while edges, tens of
+    /// noise deviations strong, lose a few percent.
+    pub const FACTOR: f64 = 3.0;
+
+    /// Gaussian noise's std in median absolute deviations.
+    const MAD_TO_STD: f64 = 1.4826;
+
+    /// Deviations below this fraction of the volume's largest deviation
+    /// from the background are rounding (f32 keeps 6e-8), or a phantom's
+    /// tails, not noise: a scanner's noise is thousands of times stronger.
+    pub const NOISE_RESOLUTION: f64 = 1e-5;
+
+    /// The background level and its noise deviation, from the border alone
+    /// (cheap: whether a floor will be needed, before the gradient exists).
+    pub fn background_noise(volume: &Volume) -> (f64, f64) {
+        let mut border = volume.border_voxels();
+        let level = crate::volume::median(&mut border);
+        let mut dev: Vec<f32> = border.iter().map(|&v| (v as f64 - level).abs() as f32).collect();
+        let noise = Self::MAD_TO_STD * crate::volume::median(&mut dev);
+        let (lo, hi) = volume.value_range();
+        let range = (hi as f64 - level).abs().max((lo as f64 - level).abs());
+        (
+            level,
+            if noise > Self::NOISE_RESOLUTION * range {
+                noise
+            } else {
+                0.0
+            },
+        )
+    }
+
+    /// The floor of `volume` whose smoothed gradient is `gradient`.
+    pub fn of(volume: &Volume, gradient: &Gradient) -> Self {
+        let (background, noise) = Self::background_noise(volume);
+        let mut out = Self {
+            threshold: 0.0,
+            background,
+            noise,
+            voxels: 0,
+            median_gradient: 0.0,
+        };
+        if noise.is_nan() || noise <= 0.0 {
+            return out;
+        }
+        let [gx, gy, gz] = &gradient.components;
+        let band = 3.0 * noise;
+        let mut mags: Vec<f32> = (volume.as_slice(), gx.as_slice(), gy.as_slice(), gz.as_slice())
+            .into_par_iter()
+            .filter(|(v, ..)| (**v as f64 - background).abs() <= band)
+            .map(|(_, &x, &y, &z)| DVec3::new(x as f64, y as f64, z as f64).length() as f32)
+            .collect();
+        out.voxels = mags.len();
+        out.median_gradient = crate::volume::median(&mut mags);
+        out.threshold = Self::FACTOR * out.median_gradient;
+        out
+    }
+}
+
+impl fmt::Display for AutoNoiseFloor {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.noise > 0.0 {
+            write!(
+                f,
+                "{:.4} (auto: {} x the median |grad f| {:.4} of {} background voxels, noise {:.4} around {:.4})",
+                self.threshold,
+                Self::FACTOR,
+                self.median_gradient,
+                self.voxels,
+                self.noise,
+                self.background
+            )
+        } else {
+            write!(
+                f,
+                "0 (auto: the background, {:.4} at the border, has no noise)",
+                self.background
+            )
+        }
     }
 }
 
@@ -814,8 +1046,12 @@ impl fmt::Display for AutoDiffuse {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{:.4} (auto: mean density {:.4} / mean |grad f| {:.4})",
-            self.kd, self.mean_density, self.mean_gradient
+            "{:.4} (auto: {} x mean density {:.4} / (mean response {} x mean |grad f| {:.4}))",
+            self.kd,
+            Self::REFERENCE_AMBIENT,
+            self.mean_density,
+            self.mean_response,
+            self.mean_gradient
         )
     }
 }
@@ -827,7 +1063,9 @@ mod tests {
     #[test]
     fn auto_diffuse_is_the_ratio_of_the_means() {
         // f alternates 1 and 3 (mean 2); the gradient is (3c, 4c, 0) with c
-        // alternating 1 and 2 (|g| 5 and 10, mean 7.5): kd = 2 / 7.5.
+        // alternating 1 and 2 (|g| 5 and 10, mean 7.5): for SH (mean
+        // response 1/4) kd = 0.3 x 2 / (7.5 / 4); hemispherical (1/2) half
+        // of that; a floor of 2 leaves |g| 3 and 8 (mean 5.5).
         let dims = [4, 3, 2];
         let n = 24;
         let f: Vec<f32> = (0..n).map(|i| if i % 2 == 0 { 1.0 } else { 3.0 }).collect();
@@ -838,16 +1076,42 @@ mod tests {
             components: [comp(3.0), comp(4.0), comp(0.0)],
             smoothing: 1.0,
         };
-        let a = AutoDiffuse::of(&volume, &g);
+        let sh = Scene::sh(2);
+        let a = AutoDiffuse::of(&volume, &g, &sh);
         assert!((a.mean_density - 2.0).abs() < 1e-12, "{a:?}");
         assert!((a.mean_gradient - 7.5).abs() < 1e-12, "{a:?}");
-        assert!((a.kd - 2.0 / 7.5).abs() < 1e-12, "{a:?}");
+        assert!((a.kd - 0.3 * 2.0 / (0.25 * 7.5)).abs() < 1e-12, "{a:?}");
+        let hemi = AutoDiffuse::of(&volume, &g, &Scene::shaded(ShadingModel::Hemispherical));
+        assert!((hemi.kd - 0.3 * 2.0 / (0.5 * 7.5)).abs() < 1e-12, "{hemi:?}");
+        let floored = AutoDiffuse::of(&volume, &g, &sh.clone().noise_floor(2.0));
+        assert!((floored.mean_gradient - 5.5).abs() < 1e-12, "{floored:?}");
         // A flat volume has no gradient: kd falls back to 1.
         let flat = Gradient {
             components: [comp(0.0), comp(0.0), comp(0.0)],
             smoothing: 1.0,
         };
-        assert_eq!(AutoDiffuse::of(&volume, &flat).kd, 1.0);
+        assert_eq!(AutoDiffuse::of(&volume, &flat, &sh).kd, 1.0);
+    }
+
+    #[test]
+    fn mean_responses_are_the_averages_over_the_sphere() {
+        // N . L is uniform on [-1, 1] for uniform normals: the midpoint sum
+        // of S over 2e5 cells (error ~1e-11 for the smooth models, the
+        // diffuse kink at 0 falls on a cell edge).
+        let n = 200_000;
+        for model in [
+            ShadingModel::Hemispherical,
+            ShadingModel::Gchs,
+            ShadingModel::Diffuse,
+            ShadingModel::Sh { order: 2 },
+            ShadingModel::Sh { order: 4 },
+        ] {
+            let mean = (0..n)
+                .map(|i| model.response(-1.0 + (i as f64 + 0.5) * 2.0 / n as f64))
+                .sum::<f64>()
+                / n as f64;
+            assert!((mean - model.mean_response()).abs() < 1e-9, "{model}: {mean}");
+        }
     }
 
     fn scene(model: ShadingModel) -> Scene {
@@ -862,6 +1126,7 @@ mod tests {
             ],
             environment: None,
             depth_cue: 0.0,
+            noise_floor: 0.0,
         }
     }
 

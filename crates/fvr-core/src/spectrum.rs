@@ -96,10 +96,12 @@ pub enum SpectrumError {
     Inconsistent(String),
 }
 
-/// Revision of the transform and storage layout of [`SpectralVolume`]:
-/// bump when the transform or layout changes, so cached spectra go stale
-/// (it is part of every [`crate::cache::CacheKey`]).
-pub const SPECTRUM_REVISION: u32 = 1;
+/// Revision of the transform and storage layout of [`SpectralVolume`] and
+/// of the term volumes it is built from: bump when either changes, so
+/// cached spectra go stale (it is part of every [`crate::cache::CacheKey`]).
+/// 2: the background is the border's median, in the spectrum and in the
+/// smoothed gradient the shading terms come from.
+pub const SPECTRUM_REVISION: u32 = 2;
 
 /// Everything a [`SpectralVolume`] is made of, for
 /// [`SpectralVolume::from_parts`] (the storage shape, index and kernel
@@ -166,7 +168,7 @@ pub struct Progress {
 /// Per-term constants of a spectral volume.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TermSpectrum {
-    /// The background (mean of the border voxels) subtracted before the FFT.
+    /// The background (median of the border voxels) subtracted before the FFT.
     pub background: f64,
     /// The normalisation: the term was divided by this (its largest
     /// absolute deviation from the background) before the FFT, so values

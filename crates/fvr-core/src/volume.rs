@@ -240,19 +240,27 @@ impl Volume {
         }
     }
 
-    /// Mean of the voxels on the six faces of the grid, in f64.
+    /// The background: the median of the voxels on the six faces of the
+    /// grid, in f64.
     ///
-    /// This is the background that preprocessing subtracts (and adds back
-    /// analytically), so a non-zero background does not wrap around.
-    pub fn border_mean(&self) -> f64 {
+    /// Preprocessing subtracts it (and adds it back analytically), so a
+    /// non-zero background does not wrap around, and the smoothed gradient
+    /// takes the volume to continue at it beyond its box. The median, not
+    /// the mean: a scan cut through the body (a head's neck on the bottom
+    /// face) keeps the air's value, where the mean would put a step at
+    /// every face of air and light the box's faces in shaded images.
+    pub fn background(&self) -> f64 {
+        median(&mut self.border_voxels())
+    }
+
+    /// The values of the voxels on the six faces of the grid (each once).
+    pub fn border_voxels(&self) -> Vec<f32> {
         let [nx, ny, nz] = self.dims();
-        let (mut sum, mut count) = (0.0f64, 0usize);
+        let mut border = Vec::with_capacity(border_count([nx, ny, nz]));
         for (r, row) in self.as_slice().chunks_exact(nx).enumerate() {
-            let (s, c) = border_of_row(row, r % ny, r / ny, ny, nz);
-            sum += s;
-            count += c;
+            push_border_of_row(row, r % ny, r / ny, ny, nz, &mut border);
         }
-        sum / count as f64
+        border
     }
 
     /// Smallest and largest value.
@@ -270,24 +278,46 @@ impl Volume {
     }
 }
 
-/// The sum and count of the border voxels in x row `(j, k)` of a volume
-/// with `ny` rows and `nz` planes: the whole row on a y or z face, else its
-/// two ends (one when `nx == 1`).
-fn border_of_row(row: &[f32], j: usize, k: usize, ny: usize, nz: usize) -> (f64, usize) {
+/// Appends the border voxels in x row `(j, k)` of a volume with `ny` rows
+/// and `nz` planes to `out`: the whole row on a y or z face, else its two
+/// ends (one when `nx == 1`).
+fn push_border_of_row(row: &[f32], j: usize, k: usize, ny: usize, nz: usize, out: &mut Vec<f32>) {
     if k == 0 || k == nz - 1 || j == 0 || j == ny - 1 {
-        (row.iter().map(|&v| v as f64).sum(), row.len())
+        out.extend_from_slice(row);
     } else if row.len() > 1 {
-        (row[0] as f64 + row[row.len() - 1] as f64, 2)
+        out.extend([row[0], row[row.len() - 1]]);
     } else {
-        (row[0] as f64, 1)
+        out.push(row[0]);
+    }
+}
+
+/// How many voxels lie on the faces of a `dims` grid.
+fn border_count([nx, ny, nz]: [usize; 3]) -> usize {
+    let inner = |n: usize| n.saturating_sub(2);
+    nx * ny * nz - inner(nx) * inner(ny) * inner(nz)
+}
+
+/// The median of `values` (the mean of the two middle ones for an even
+/// count), reordering them; 0 for none.
+pub(crate) fn median(values: &mut [f32]) -> f64 {
+    let n = values.len();
+    if n == 0 {
+        return 0.0;
+    }
+    let (lower, &mut mid, _) = values.select_nth_unstable_by(n / 2, f32::total_cmp);
+    if n % 2 == 1 {
+        mid as f64
+    } else {
+        let below = lower.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        0.5 * (below as f64 + mid as f64)
     }
 }
 
 /// What preprocessing needs to know of a volume before transforming it:
-/// the background (the mean of the border voxels) and the range.
+/// the background (the median of the border voxels) and the range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlaneStats {
-    /// Mean of the voxels on the six faces ([`Volume::border_mean`]).
+    /// The median of the voxels on the six faces ([`Volume::background`]).
     pub background: f64,
     /// Smallest value.
     pub min: f64,
@@ -324,7 +354,7 @@ pub trait PlaneSource: Sync {
     fn stats(&self) -> Result<PlaneStats, VolumeError> {
         let [nx, ny, nz] = self.dims();
         let mut buf = vec![0.0f32; nx * ny];
-        let (mut sum, mut count) = (0.0f64, 0usize);
+        let mut border = Vec::with_capacity(border_count([nx, ny, nz]));
         let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
         for k in 0..nz {
             self.plane(k, &mut buf);
@@ -341,13 +371,11 @@ pub trait PlaneSource: Sync {
                     min = min.min(v as f64);
                     max = max.max(v as f64);
                 }
-                let (s, c) = border_of_row(row, j, k, ny, nz);
-                sum += s;
-                count += c;
+                push_border_of_row(row, j, k, ny, nz, &mut border);
             }
         }
         Ok(PlaneStats {
-            background: sum / count as f64,
+            background: median(&mut border),
             min,
             max,
         })
@@ -369,7 +397,7 @@ impl PlaneSource for Volume {
         self.check_finite()?;
         let (min, max) = self.value_range();
         Ok(PlaneStats {
-            background: self.border_mean(),
+            background: self.background(),
             min: min as f64,
             max: max as f64,
         })

@@ -72,7 +72,7 @@ fn plane_points(volume: &Volume, view: &View, n: usize) -> Vec<[f64; 3]> {
 /// Relative RMSE of the interpolated spectrum against the direct DTFT.
 fn slice_error<T: Real>(volume: &Volume, kernel: Kernel, sigma: f64, view: &View) -> (f64, f64) {
     let spec = SpectralVolume::<T>::build(&[volume], kernel, sigma, |_| {}).unwrap();
-    let bg = volume.border_mean();
+    let bg = volume.background();
     let mut num = 0.0;
     let mut den = 0.0;
     let mut max_err: f64 = 0.0;

@@ -1144,10 +1144,15 @@ fn the_term_count_names_the_shading_models_it_can_be() {
     assert_eq!(with(7), ["sh order 2"]);
     assert_eq!(with(16), ["sh order 4"]);
     assert_eq!(with(18), ["gchs relightable"]);
-    assert!(with(5).is_empty());
-    assert!(EntryHeader { terms: 5, ..base }
+    // A noise floor adds the floored gradient's three components.
+    assert_eq!(with(5), ["hemispherical with a noise floor"]);
+    assert_eq!(with(10), ["sh order 2 with a noise floor"]);
+    assert_eq!(with(19), ["sh order 4 with a noise floor"]);
+    assert_eq!(with(21), ["gchs relightable with a noise floor"]);
+    assert!(with(6).is_empty());
+    assert!(EntryHeader { terms: 6, ..base }
         .describe()
-        .starts_with("unknown shading, 5 terms"));
+        .starts_with("unknown shading, 6 terms"));
 }
 
 /// Damaged, renamed, stale and unreadable entries are listed with why (the

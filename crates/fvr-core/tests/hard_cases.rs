@@ -72,7 +72,7 @@ fn prime_non_cubic_anisotropic_every_view() {
 
 #[test]
 fn constant_and_tiny_volumes_give_value_times_chord() {
-    // The background is the border mean, added back as value x chord
+    // The background is the border median, added back as value x chord
     // length of the voxel-cell box: exact for constant volumes (bound 1e-6).
     for (dims, spacing) in [
         ([1, 1, 1], [2.0, 1.0, 0.5]),

@@ -190,3 +190,50 @@ fn views_a_hair_off_an_axis_render_like_their_neighbours() {
     assert!(hair.data().iter().all(|v| v.is_finite()));
     assert!(e < bound && on_axis < bound, "{e:e} {on_axis:e}");
 }
+
+#[test]
+fn an_automatic_noise_floor_plans_its_volumes_only_for_a_noisy_background() {
+    // Blobs have a background of one value: the floor measures 0 and SH
+    // order 2 keeps its 7 volumes. The same blobs plus a uniform dither on
+    // every voxel (from a multiplicative hash, +-1e-3, the blobs' peaks
+    // 0.5 to 1) have a noisy border: the plan made before the floor is
+    // measured counts its three linear volumes, and so does the prepared
+    // set, whose floor is positive and reported.
+    let (_, clean) = wide_blobs();
+    let scene = Scene::sh(2).light(Light::towards(1.0, 1.0, 1.0));
+    let fvr = Fvr::new(&clean).scene(scene.clone()).auto_noise_floor(true);
+    assert_eq!(fvr.plan().unwrap().0.terms().len(), 7);
+    let p = fvr.prepare(|_| {}).unwrap();
+    let floor = p.report().noise_floor.expect("measured");
+    assert_eq!(
+        (floor.threshold, p.scene().noise_floor, p.terms().terms().len()),
+        (0.0, 0.0, 7),
+        "{floor}"
+    );
+
+    let dither = |i: usize| {
+        let h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
+        (h as f64 / (1u64 << 24) as f64 - 0.5) * 2e-3
+    };
+    let noisy = fvr_core::Volume::from_vec(
+        clean.dims(),
+        clean.spacing(),
+        clean
+            .as_slice()
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v + dither(i) as f32)
+            .collect(),
+    )
+    .unwrap();
+    let fvr = Fvr::new(&noisy).scene(scene).auto_noise_floor(true);
+    assert_eq!(fvr.plan().unwrap().0.terms().len(), 10);
+    let p = fvr.prepare(|_| {}).unwrap();
+    let floor = p.report().noise_floor.expect("measured");
+    assert!(
+        floor.threshold > 0.0 && p.scene().noise_floor == floor.threshold,
+        "{floor}"
+    );
+    assert_eq!(p.terms().terms().len(), 10, "{}", p.terms().describe());
+    assert_eq!(p.terms().noise_floor(), floor.threshold);
+}

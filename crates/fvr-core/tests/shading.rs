@@ -14,12 +14,13 @@
 use std::sync::Arc;
 
 use fvr_core::geometry::{ImageGeometry, View};
+use fvr_core::gradient::smoothed_gradient;
 use fvr_core::image::relative_rmse;
 use fvr_core::kernel::Kernel;
 use fvr_core::phantom::Phantom;
 use fvr_core::reference::project_emission_f64;
 use fvr_core::renderer::{alias_free_pixel_size, Renderer, TermWeight};
-use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
+use fvr_core::shading::{AutoNoiseFloor, Light, Scene, ShadingModel, TermSet};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::{DVec3, Volume};
 
@@ -48,6 +49,7 @@ fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
         ],
         environment: None,
         depth_cue,
+        noise_floor: 0.0,
     }
 }
 
@@ -245,7 +247,7 @@ fn flat_regions_and_awkward_lights_stay_finite() {
     }
     // Constant volume: no gradient, so every model is ka x f x the
     // (depth-cued) chord through the volume's box. The Fourier path is
-    // exactly zero here (the volume equals its border mean), so this checks
+    // exactly zero here (the volume equals its border median), so this checks
     // the background's chord integral against the ray caster's slab clip.
     for cue in [0.0, 0.5] {
         let sc = scene(ShadingModel::Gchs, cue);
@@ -281,4 +283,198 @@ fn cued_chords(geom: &ImageGeometry, h: [f64; 3], r: f64, cue: f64) -> Vec<f64> 
         }
     }
     out
+}
+
+#[test]
+fn the_noise_floor_matches_its_spatial_reference() {
+    // With a floor t every model shades `(|g| - t)+` (the normal kept);
+    // the reference floors the analytic gradient, FVR builds its terms
+    // (the linear ones too) from the floored spectral gradient. The floor
+    // is a tenth of the blobs' median |g| inside them, so it changes the
+    // image by far more than the bound (5.6e-2 to 8.3e-2, checked > 3e-2).
+    // Bound 1e-3 as above (measured 3.7e-4 to 6.3e-4); the soft
+    // threshold's kink at |g| = t is sampling loss like N.L's (at a
+    // quarter of the median, hemispherical reaches 1.03e-3).
+    let ph = phantom();
+    let vol = ph.sample(DIMS, SPACING, 1);
+    let geom = fine_geometry(&vol);
+    let kernel = Kernel::exp_semicircle(8, 2.0);
+    let smoothed = ph.smoothed_blobs(SMOOTH).expect("blobs only");
+    let mut inside: Vec<f64> = (0..vol.len())
+        .filter(|&i| vol.as_slice()[i] > 0.1)
+        .map(|i| {
+            let [nx, ny, _] = vol.dims();
+            let p = vol.world_position((i % nx) as f64, ((i / nx) % ny) as f64, (i / (nx * ny)) as f64);
+            smoothed.gradient(DVec3::from_array(p)).expect("blobs only").length()
+        })
+        .collect();
+    inside.sort_by(f64::total_cmp);
+    let t = 0.1 * inside[inside.len() / 2];
+    for (model, relight, cue) in [
+        (ShadingModel::Hemispherical, false, 0.0),
+        (ShadingModel::Gchs, true, 0.0),
+        (ShadingModel::Gchs, false, 0.6),
+        (ShadingModel::Sh { order: 2 }, false, 0.0),
+        (ShadingModel::Sh { order: 4 }, false, 0.6),
+    ] {
+        let plain = scene(model, cue);
+        let sc = plain.clone().noise_floor(t);
+        let want = reference(&ph, &sc, &geom, &vol);
+        let unfloored = reference(&ph, &plain, &geom, &vol);
+        let (got, terms) = fvr(&vol, &sc, relight, kernel, geom);
+        let (e, change) = (rel(&got, &want), rel(&unfloored, &want));
+        let how = if relight { " relightable" } else { "" };
+        println!(
+            "{model}{how}, cue {cue}, noise floor {t:.4}: {terms} terms, vs spatial reference {e:.2e} (bound 1e-3; the floor changes the image by {change:.2e})"
+        );
+        assert!(e.is_finite() && e <= 1e-3, "{model}{how} cue {cue}: {e:e}");
+        assert!(change > 0.03, "{model}: the floor must matter here, {change:e}");
+    }
+}
+
+/// Gaussian noise from SplitMix64 and Box-Muller, reproducible from `seed`.
+struct Noise(u64);
+
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn gauss(&mut self) -> f64 {
+        let (u, v) = (1.0 - self.uniform(), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+}
+
+#[test]
+fn the_noise_floor_estimate_rests_on_white_noise_in_closed_form() {
+    // A box of white Gaussian noise, std 2 around 10, unit voxels. The
+    // border's median absolute deviation x 1.4826 estimates the std
+    // (bound 3 %: ~23k border voxels give about 1 % std error). The
+    // smoothed gradient of white noise has per-axis variance
+    // sigma^2 int (2 pi w_x)^2 exp(-4 pi^2 s^2 |w|^2) d^3w
+    // = sigma^2 / (2 s^2) (4 pi s^2)^(-3/2) (the Nyquist box's tails are
+    // 1e-5 at s = 1.5), and its magnitude is Maxwell-distributed with median
+    // 1.5382 x that std: away from the faces (4 s, where zero padding
+    // halves the normal component's variance) the measured median must
+    // agree within 2 %. The floor, 3 medians, then sits at 4.6 std.
+    let (n, sigma, s) = (64usize, 2.0, 1.5);
+    let mut noise = Noise(7);
+    let v = Volume::from_vec(
+        [n; 3],
+        [1.0; 3],
+        (0..n * n * n).map(|_| (10.0 + sigma * noise.gauss()) as f32).collect(),
+    )
+    .unwrap();
+    let (level, dev) = AutoNoiseFloor::background_noise(&v);
+    println!("white noise: background {level:.4} (10), noise {dev:.4} (std {sigma}, bound 3 %)");
+    assert!(
+        (level - 10.0).abs() < 0.05 && (dev / sigma - 1.0).abs() < 0.03,
+        "{level} {dev}"
+    );
+    let g = smoothed_gradient(&v, s, |_| {}).unwrap();
+    let per_axis = sigma * (1.0 / (2.0 * s * s) * (4.0 * std::f64::consts::PI * s * s).powf(-1.5)).sqrt();
+    let margin = (4.0 * s).ceil() as usize;
+    let mut mags = Vec::new();
+    for k in margin..n - margin {
+        for j in margin..n - margin {
+            for i in margin..n - margin {
+                mags.push(DVec3::from_array(g.at_index((k * n + j) * n + i)).length());
+            }
+        }
+    }
+    mags.sort_by(f64::total_cmp);
+    let median = mags[mags.len() / 2];
+    let want = 1.5382 * per_axis;
+    println!("white noise: interior median |grad_s f| {median:.5}, closed form {want:.5} (bound 2 %)");
+    assert!((median / want - 1.0).abs() < 0.02, "{median} vs {want}");
+    // The estimate over every background voxel (the faces included).
+    let floor = AutoNoiseFloor::of(&v, &g);
+    println!("white noise: {floor}");
+    assert!(floor.voxels > n * n * n * 99 / 100, "{}", floor.voxels);
+    assert!(
+        (floor.threshold / (3.0 * want) - 1.0).abs() < 0.1,
+        "{}",
+        floor.threshold
+    );
+    // A background of one value (a mask, a phantom) has no noise: no floor.
+    let ph = phantom().sample(DIMS, SPACING, 1);
+    let masked = AutoNoiseFloor::of(&ph, &smoothed_gradient(&ph, s, |_| {}).unwrap());
+    println!("blobs: {masked}");
+    assert_eq!(masked.threshold, 0.0);
+}
+
+#[test]
+fn the_noise_floor_keeps_the_air_in_the_box_dark() {
+    // Spheres in air with white noise (std 2 % of the spheres' contrast):
+    // shaded without a floor, |grad_s f| of the noise lights the whole box
+    // (the diffuse emission is positive wherever the gradient is); with
+    // the automatic floor the air pixels inside the box's projection,
+    // those at least 4 pixels from where the plain image reaches 1 % of its
+    // peak, average at most 0.1 % of the shaded image's peak. SH order 2,
+    // kd auto, the default light, ambient 0.3: the front ends' default.
+    let n = 64;
+    let (_, clean) = fvr_core::phantom::build(fvr_core::phantom::PhantomKind::Spheres, [n; 3], [1.0; 3]);
+    let (lo, hi) = clean.value_range();
+    let mut noise = Noise(11);
+    let noisy: Vec<f32> = clean
+        .as_slice()
+        .iter()
+        .map(|&x| x + (0.02 * (hi - lo) as f64 * noise.gauss()) as f32)
+        .collect();
+    let vol = Volume::from_vec(clean.dims(), clean.spacing(), noisy).unwrap();
+    let v = fvr_core::defaults::view();
+    let geom = ImageGeometry::covering(96, 96, vol.bounding_radius()).unwrap();
+    let scene = Scene::sh(2).light(fvr_core::defaults::light(&v));
+    let render = |scene: Scene, floor: bool| {
+        let prepared = fvr_core::Fvr::new(&vol)
+            .scene(scene)
+            .auto_diffuse(true)
+            .auto_noise_floor(floor)
+            .prepare(|_| {})
+            .unwrap();
+        let mut r = prepared.renderer(geom).unwrap();
+        (
+            r.render(&v).unwrap(),
+            prepared.report().noise_floor,
+            prepared.terms().describe(),
+        )
+    };
+    let (plain, ..) = render(Scene::unshaded(1.0), false);
+    let (floored, floor, terms) = render(scene.clone(), true);
+    let (raw, none, raw_terms) = render(scene, false);
+    let floor = floor.expect("measured");
+    assert!(none.is_none() && floor.threshold > 0.0, "{floor}");
+    let (w, h) = (geom.width, geom.height);
+    let peak_plain = plain.data().iter().fold(0.0f32, |m, &x| m.max(x));
+    let object: Vec<bool> = plain.data().iter().map(|&x| x >= 0.01 * peak_plain).collect();
+    let near = |r: usize, c: usize| {
+        (r.saturating_sub(4)..=(r + 4).min(h - 1))
+            .any(|rr| (c.saturating_sub(4)..=(c + 4).min(w - 1)).any(|cc| object[rr * w + cc]))
+    };
+    let half = vol.half_extent();
+    let air: Vec<usize> = (0..h * w)
+        .filter(|&i| {
+            let (r, c) = (i / w, i % w);
+            fvr_core::geometry::box_chord(geom.pixel_center(&v, c, r), v.direction(), half) > 0.0 && !near(r, c)
+        })
+        .collect();
+    assert!(air.len() > 500, "{} air pixels", air.len());
+    let share = |img: &fvr_core::Image| {
+        let peak = img.data().iter().fold(0.0f64, |m, &x| m.max(x as f64));
+        air.iter().map(|&i| img.data()[i] as f64).sum::<f64>() / air.len() as f64 / peak
+    };
+    let (with, without) = (share(&floored), share(&raw));
+    println!(
+        "noisy spheres: noise floor {floor}; {terms} against {raw_terms}; in-box air ({} pixels) {:.3} % of the peak with the floor (bound 0.1 %), {:.3} % without",
+        air.len(),
+        100.0 * with,
+        100.0 * without
+    );
+    assert!(with.abs() <= 1e-3, "{with:e}");
+    assert!(without > 10.0 * with.abs().max(1e-4), "{without:e}");
 }

@@ -75,6 +75,38 @@ fn cpu_and_gpu_frames_of_one_prepared_scene_agree() {
 }
 
 #[test]
+fn a_noise_floored_scene_renders_alike_on_both() {
+    // The floor's three linear term volumes replace the density's analytic
+    // gradient term: the GPU weights them as it weights any term.
+    let Some(ctx) = test_context() else { return };
+    let (_, volume) = phantom::build(PhantomKind::Spheres, [40, 36, 32], [1.0, 1.1, 1.2]);
+    let scene = Scene::sh(2)
+        .light(Light::towards(1.0, 1.0, 1.0))
+        .noise_floor(0.05)
+        .depth_cue(0.25);
+    let prepared = Fvr::new(&volume).scene(scene).prepare(|_| {}).expect("prepare");
+    assert_eq!(prepared.terms().terms().len(), 10, "{}", prepared.terms().describe());
+    let geometry = ImageGeometry::covering(64, 64, volume.bounding_radius()).expect("geometry");
+    let view = View::looking(DVec3::new(0.5, -1.0, -0.45)).expect("view");
+    let a = Device::open(Backend::Cpu)
+        .expect("cpu")
+        .renderer(&prepared, geometry)
+        .expect("cpu renderer")
+        .render(&view)
+        .expect("cpu frame");
+    let b = Device::with_context(Backend::Gpu, Arc::new(ctx))
+        .renderer(&prepared, geometry)
+        .expect("gpu renderer")
+        .render(&view)
+        .expect("gpu frame");
+    let rmse = rel_rmse(&b, &a);
+    eprintln!(
+        "GPU vs CPU frame of a noise-floored SH2 scene (10 terms): relative RMSE {rmse:.2e} (bound {FRAME_BOUND:e})"
+    );
+    assert!(rmse < FRAME_BOUND, "{rmse:e}");
+}
+
+#[test]
 fn an_f64_plan_renders_on_the_cpu_under_auto_and_fails_under_gpu() {
     let Some(ctx) = test_context() else { return };
     let ctx = Arc::new(ctx);

@@ -112,6 +112,7 @@ fn every_shading_model_matches_the_cpu_frame() {
             lights: vec![light],
             environment: None,
             depth_cue: cue,
+            noise_floor: 0.0,
         };
         let terms = TermSet::plan(&scene, relightable).expect("plan");
         let built = terms.build_volumes(&vol, |_| {}).expect("terms");

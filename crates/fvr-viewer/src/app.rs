@@ -301,6 +301,7 @@ impl ViewerApp {
             error: self.error.as_deref(),
             progress: self.jobs.busy().then(|| self.jobs.progress()),
             built_smoothing: self.jobs.built.as_ref().map(|b| b.scene.smoothing),
+            built_noise_floor: self.jobs.built.as_ref().map(|b| b.scene.noise_floor),
             environment: lights::EnvStatus {
                 busy: self.environment.busy(),
                 loaded: self.environment.loaded.is_some(),

@@ -12,7 +12,6 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, TryRecvError};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 
 use egui::{Color32, ColorImage, TextureHandle, TextureId, TextureOptions};
 use fvr_core::renderer::{Emission, FrameTimings, Renderer};
@@ -249,11 +248,9 @@ pub(crate) struct FrameInput<'a> {
     pub tone: &'a ToneMap,
 }
 
-/// The result of [`Frames::render`]: the texture to draw and what the
-/// renderer's part of the frame cost on the CPU.
+/// The result of [`Frames::render`]: the texture to draw.
 pub(crate) struct Rendered {
     pub texture: TextureId,
-    pub render_cpu: Duration,
     /// The geometry rendered: the one asked for, or while its passes are
     /// built in the background, the current renderer's.
     pub geometry: ImageGeometry,
@@ -306,7 +303,6 @@ impl Frames {
                     f.timing_due = false;
                 }
                 let r = &mut f.renderers[0];
-                let t = Instant::now();
                 r.render(ctx, view, emission, Some(tone)).map_err(|e| e.to_string())?;
                 f.since_timing += 1;
                 f.timing_due = true;
@@ -316,12 +312,10 @@ impl Frames {
                 };
                 Ok(Rendered {
                     texture: id,
-                    render_cpu: t.elapsed(),
                     geometry: r.geometry(),
                 })
             }
             Frames::Cpu(f) => {
-                let t = Instant::now();
                 if f.renderer.geometry() != geometry {
                     f.renderer.set_geometry(geometry);
                     f.image = f.renderer.new_image();
@@ -330,7 +324,6 @@ impl Frames {
                     .renderer
                     .render_emission(view, emission, &mut f.image)
                     .map_err(|e| e.to_string())?;
-                let render_cpu = t.elapsed();
                 let image = color_image(&f.image, tone);
                 let texture = match &mut f.texture {
                     Some(tex) => {
@@ -345,11 +338,7 @@ impl Frames {
                     }
                 };
                 f.timings = timings;
-                Ok(Rendered {
-                    texture,
-                    render_cpu,
-                    geometry,
-                })
+                Ok(Rendered { texture, geometry })
             }
         }
     }

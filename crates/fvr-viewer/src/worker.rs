@@ -93,6 +93,9 @@ pub(crate) struct Job {
     pub smoothing_auto: bool,
     /// Replace the scene's kd by the volume's balanced one (`Fvr::auto_diffuse`).
     pub auto_diffuse: bool,
+    /// Floor the gradient at the noise measured on the volume's background
+    /// (`Fvr::auto_noise_floor`).
+    pub auto_noise_floor: bool,
     pub relightable: bool,
     pub request: PlanRequest,
     /// Upload the spectrum here (and fit the plan to its limits).
@@ -260,6 +263,7 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
         .scene(scene)
         .relightable(job.relightable)
         .auto_diffuse(job.auto_diffuse)
+        .auto_noise_floor(job.auto_noise_floor)
         .request(request)
         .cache(cache.cloned());
     let fvr = match &job.gpu {
@@ -347,6 +351,7 @@ mod tests {
             },
             smoothing_auto: true,
             auto_diffuse: false,
+            auto_noise_floor: false,
             relightable: false,
             request: PlanRequest::default(),
             gpu: None,

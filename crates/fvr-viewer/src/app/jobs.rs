@@ -116,6 +116,7 @@ impl Jobs {
             scene: settings.scene(smoothing),
             smoothing_auto: settings.smoothing.is_none() && (new_volume || self.built.is_none()),
             auto_diffuse: settings.diffuse_auto && (new_volume || self.built.is_none()),
+            auto_noise_floor: settings.noise_floor,
             relightable: settings.relightable,
             request: settings.plan_request(),
             gpu: if wants_gpu(gpu, settings.backend) {

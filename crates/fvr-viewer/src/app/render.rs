@@ -124,6 +124,7 @@ impl FrameState {
         let fs = &mut self.scene;
         fs.model = b.scene.model;
         fs.smoothing = b.scene.smoothing;
+        fs.noise_floor = b.scene.noise_floor;
         fs.ambient = s.ambient;
         fs.diffuse = s.diffuse;
         fs.depth_cue = s.depth_cue;
@@ -238,7 +239,6 @@ impl ViewerApp {
                 f.last_key = Some(key);
                 let now = Instant::now();
                 self.stats.clock.tick(now);
-                self.stats.render_cpu = r.render_cpu;
                 self.stats.rendered += 1;
                 // What was drawn: a preview only once its passes exist.
                 let preview = preview.filter(|_| r.geometry == geometry);

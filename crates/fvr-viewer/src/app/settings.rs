@@ -32,10 +32,14 @@ pub struct Settings {
     pub ambient: f64,
     /// `kd`.
     pub diffuse: f64,
-    /// Whether `kd` follows the volume (`mean f / mean |grad f|`,
-    /// `fvr_core::shading::AutoDiffuse`), set when a volume's spectrum is
+    /// Whether `kd` follows the volume (`fvr_core::shading::AutoDiffuse`:
+    /// the diffuse part balanced against the paper's ambient part), set when a volume's spectrum is
     /// built; moving the slider turns it off.
     pub diffuse_auto: bool,
+    /// Whether the shaded models floor the gradient at the noise measured
+    /// on the volume's background (`fvr_core::shading::AutoNoiseFloor`,
+    /// measured at every build; 0 for a background without noise).
+    pub noise_floor: bool,
     /// Depth-cue strength, 0..=1.
     pub depth_cue: f64,
     /// Gradient smoothing in world units; `None`: the smallest voxel spacing.
@@ -89,6 +93,7 @@ impl Settings {
             ambient: 0.3,
             diffuse: 1.0,
             diffuse_auto: true,
+            noise_floor: true,
             depth_cue: 0.25,
             smoothing: None,
             lights: vec![default_light(view)],
@@ -130,6 +135,7 @@ impl Settings {
             model: self.model,
             relightable: self.model == ShadingModel::Gchs && self.relightable,
             smoothing: if shaded { self.smoothing } else { None },
+            noise_floor: shaded && self.noise_floor,
             baked_lights: self.baked().then(|| {
                 self.lights
                     .iter()
@@ -161,6 +167,7 @@ impl Settings {
             lights: self.lights.clone(),
             environment: None,
             depth_cue: self.depth_cue,
+            noise_floor: 0.0,
         }
     }
 }
@@ -176,6 +183,7 @@ pub(crate) struct BuildKey {
     model: ShadingModel,
     relightable: bool,
     smoothing: Option<f64>,
+    noise_floor: bool,
     baked_lights: Option<Vec<([f64; 3], f64)>>,
     kernel: Option<KernelChoice>,
     tolerance: Option<f64>,

@@ -56,6 +56,8 @@ pub(crate) struct Shown<'a> {
     /// The smoothing the spectrum on screen was built with (shown while
     /// the setting is automatic).
     pub built_smoothing: Option<f64>,
+    /// The gradient noise floor the spectrum on screen was built with.
+    pub built_noise_floor: Option<f64>,
     pub environment: lights::EnvStatus,
     /// The loader's warnings and the plan's notes.
     pub notes: &'a [String],
@@ -138,6 +140,13 @@ pub(crate) fn ui(ui: &mut egui::Ui, s: &mut Settings, state: &mut State, shown: 
             s.smoothing = Some(smoothing);
         }
     });
+    let floor = match shown.built_noise_floor {
+        Some(t) if s.noise_floor && t > 0.0 => format!("gradient noise floor (auto: {t:.4})"),
+        Some(_) if s.noise_floor => "gradient noise floor (auto: none, no noise)".to_string(),
+        _ => "gradient noise floor (auto)".to_string(),
+    };
+    ui.add_enabled(shaded, egui::Checkbox::new(&mut s.noise_floor, floor))
+        .on_hover_text("Soft-threshold |grad f| at the noise measured on the background, so it does not light the air");
     ui.separator();
     commands.extend(lights::ui(ui, s, &mut state.lights, shown.environment, shaded));
     ui.separator();

@@ -59,9 +59,6 @@ impl FrameClock {
 pub(crate) struct Stats {
     pub clock: FrameClock,
     pub passes: PassTimes,
-    /// The renderer's CPU-side part of the last frame (the whole CPU frame,
-    /// or the GPU frame's prepare, record and submit).
-    pub render_cpu: Duration,
     /// The viewer's own part of the last rendering `ui` call (UI, tone map
     /// and upload of the CPU path), without the renderer's.
     pub overhead: Duration,
@@ -79,7 +76,6 @@ impl Default for Stats {
         Self {
             clock: FrameClock::new(),
             passes: PassTimes::None,
-            render_cpu: Duration::ZERO,
             overhead: Duration::ZERO,
             frame_cpu: None,
             rendered: 0,
