@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 use crate::cache::{CacheKey, Evicted, Expected, Lookup, SpectralCache, Stored};
 use crate::error::Result;
 use crate::geometry::{ImageGeometry, View};
-use crate::gradient::Gradient;
+use crate::gradient::{smoothed_gradient, Gradient};
 use crate::image::Image;
 use crate::kernel::KernelChoice;
 use crate::plan::{Crop, PlanRequest, Precision, RenderPlan};
@@ -188,8 +188,10 @@ impl<'a> Fvr<'a> {
         let gradient = if (self.auto_diffuse || self.auto_noise_floor) && scene.model.is_shaded() {
             progress(Progress::at(Step::TermVolumes, 0.0));
             let t = Instant::now();
-            let g = TermSet::plan(&scene, self.relightable)?
-                .gradient(self.volume, |f| progress(Progress::at(Step::TermVolumes, 0.6 * f)))?;
+            let g = smoothed_gradient(self.volume, scene.smoothing, |f| {
+                progress(Progress::at(Step::TermVolumes, 0.6 * f))
+            })
+            .map_err(crate::shading::ShadingError::from)?;
             if self.auto_noise_floor {
                 let floor = AutoNoiseFloor::of(self.volume, &g);
                 scene.noise_floor = floor.threshold;

@@ -18,7 +18,8 @@
 //! Every model is written as `sum_t (c_t T_t(x) + g_t . grad_s f(x))` with
 //! light-independent volumes `T_t` and light-dependent weights: the linear
 //! part `grad_s f . L` comes free from the density's own spectrum (the
-//! slicer multiplies it by `2 pi i w G_s(w)`), so no model stores it.
+//! slicer multiplies it by `2 pi i w G_s(w)`), so no model stores it
+//! (unless a noise floor is set: see below).
 //!
 //! | model | volumes |
 //! |---|---|
