@@ -175,7 +175,7 @@ pub(crate) struct SceneArgs {
     /// light (add --light for directional lights too).
     #[arg(long, value_name = "FILE.exr", help_heading = "Shading")]
     pub(crate) env_map: Option<PathBuf>,
-    /// GCHS: plan the 18 relightable term volumes (any light, per frame)
+    /// GCHS: plan the 14 relightable term volumes (any light, per frame)
     /// instead of baking the shading for the fixed lights into one volume.
     #[arg(long, help_heading = "Shading")]
     pub(crate) relightable: bool,

@@ -159,6 +159,7 @@ fn machine() -> Value {
         "cpu": m.cpu,
         "logical_cores": m.logical_cores,
         "rayon_threads": m.rayon_threads,
+        "simd": m.simd.name(),
         "gpu_adapter": adapter,
         "os": std::env::consts::OS,
         "arch": std::env::consts::ARCH,
@@ -951,11 +952,12 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
     let started = Instant::now();
     let machine = machine();
     log.line(&format!(
-        "# fvr bench{}\n\nMachine: {} ({} logical cores, {} rayon threads); GPU adapter: {}.\n",
+        "# fvr bench{}\n\nMachine: {} ({} logical cores, {} rayon threads, SIMD {}); GPU adapter: {}.\n",
         if config.quick { " --quick" } else { "" },
         machine["cpu"].as_str().unwrap_or("?"),
         machine["logical_cores"],
         machine["rayon_threads"],
+        machine["simd"].as_str().unwrap_or("?"),
         machine["gpu_adapter"].as_str().unwrap_or("?"),
     ));
 

@@ -112,6 +112,8 @@ pub struct Machine {
     pub logical_cores: usize,
     /// The CPU renderer's threads.
     pub rayon_threads: usize,
+    /// The SIMD level the CPU frames run at.
+    pub simd: fvr_core::simd::SimdLevel,
 }
 
 impl Machine {
@@ -131,6 +133,7 @@ impl Machine {
             cpu,
             logical_cores: if logical > 0 { logical } else { threads },
             rayon_threads: rayon::current_num_threads(),
+            simd: fvr_core::simd::SimdLevel::detect(),
         }
     }
 
@@ -138,12 +141,13 @@ impl Machine {
     pub fn describe(&self) -> String {
         let s = |n: usize| if n == 1 { "" } else { "s" };
         format!(
-            "{}, {} logical core{} ({} rayon thread{})",
+            "{}, {} logical core{} ({} rayon thread{}, SIMD {})",
             self.cpu,
             self.logical_cores,
             s(self.logical_cores),
             self.rayon_threads,
-            s(self.rayon_threads)
+            s(self.rayon_threads),
+            self.simd.name()
         )
     }
 }

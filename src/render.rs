@@ -576,11 +576,12 @@ fn report(
             Some(wall) => line += &format!(", {frame_label} {} wall", ms(median(&wall.frames))),
             None => {
                 line += &format!(
-                    ", {frame_label} {} (slice {}, inverse FFT {}, finish {})",
+                    ", {frame_label} {} (slice {}, inverse FFT {}, finish {}; SIMD {})",
                     ms(med.total()),
                     ms(med.slice),
                     ms(med.inverse_fft),
-                    ms(med.finish)
+                    ms(med.finish),
+                    fvr_core::simd::SimdLevel::detect().name()
                 )
             }
         }

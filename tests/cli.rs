@@ -288,8 +288,8 @@ const MODELS: [(&[&str], usize, &str); 7] = [
     ),
     (
         &["--shading", "gchs", "--relightable"],
-        18,
-        "gchs (18 term volumes, relightable)",
+        14,
+        "gchs (14 term volumes, relightable)",
     ),
     (&["--shading", "sh"], 7, "sh order 2 (7 term volumes)"),
     (
@@ -343,8 +343,8 @@ fn every_shading_model_renders_a_finite_image() {
     }
     let e = relative_rmse(images[2].1.as_slice().unwrap(), images[3].1.as_slice().unwrap());
     println!("GCHS baked vs relightable: relative RMSE {e:.2e}");
-    // The same function by two routes (2 and 18 term volumes, each with the
-    // default kernel's slice error): measured 5.2e-5.
+    // The same function by two routes (2 and 14 term volumes, each with the
+    // default kernel's slice error): measured 2.4e-5.
     assert!(e < 3e-4, "GCHS baked and relightable differ by {e:.2e}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -84,6 +84,7 @@ pub mod reference;
 pub mod renderer;
 pub mod sh;
 pub mod shading;
+pub mod simd;
 pub mod slice;
 pub mod spectrum;
 pub mod tonemap;

@@ -36,6 +36,7 @@ use crate::plan::{Crop, PlanRequest, Precision, RenderPlan};
 use crate::real::Real;
 use crate::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
 use crate::shading::{AutoDiffuse, AutoNoiseFloor, Scene, Term, TermSet};
+use crate::simd::SimdLevel;
 use crate::spectrum::{self, SpectralVolume};
 use crate::volume::{PlaneSource, Volume};
 
@@ -74,7 +75,7 @@ impl<'a> Fvr<'a> {
         self
     }
 
-    /// GCHS with term volumes that serve any light (18 instead of one baked
+    /// GCHS with term volumes that serve any light (14 instead of one baked
     /// volume); other models are relightable anyway.
     pub fn relightable(mut self, on: bool) -> Self {
         self.relightable = on;
@@ -644,6 +645,24 @@ impl FrameRenderer {
         match &self.frames {
             Frames::F32(r) => r.frame_grid(),
             Frames::F64(r) => r.frame_grid(),
+        }
+    }
+
+    /// Runs the slice at `level` ([`Renderer::set_simd`]).
+    pub fn set_simd(&mut self, level: SimdLevel) -> Result<()> {
+        match &mut self.frames {
+            Frames::F32(r) => r.set_simd(level)?,
+            Frames::F64(r) => r.set_simd(level)?,
+        }
+        Ok(())
+    }
+
+    /// The SIMD level the slice runs at (vector loops serve `f32`
+    /// spectra; `f64` ones run the portable loops at every level).
+    pub fn simd(&self) -> SimdLevel {
+        match &self.frames {
+            Frames::F32(r) => r.simd(),
+            Frames::F64(r) => r.simd(),
         }
     }
 }

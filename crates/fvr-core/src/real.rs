@@ -5,7 +5,12 @@
 //! bandwidth) and in `f64` (for accuracy studies where the f32 floor of
 //! about 1e-7 would hide the kernel's own error).
 
+use num_complex::Complex;
 use num_traits::{Float, FloatConst};
+
+use crate::renderer::SliceContext;
+use crate::simd::Token;
+use crate::spectrum::SpectralVolume;
 
 /// `f32` or `f64`: what the FFTs, the spectral volumes and the slices use.
 pub trait Real: rustfft::FftNum + Float + FloatConst + Default + std::iter::Sum + bytemuck::Pod + 'static {
@@ -15,6 +20,21 @@ pub trait Real: rustfft::FftNum + Float + FloatConst + Default + std::iter::Sum 
     fn widen(self) -> f64;
     /// A short name for reports ("f32" or "f64").
     const NAME: &'static str;
+    /// The values as interleaved `f32` (re, im) pairs when `Self` is
+    /// `f32`: what the SIMD loops read.
+    fn f32_view(data: &[num_complex::Complex<Self>]) -> Option<&[f32]>;
+    /// Slices one chunk of a frame with the vector loops of `token`'s
+    /// level where they serve this precision (`false`: the portable loops
+    /// do it). A method of the concrete type, so the loops compile once,
+    /// in this crate.
+    #[doc(hidden)]
+    fn slice_simd(
+        token: Token,
+        spec: &SpectralVolume<Self>,
+        ctx: &SliceContext<'_, Self>,
+        k0: usize,
+        chunk: &mut [Complex<Self>],
+    ) -> bool;
 }
 
 impl Real for f32 {
@@ -27,6 +47,19 @@ impl Real for f32 {
         self as f64
     }
     const NAME: &'static str = "f32";
+    #[inline(always)]
+    fn f32_view(data: &[num_complex::Complex<Self>]) -> Option<&[f32]> {
+        Some(bytemuck::cast_slice(data))
+    }
+    fn slice_simd(
+        token: Token,
+        spec: &SpectralVolume<Self>,
+        ctx: &SliceContext<'_, Self>,
+        k0: usize,
+        chunk: &mut [Complex<Self>],
+    ) -> bool {
+        crate::renderer::slice_simd_f32(token, spec, ctx, k0, chunk)
+    }
 }
 
 impl Real for f64 {
@@ -39,4 +72,17 @@ impl Real for f64 {
         self
     }
     const NAME: &'static str = "f64";
+    #[inline(always)]
+    fn f32_view(_: &[num_complex::Complex<Self>]) -> Option<&[f32]> {
+        None
+    }
+    fn slice_simd(
+        _: Token,
+        _: &SpectralVolume<Self>,
+        _: &SliceContext<'_, Self>,
+        _: usize,
+        _: &mut [Complex<Self>],
+    ) -> bool {
+        false
+    }
 }

@@ -35,7 +35,8 @@ use thiserror::Error;
 use crate::geometry::{ImageGeometry, View};
 use crate::image::Image;
 use crate::real::Real;
-use crate::slice::{gather, gather_with_derivative, with_width, MAX_TERMS};
+use crate::simd::{SimdLevel, Token};
+use crate::slice::{with_width, Gatherer, Lanes, Portable, MAX_TERMS};
 use crate::spectrum::{next_fast_even, SpectralVolume};
 use crate::window;
 
@@ -53,6 +54,12 @@ pub enum RenderError {
         want_w: usize,
         /// Expected height.
         want_h: usize,
+    },
+    /// The CPU does not run the SIMD level asked for.
+    #[error("this CPU does not run the {level} SIMD level (it runs: {})", SimdLevel::available().iter().map(|l| l.name()).collect::<Vec<_>>().join(", "))]
+    SimdUnavailable {
+        /// The level asked for.
+        level: SimdLevel,
     },
     /// The number of term weights does not match the spectrum's terms.
     #[error("{got} term weights given, the spectrum has {want} terms")]
@@ -581,6 +588,8 @@ impl<T: Real> FrameBuffers<T> {
 pub struct Renderer<T: Real> {
     spectrum: Arc<SpectralVolume<T>>,
     frame: FrameBuffers<T>,
+    /// The SIMD level the slice runs at ([`SimdLevel::detect`] by default).
+    token: Token,
 }
 
 impl<T: Real> Renderer<T> {
@@ -590,7 +599,20 @@ impl<T: Real> Renderer<T> {
         Self {
             spectrum,
             frame: FrameBuffers::new(grid),
+            token: Token::new(SimdLevel::detect()).unwrap_or(Token::Portable),
         }
+    }
+
+    /// Runs the slice at `level` (every level renders the same frame to
+    /// `f32` rounding; [`SimdLevel::detect`] picks the fastest).
+    pub fn set_simd(&mut self, level: SimdLevel) -> Result<(), RenderError> {
+        self.token = Token::new(level).ok_or(RenderError::SimdUnavailable { level })?;
+        Ok(())
+    }
+
+    /// The SIMD level the slice runs at.
+    pub fn simd(&self) -> SimdLevel {
+        self.token.level()
     }
 
     /// Changes the image geometry (reallocates the frame buffers if it differs).
@@ -684,27 +706,11 @@ impl<T: Real> Renderer<T> {
             phase_u: &f.phase_u,
             phase_v: &f.phase_v,
         };
-        let width = spec.kernel().width();
+        let token = self.token;
         f.slice
             .par_chunks_mut(K_BLOCK * mv)
             .enumerate()
-            .for_each(|(blk, chunk)| {
-                // Term counts of the shading models, with the fast kernels,
-                // get loops over terms fixed at compile time.
-                match (width, nt) {
-                    (2, 1) => slice_block::<T, 2, 1>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (2, 2) => slice_block::<T, 2, 2>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (2, 7) => slice_block::<T, 2, 7>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (2, 16) => slice_block::<T, 2, 16>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (2, 18) => slice_block::<T, 2, 18>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (4, 1) => slice_block::<T, 4, 1>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (4, 2) => slice_block::<T, 4, 2>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (4, 7) => slice_block::<T, 4, 7>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (4, 16) => slice_block::<T, 4, 16>(spec, &ctx, blk * K_BLOCK, chunk),
-                    (4, 18) => slice_block::<T, 4, 18>(spec, &ctx, blk * K_BLOCK, chunk),
-                    _ => with_width!(width, W, slice_block::<T, W, 0>(spec, &ctx, blk * K_BLOCK, chunk)),
-                }
-            });
+            .for_each(|(blk, chunk)| slice_chunk(token, spec, &ctx, blk * K_BLOCK, chunk));
         let t1 = Instant::now();
 
         // Inverse FFT along v for every k (contiguous columns).
@@ -945,8 +951,9 @@ impl ChordLine {
     }
 }
 
-/// What every slice task reads.
-struct SliceContext<'a, T: Real> {
+/// What every slice task reads (public only for [`Real::slice_simd`]).
+#[doc(hidden)]
+pub struct SliceContext<'a, T: Real> {
     sc: &'a SliceConstants,
     coef: &'a [TermCoef],
     gauss_u: &'a [f64],
@@ -977,15 +984,143 @@ fn inside_range(u0: [f64; 3], step: [f64; 3], half_grid: [f64; 3], half: i64) ->
     (lo.ceil() as i64, hi.floor() as i64)
 }
 
-/// Slices `chunk` (rows `k0..` of the `[k][l]` slice buffer): per column the
-/// in-box range is found once, then every sample is one stencil gather,
-/// the term combination and the phase. Tiles of `L_BLOCK` keep the
-/// stencils of neighbouring samples in cache.
-fn slice_block<T: Real, const W: usize, const NT: usize>(
+/// Slices `chunk` at the level of `token`: `f32` spectra with kernels of
+/// 2, 4 or 6 taps (trilinear, Keys cubic, es4 and es6: the default plan
+/// and the 1e-5 one) and up to four vectors of terms per cell take the
+/// vector loops, the rest the portable ones (each combination compiled
+/// is a copy of the slice loop, so only the common ones are).
+fn slice_chunk<T: Real>(
+    token: Token,
     spec: &SpectralVolume<T>,
     ctx: &SliceContext<'_, T>,
     k0: usize,
     chunk: &mut [Complex<T>],
+) {
+    if T::slice_simd(token, spec, ctx, k0, chunk) {
+        return;
+    }
+    portable_chunk(spec, ctx, k0, chunk)
+}
+
+/// The vector loops for an `f32` spectrum at the level of `token`
+/// (`false` for the portable level). Not generic, so its copies of the
+/// slice loop compile once, here, and not again in every crate that
+/// renders.
+#[inline(never)]
+pub(crate) fn slice_simd_f32(
+    token: Token,
+    spec: &SpectralVolume<f32>,
+    ctx: &SliceContext<'_, f32>,
+    k0: usize,
+    chunk: &mut [Complex<f32>],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // The trait's `vectorize` (the tokens' own takes a closure).
+        use pulp::Simd;
+        let data: &[f32] = bytemuck::cast_slice(spec.data());
+        let op = SliceOp {
+            spec,
+            ctx,
+            k0,
+            chunk,
+            data,
+        };
+        match token {
+            Token::Avx2(s) => Simd::vectorize(s, op),
+            Token::Avx512(s) => Simd::vectorize(s, op),
+            Token::Portable => return false,
+        }
+        true
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (token, spec, ctx, k0, chunk);
+        false
+    }
+}
+
+/// The portable loops: shading models' term counts with the fast kernels
+/// get loops over terms fixed at compile time. Never inlined, so that the
+/// SIMD levels' fallbacks share this one copy.
+#[inline(never)]
+fn portable_chunk<T: Real>(spec: &SpectralVolume<T>, ctx: &SliceContext<'_, T>, k0: usize, chunk: &mut [Complex<T>]) {
+    let (width, nt) = (spec.kernel().width(), spec.shape().terms);
+    match (width, nt) {
+        (2, 1) => slice_block::<T, 1, _>(spec, ctx, k0, chunk, Portable::<2, 1>),
+        (2, 2) => slice_block::<T, 2, _>(spec, ctx, k0, chunk, Portable::<2, 2>),
+        (2, 7) => slice_block::<T, 7, _>(spec, ctx, k0, chunk, Portable::<2, 7>),
+        (4, 1) => slice_block::<T, 1, _>(spec, ctx, k0, chunk, Portable::<4, 1>),
+        (4, 2) => slice_block::<T, 2, _>(spec, ctx, k0, chunk, Portable::<4, 2>),
+        (4, 7) => slice_block::<T, 7, _>(spec, ctx, k0, chunk, Portable::<4, 7>),
+        _ => with_width!(width, W, slice_block::<T, 0, _>(spec, ctx, k0, chunk, Portable::<W, 0>)),
+    }
+}
+
+/// One chunk's slice under a SIMD level's target features.
+#[cfg(target_arch = "x86_64")]
+struct SliceOp<'a, 'c, T: Real> {
+    spec: &'a SpectralVolume<T>,
+    ctx: &'a SliceContext<'c, T>,
+    k0: usize,
+    chunk: &'a mut [Complex<T>],
+    data: &'a [f32],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<T: Real> pulp::WithSimd for SliceOp<'_, '_, T> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let SliceOp {
+            spec,
+            ctx,
+            k0,
+            chunk,
+            data,
+        } = self;
+        let nv = (2 * spec.shape().terms).div_ceil(S::F32_LANES);
+        macro_rules! lanes {
+            ($w:literal, $nv:literal) => {
+                slice_block::<T, 0, _>(spec, ctx, k0, chunk, Lanes::<S, $w, $nv> { simd, data })
+            };
+        }
+        // One term fills two lanes of a vector: the portable loops over
+        // taps do better, compiled here with the level's instructions.
+        macro_rules! single {
+            ($w:literal) => {
+                slice_block::<T, 1, _>(spec, ctx, k0, chunk, Portable::<$w, 1>)
+            };
+        }
+        match (spec.kernel().width(), nv) {
+            (2, _) if spec.shape().terms == 1 => single!(2),
+            (4, _) if spec.shape().terms == 1 => single!(4),
+            (6, _) if spec.shape().terms == 1 => single!(6),
+            (2, 1) => lanes!(2, 1),
+            (2, 2) => lanes!(2, 2),
+            (2, 3 | 4) => lanes!(2, 4),
+            (4, 1) => lanes!(4, 1),
+            (4, 2) => lanes!(4, 2),
+            (4, 3 | 4) => lanes!(4, 4),
+            (6, 1) => lanes!(6, 1),
+            (6, 2) => lanes!(6, 2),
+            (6, 3 | 4) => lanes!(6, 4),
+            _ => portable_chunk(spec, ctx, k0, chunk),
+        }
+    }
+}
+
+/// Slices `chunk` (rows `k0..` of the `[k][l]` slice buffer): per column the
+/// in-box range is found once, then every sample is one stencil gather,
+/// the term combination and the phase. Tiles of `L_BLOCK` keep the
+/// stencils of neighbouring samples in cache.
+#[inline(always)]
+fn slice_block<T: Real, const NT: usize, G: Gatherer<T>>(
+    spec: &SpectralVolume<T>,
+    ctx: &SliceContext<'_, T>,
+    k0: usize,
+    chunk: &mut [Complex<T>],
+    g: G,
 ) {
     let mv = ctx.mv;
     let half_v = (mv / 2) as i64;
@@ -1018,53 +1153,21 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
         passes[kk] = (plo.saturating_add(1), phi.saturating_sub(1));
     }
     let mut dacc = [zero; MAX_TERMS];
-    let mut sample =
-        |u0: [f64; 3], k: usize, ls: i64, pass: (i64, i64), acc: &mut [Complex<T>; MAX_TERMS]| -> Complex<T> {
-            let lf = ls as f64;
-            let li = (ls + half_v) as usize;
-            let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
-            let (kt, lt) = (T::cast(k as f64), T::cast(lf));
-            // sum_t c_t X_t + i G sum_t (k ck_t + l cl_t) X_t (+ G sum_t beta_t I_t).
-            let v = if ctx.sc.depth_cue {
-                let dt = ctx.sc;
-                gather_with_derivative::<T, W, NT>(spec, table, u, dt.dgrid, acc, &mut dacc);
-                let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
-                let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
-                let (mut sa, mut sg, mut sb) = (zero, zero, zero);
-                for t in 0..nt {
-                    let (a, da) = (acc[t], dacc[t]);
-                    // a0 I + i a1 J
-                    let b = Complex::new(a0 * a.re - a1 * da.im, a0 * a.im + a1 * da.re);
-                    sa = sa + b * cc[t];
-                    sg = sg + b * (ck[t] * kt + cl[t] * lt);
-                    sb = sb + a * cb[t];
-                }
-                sa + (Complex::new(-sg.im, sg.re) + sb) * gs
-            } else {
-                gather::<T, W, NT>(spec, table, u, acc);
-                if single {
-                    acc[0] * c0
-                } else {
-                    let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
-                    let (mut sa, mut sg) = (zero, zero);
-                    for t in 0..nt {
-                        sa = sa + acc[t] * cc[t];
-                        sg = sg + acc[t] * (ck[t] * kt + cl[t] * lt);
-                    }
-                    sa + Complex::new(-sg.im, sg.re) * gs
-                }
-            };
-            // The window's volume factor (1 inside the pass box).
-            if ls >= pass.0 && ls <= pass.1 {
-                return v * ctx.phase_v[li];
-            }
-            let win = ctx.sc.volume_window(u);
-            if win != 1.0 {
-                v * (ctx.phase_v[li] * T::cast(win))
-            } else {
-                v * ctx.phase_v[li]
-            }
-        };
+    let sampling = Sampling {
+        spec,
+        ctx,
+        table,
+        g,
+        step,
+        half_v,
+        nt,
+        single,
+        c0,
+        cc: &cc,
+        ck: &ck,
+        cl: &cl,
+        cb: &cb,
+    };
     for l0 in (0..mv).step_by(L_BLOCK) {
         let l1 = (l0 + L_BLOCK).min(mv);
         for kk in 0..rows_here {
@@ -1082,14 +1185,14 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
                     l as i64
                 };
                 let mut v = if ls >= lo && ls <= hi {
-                    sample(u0, k, ls, pass, &mut acc)
+                    sample::<T, NT, G>(&sampling, u0, k, ls, pass, &mut acc, &mut dacc)
                 } else {
                     zero
                 };
                 if ls == -half_v {
                     // Image Nyquist row: the mean of both sides.
                     let vp = if half_v >= lo && half_v <= hi {
-                        sample(u0, k, half_v, pass, &mut acc)
+                        sample::<T, NT, G>(&sampling, u0, k, half_v, pass, &mut acc, &mut dacc)
                     } else {
                         zero
                     };
@@ -1098,6 +1201,98 @@ fn slice_block<T: Real, const W: usize, const NT: usize>(
                 *out = v * pu;
             }
         }
+    }
+}
+
+/// What [`sample`] reads: the slice task's constants.
+struct Sampling<'a, 'c, T: Real, G> {
+    spec: &'a SpectralVolume<T>,
+    ctx: &'a SliceContext<'c, T>,
+    table: &'a crate::kernel::KernelTable,
+    g: G,
+    step: [f64; 3],
+    half_v: i64,
+    nt: usize,
+    single: bool,
+    c0: T,
+    cc: &'a [T; MAX_TERMS],
+    ck: &'a [T; MAX_TERMS],
+    cl: &'a [T; MAX_TERMS],
+    cb: &'a [T; MAX_TERMS],
+}
+
+/// One slice sample: the stencil gather, the term combination and the
+/// phase. A function, not a closure, so that it inlines into the SIMD
+/// level's target-feature context (a closure keeps its own features).
+#[inline(always)]
+fn sample<T: Real, const NT: usize, G: Gatherer<T>>(
+    s: &Sampling<'_, '_, T, G>,
+    u0: [f64; 3],
+    k: usize,
+    ls: i64,
+    pass: (i64, i64),
+    acc: &mut [Complex<T>; MAX_TERMS],
+    dacc: &mut [Complex<T>; MAX_TERMS],
+) -> Complex<T> {
+    let Sampling {
+        spec,
+        ctx,
+        table,
+        g,
+        step,
+        half_v,
+        nt,
+        single,
+        c0,
+        cc,
+        ck,
+        cl,
+        cb,
+    } = *s;
+    let zero = Complex::new(T::zero(), T::zero());
+    let lf = ls as f64;
+    let li = (ls + half_v) as usize;
+    let u = [u0[0] + lf * step[0], u0[1] + lf * step[1], u0[2] + lf * step[2]];
+    let (kt, lt) = (T::cast(k as f64), T::cast(lf));
+    // sum_t c_t X_t + i G sum_t (k ck_t + l cl_t) X_t (+ G sum_t beta_t I_t).
+    let v = if ctx.sc.depth_cue {
+        let dt = ctx.sc;
+        g.gather_with_derivative(spec, table, u, dt.dgrid, acc, dacc);
+        let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
+        let (a0, a1) = (T::cast(dt.a0), T::cast(dt.a1));
+        let (mut sa, mut sg, mut sb) = (zero, zero, zero);
+        for t in 0..nt {
+            let (a, da) = (acc[t], dacc[t]);
+            // a0 I + i a1 J
+            let b = Complex::new(a0 * a.re - a1 * da.im, a0 * a.im + a1 * da.re);
+            sa = sa + b * cc[t];
+            sg = sg + b * (ck[t] * kt + cl[t] * lt);
+            sb = sb + a * cb[t];
+        }
+        sa + (Complex::new(-sg.im, sg.re) + sb) * gs
+    } else {
+        g.gather(spec, table, u, acc);
+        if single {
+            acc[0] * c0
+        } else {
+            let gs = T::cast(ctx.gauss_u[k] * ctx.gauss_v[li]);
+            let (mut sa, mut sg) = (zero, zero);
+            for t in 0..nt {
+                sa = sa + acc[t] * cc[t];
+                sg = sg + acc[t] * (ck[t] * kt + cl[t] * lt);
+            }
+            sa + Complex::new(-sg.im, sg.re) * gs
+        }
+    };
+    // The window's volume factor (1 inside the pass box).
+    if ls >= pass.0 && ls <= pass.1 {
+        return v * ctx.phase_v[li];
+    }
+    let win = ctx.sc.volume_window(u);
+    if win != 1.0 {
+        v * (ctx.phase_v[li] * T::cast(win))
+    } else {
+        v * ctx.phase_v[li]
     }
 }
 

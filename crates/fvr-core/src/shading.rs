@@ -26,7 +26,7 @@
 //! | none | `f` |
 //! | hemispherical, `S = (1 + N.L)/2` | `f`, `|grad f|` |
 //! | GCHS baked, `S = ((1 + N.L)/2)^3` | `f`, the shaded volume for fixed lights |
-//! | GCHS relightable | `f`, `|grad f|`, 6 `f_i f_j / |grad f|`, 10 `f_i f_j f_k / |grad f|^2` |
+//! | GCHS relightable | `f`, `|grad f| Y_00`, 5 `|grad f| Y_2m(N)`, 7 `|grad f| Y_3m(N)` (band 1 is linear; `S` is a cubic in `N.L`, so bands 0 to 3 hold it exactly) |
 //! | SH order 2 | `f`, `|grad f| Y_00`, 5 `|grad f| Y_2m(N)` (band 1 is linear) |
 //! | SH order 4 | the above and 9 `|grad f| Y_4m(N)` (band 3 of the clamped cosine is zero) |
 //! | exact diffuse, `S = max(0, N.L)` | `f`, the shaded volume (baked: not linear in `L`) |
@@ -474,12 +474,9 @@ pub enum Term {
     Density,
     /// `|grad_s f|`.
     GradientMagnitude,
-    /// `f_i f_j / |grad_s f|`, `i <= j` (axes 0, 1, 2 = x, y, z).
-    Quadratic(usize, usize),
-    /// `f_i f_j f_k / |grad_s f|^2`, `i <= j <= k`.
-    Cubic(usize, usize, usize),
-    /// `f_i`, a component of the floored gradient: with a noise floor the
-    /// linear part no longer comes from the density's spectrum.
+    /// `f_i`, a component of the floored gradient (axes 0, 1, 2 = x, y,
+    /// z): with a noise floor the linear part no longer comes from the
+    /// density's spectrum.
     Linear(usize),
     /// `|grad_s f| Y_lm(N)`.
     Harmonic {
@@ -508,8 +505,6 @@ impl Term {
             Term::Density => f,
             Term::GradientMagnitude => m,
             Term::Linear(i) => a[i],
-            Term::Quadratic(i, j) => a[i] * a[j] / m,
-            Term::Cubic(i, j, k) => a[i] * a[j] / m * a[k] / m,
             Term::Harmonic { l, m: mm } => {
                 let mut y = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
                 sh::eval_basis(l, -g / m, &mut y);
@@ -527,13 +522,21 @@ impl fmt::Display for Term {
             Term::Density => write!(f, "f"),
             Term::GradientMagnitude => write!(f, "|grad f|"),
             Term::Linear(i) => write!(f, "f{}", AX[i]),
-            Term::Quadratic(i, j) => write!(f, "f{} f{} / |grad f|", AX[i], AX[j]),
-            Term::Cubic(i, j, k) => write!(f, "f{} f{} f{} / |grad f|^2", AX[i], AX[j], AX[k]),
             Term::Harmonic { l, m } => write!(f, "|grad f| Y({l},{m})"),
             Term::Baked => write!(f, "baked shading"),
         }
     }
 }
+
+/// GCHS's zonal SH factors `a_l = 4 pi c_l / (2l + 1)`, from its Legendre
+/// series `((1 + x)/2)^3 = P0/4 + 9 P1/20 + P2/4 + P3/20` and the addition
+/// theorem: `S(N.L) = sum_l a_l sum_m Y_lm(L) Y_lm(N)`, exactly.
+const GCHS_BANDS: [f64; 4] = [
+    std::f64::consts::PI,
+    3.0 * std::f64::consts::PI / 5.0,
+    std::f64::consts::PI / 5.0,
+    std::f64::consts::PI / 35.0,
+];
 
 /// `(m - t)+ / m`: the noise floor's factor for a gradient of magnitude `m`.
 #[inline]
@@ -561,11 +564,11 @@ pub struct TermSet {
 
 impl TermSet {
     /// The fewest term volumes that render `scene`. GCHS is baked for the
-    /// scene's lights unless `relightable` (then 18 volumes that serve any
-    /// light); exact diffuse is always baked. With a noise floor the
-    /// models whose linear part comes from the density's spectrum
-    /// (hemispherical, relightable GCHS, SH) take the floored gradient's
-    /// three components as volumes instead.
+    /// scene's lights unless `relightable` (then 14 volumes that serve any
+    /// light: its SH bands 0 to 3); exact diffuse is always baked. With a
+    /// noise floor the models whose linear part comes from the density's
+    /// spectrum (hemispherical, relightable GCHS, SH) take the floored
+    /// gradient's three components as volumes instead.
     pub fn plan(scene: &Scene, relightable: bool) -> Result<Self, ShadingError> {
         Self::plan_floored(scene, relightable, scene.noise_floor > 0.0)
     }
@@ -578,18 +581,12 @@ impl TermSet {
         let mut terms = match scene.model {
             ShadingModel::None => vec![Density],
             ShadingModel::Hemispherical => vec![Density, GradientMagnitude],
+            // S is a cubic in N.L: SH bands 0 to 3, band 1 linear in g.
             ShadingModel::Gchs if relightable => {
                 let mut t = vec![Density, GradientMagnitude];
-                for i in 0..3 {
-                    for j in i..3 {
-                        t.push(Quadratic(i, j));
-                    }
-                }
-                for i in 0..3 {
-                    for j in i..3 {
-                        for k in j..3 {
-                            t.push(Cubic(i, j, k));
-                        }
+                for l in 2..=3 {
+                    for m in -(l as isize)..=(l as isize) {
+                        t.push(Harmonic { l, m });
                     }
                 }
                 t
@@ -775,63 +772,8 @@ impl TermSet {
                 out[index(Term::Baked).expect("planned")].constant = kd;
             }
             ShadingModel::Diffuse => unreachable!("diffuse is always planned baked"),
-            ShadingModel::Gchs => {
-                // kd |g| ((1 + N.L)/2)^3 = kd/8 (|g| - 3 g.L + 3 (g.L)^2/|g| - (g.L)^3/|g|^2)
-                let gm = index(Term::GradientMagnitude).expect("planned");
-                for l in &scene.lights {
-                    let (c, d) = (kd * l.intensity / 8.0, l.direction.to_array());
-                    out[gm].constant += c;
-                    out[density].gradient -= 3.0 * c * l.direction;
-                    for (t, w) in self.terms.iter().zip(out.iter_mut()) {
-                        match *t {
-                            Term::Quadratic(i, j) => {
-                                let mult = if i == j { 1.0 } else { 2.0 };
-                                w.constant += 3.0 * c * mult * d[i] * d[j];
-                            }
-                            Term::Cubic(i, j, k) => {
-                                let mult = match (i == j, j == k) {
-                                    (true, true) => 1.0,
-                                    (false, false) if i != k => 6.0,
-                                    _ => 3.0,
-                                };
-                                w.constant -= c * mult * d[i] * d[j] * d[k];
-                            }
-                            _ => {}
-                        }
-                    }
-                }
-            }
-            ShadingModel::Sh { order } => {
-                // kd |g| sum_lm E_lm Y_lm(N); band 1: |g| Y_1m(N) = -c3 g_axis.
-                // E_lm = A_l (sum_j I_j Y_lm(L_j) + env_lm), on the stack.
-                let count = sh::coefficient_count(order);
-                let mut e = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
-                let mut y = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
-                for l in &scene.lights {
-                    sh::eval_basis(order, l.direction, &mut y);
-                    e[..count].iter_mut().zip(&y).for_each(|(e, y)| *e += l.intensity * y);
-                }
-                if let Some(env) = &scene.environment {
-                    e.iter_mut()
-                        .zip(env.coefficients())
-                        .take(count)
-                        .for_each(|(e, c)| *e += c);
-                }
-                for band in 0..=order {
-                    let a = sh::clamped_cosine_band(band);
-                    e[band * band..(band + 1) * (band + 1)].iter_mut().for_each(|c| *c *= a);
-                }
-                let gm = index(Term::GradientMagnitude).expect("planned");
-                out[gm].constant = kd * e[0] * 0.5 / std::f64::consts::PI.sqrt();
-                let c3 = (3.0 / (4.0 * std::f64::consts::PI)).sqrt();
-                let e1 = DVec3::new(e[sh::index(1, 1)], e[sh::index(1, -1)], e[sh::index(1, 0)]);
-                out[density].gradient = -kd * c3 * e1;
-                for (t, w) in self.terms.iter().zip(out.iter_mut()) {
-                    if let Term::Harmonic { l, m } = *t {
-                        w.constant = kd * e[sh::index(l, m)];
-                    }
-                }
-            }
+            ShadingModel::Gchs => self.harmonic_weights(scene, 3, |l| GCHS_BANDS[l], out),
+            ShadingModel::Sh { order } => self.harmonic_weights(scene, order, sh::clamped_cosine_band, out),
         }
         // A floored set holds the linear part as volumes of its own.
         if let Some(first) = index(Term::Linear(0)) {
@@ -841,6 +783,45 @@ impl TermSet {
             }
         }
         Ok(())
+    }
+
+    /// The weights of a response zonal in `N.L` held as SH bands
+    /// `0..=order`: `S(N.L) = sum_l a_l sum_m Y_lm(L) Y_lm(N)` with
+    /// `a_l = band(l)` (the addition theorem), so `kd |g| S = kd sum_lm E_lm |g| Y_lm(N)`,
+    /// `E_lm = a_l (sum_j I_j Y_lm(L_j) + env_lm)`; band 1 is
+    /// `|g| Y_1m(N) = -c3 g_axis`, the density's gradient weight.
+    fn harmonic_weights(&self, scene: &Scene, order: usize, band: impl Fn(usize) -> f64, out: &mut [TermWeight]) {
+        let index = |t: Term| self.terms.iter().position(|&x| x == t);
+        let density = index(Term::Density).expect("every set holds the density");
+        let kd = scene.diffuse;
+        // On the stack: a viewer relights every frame.
+        let count = sh::coefficient_count(order);
+        let mut e = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
+        let mut y = [0.0; sh::coefficient_count(sh::MAX_ORDER)];
+        for l in &scene.lights {
+            sh::eval_basis(order, l.direction, &mut y);
+            e[..count].iter_mut().zip(&y).for_each(|(e, y)| *e += l.intensity * y);
+        }
+        if let Some(env) = &scene.environment {
+            e.iter_mut()
+                .zip(env.coefficients())
+                .take(count)
+                .for_each(|(e, c)| *e += c);
+        }
+        for l in 0..=order {
+            let a = band(l);
+            e[l * l..(l + 1) * (l + 1)].iter_mut().for_each(|c| *c *= a);
+        }
+        let gm = index(Term::GradientMagnitude).expect("planned");
+        out[gm].constant = kd * e[0] * 0.5 / std::f64::consts::PI.sqrt();
+        let c3 = (3.0 / (4.0 * std::f64::consts::PI)).sqrt();
+        let e1 = DVec3::new(e[sh::index(1, 1)], e[sh::index(1, -1)], e[sh::index(1, 0)]);
+        out[density].gradient = -kd * c3 * e1;
+        for (t, w) in self.terms.iter().zip(out.iter_mut()) {
+            if let Term::Harmonic { l, m } = *t {
+                w.constant = kd * e[sh::index(l, m)];
+            }
+        }
     }
 
     /// The frame's emission for `scene` with `weights` from [`TermSet::weights`].
@@ -1141,7 +1122,7 @@ mod tests {
             (ShadingModel::None, false, 1),
             (ShadingModel::Hemispherical, false, 2),
             (ShadingModel::Gchs, false, 2),
-            (ShadingModel::Gchs, true, 18),
+            (ShadingModel::Gchs, true, 14),
             (ShadingModel::Sh { order: 2 }, false, 7),
             (ShadingModel::Sh { order: 4 }, false, 16),
             (ShadingModel::Diffuse, false, 2),

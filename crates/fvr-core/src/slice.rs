@@ -206,6 +206,193 @@ pub(crate) fn gather_with_derivative<T: Real, const W: usize, const NT: usize>(
     }
 }
 
+/// How a slice sample sums its stencil: the portable loops, or vectors
+/// across the interleaved terms ([`Lanes`]).
+pub(crate) trait Gatherer<T: Real>: Copy {
+    /// [`gather`].
+    fn gather(self, spec: &SpectralVolume<T>, table: &KernelTable, u: [f64; 3], acc: &mut [Complex<T>]);
+    /// [`gather_with_derivative`].
+    fn gather_with_derivative(
+        self,
+        spec: &SpectralVolume<T>,
+        table: &KernelTable,
+        u: [f64; 3],
+        dgrid: [f64; 3],
+        acc: &mut [Complex<T>],
+        dacc: &mut [Complex<T>],
+    );
+}
+
+/// The portable loops, `W` taps per axis, `NT` terms (0: read at run time).
+#[derive(Clone, Copy)]
+pub(crate) struct Portable<const W: usize, const NT: usize>;
+
+impl<T: Real, const W: usize, const NT: usize> Gatherer<T> for Portable<W, NT> {
+    #[inline(always)]
+    fn gather(self, spec: &SpectralVolume<T>, table: &KernelTable, u: [f64; 3], acc: &mut [Complex<T>]) {
+        gather::<T, W, NT>(spec, table, u, acc)
+    }
+    #[inline(always)]
+    fn gather_with_derivative(
+        self,
+        spec: &SpectralVolume<T>,
+        table: &KernelTable,
+        u: [f64; 3],
+        dgrid: [f64; 3],
+        acc: &mut [Complex<T>],
+        dacc: &mut [Complex<T>],
+    ) {
+        gather_with_derivative::<T, W, NT>(spec, table, u, dgrid, acc, dacc)
+    }
+}
+
+/// The stencil sum in `f32` vectors of the level `S`: a cell's terms are
+/// `2 nt` consecutive floats, read as `NV` vectors from the cell's start
+/// (lanes past its terms hold the next cells' values and are dropped), so
+/// each tap is `NV` loads and `NV` fused multiply-adds whatever the term
+/// count. Samples whose stencil reaches the end of the storage take the
+/// portable loops.
+#[derive(Clone, Copy)]
+pub(crate) struct Lanes<'a, S: pulp::Simd, const W: usize, const NV: usize> {
+    pub simd: S,
+    /// The spectrum's values as interleaved floats.
+    pub data: &'a [f32],
+}
+
+impl<S: pulp::Simd, const W: usize, const NV: usize> Lanes<'_, S, W, NV> {
+    /// Floats read per tap.
+    const SPAN: usize = NV * S::F32_LANES;
+
+    /// Whether every tap's `SPAN` floats lie in the storage.
+    #[inline(always)]
+    fn fits(&self, xi: &[usize; W], yi: &[usize; W], zi: &[usize; W]) -> bool {
+        let max = |a: &[usize; W]| a.iter().fold(0, |m, &v| m.max(v));
+        2 * (max(xi) + max(yi) + max(zi)) + Self::SPAN <= self.data.len()
+    }
+
+    /// The `NV` vectors of the cell at storage offset `cell` (in complex
+    /// values).
+    #[inline(always)]
+    fn load(&self, cell: usize) -> &[S::f32s] {
+        let o = 2 * cell;
+        S::as_simd_f32s(&self.data[o..o + Self::SPAN]).0
+    }
+}
+
+/// Each weight in every lane. A loop, not a closure: closures do not
+/// inline into the level's target-feature context, and the splats would
+/// become calls.
+#[inline(always)]
+fn splat_all<S: pulp::Simd, const W: usize>(simd: S, w: [f64; W]) -> [S::f32s; W] {
+    let mut out = [simd.splat_f32s(0.0); W];
+    for (o, &x) in out.iter_mut().zip(w.iter()) {
+        *o = simd.splat_f32s(x as f32);
+    }
+    out
+}
+
+/// The first `nt` complex values of `v`, conjugated when `conj`.
+#[inline(always)]
+fn unpack<T: Real, V: bytemuck::Pod>(v: &[V], nt: usize, conj: bool, out: &mut [Complex<T>]) {
+    let flat: &[f32] = bytemuck::cast_slice(v);
+    let sign = if conj { -1.0 } else { 1.0 };
+    for (o, pair) in out[..nt].iter_mut().zip(flat.chunks_exact(2)) {
+        *o = Complex::new(T::cast(pair[0] as f64), T::cast((sign * pair[1]) as f64));
+    }
+}
+
+impl<T: Real, S: pulp::Simd, const W: usize, const NV: usize> Gatherer<T> for Lanes<'_, S, W, NV> {
+    #[inline(always)]
+    fn gather(self, spec: &SpectralVolume<T>, table: &KernelTable, u: [f64; 3], acc: &mut [Complex<T>]) {
+        let conj = u[0] < 0.0;
+        let um = if conj { [-u[0], -u[1], -u[2]] } else { u };
+        let (qx, wx) = table.weights::<W>(um[0]);
+        let (qy, wy) = table.weights::<W>(um[1]);
+        let (qz, wz) = table.weights::<W>(um[2]);
+        let [xi, yi, zi] = stencil_offsets::<T, W>(spec, [qx, qy, qz]);
+        if !self.fits(xi, yi, zi) {
+            return gather::<T, W, 0>(spec, table, u, acc);
+        }
+        let simd = self.simd;
+        let zero = simd.splat_f32s(0.0);
+        let wxs = splat_all(simd, wx);
+        let mut sum = [zero; NV];
+        for (&zo, &wzt) in zi.iter().zip(wz.iter()) {
+            for (&yo, &wyt) in yi.iter().zip(wy.iter()) {
+                let base = zo + yo;
+                let mut line = [zero; NV];
+                for (&xo, &w) in xi.iter().zip(wxs.iter()) {
+                    let v = self.load(base + xo);
+                    for (l, &x) in line.iter_mut().zip(v) {
+                        *l = simd.mul_add_e_f32s(x, w, *l);
+                    }
+                }
+                let wyz = simd.splat_f32s((wzt * wyt) as f32);
+                for (a, &l) in sum.iter_mut().zip(line.iter()) {
+                    *a = simd.mul_add_e_f32s(l, wyz, *a);
+                }
+            }
+        }
+        unpack(&sum, spec.shape().terms, conj, acc);
+    }
+
+    #[inline(always)]
+    fn gather_with_derivative(
+        self,
+        spec: &SpectralVolume<T>,
+        table: &KernelTable,
+        u: [f64; 3],
+        dgrid: [f64; 3],
+        acc: &mut [Complex<T>],
+        dacc: &mut [Complex<T>],
+    ) {
+        let conj = u[0] < 0.0;
+        let um = if conj { [-u[0], -u[1], -u[2]] } else { u };
+        let (qx, wx, dx) = table.weights_and_derivatives::<W>(um[0]);
+        let (qy, wy, dy) = table.weights_and_derivatives::<W>(um[1]);
+        let (qz, wz, dz) = table.weights_and_derivatives::<W>(um[2]);
+        let [xi, yi, zi] = stencil_offsets::<T, W>(spec, [qx, qy, qz]);
+        if !self.fits(xi, yi, zi) {
+            return gather_with_derivative::<T, W, 0>(spec, table, u, dgrid, acc, dacc);
+        }
+        let simd = self.simd;
+        let zero = simd.splat_f32s(0.0);
+        // As in gather_with_derivative: per x row the value sum r0 and the
+        // x-derivative sum r1, combined with the row's two weights.
+        let wxs = splat_all(simd, wx);
+        let dxs = splat_all(simd, dx.map(|d| d * dgrid[0]));
+        let mut sum = [zero; NV];
+        let mut dsum = [zero; NV];
+        for tz in 0..W {
+            for ty in 0..W {
+                let base = zi[tz] + yi[ty];
+                let mut r0 = [zero; NV];
+                let mut r1 = [zero; NV];
+                for tx in 0..W {
+                    let v = self.load(base + xi[tx]);
+                    for ((a, b), &x) in r0.iter_mut().zip(r1.iter_mut()).zip(v) {
+                        *a = simd.mul_add_e_f32s(x, wxs[tx], *a);
+                        *b = simd.mul_add_e_f32s(x, dxs[tx], *b);
+                    }
+                }
+                let wv = simd.splat_f32s((wz[tz] * wy[ty]) as f32);
+                let w1 = simd.splat_f32s((dgrid[1] * wz[tz] * dy[ty] + dgrid[2] * dz[tz] * wy[ty]) as f32);
+                for n in 0..NV {
+                    sum[n] = simd.mul_add_e_f32s(r0[n], wv, sum[n]);
+                    dsum[n] = simd.mul_add_e_f32s(r1[n], wv, simd.mul_add_e_f32s(r0[n], w1, dsum[n]));
+                }
+            }
+        }
+        let nt = spec.shape().terms;
+        unpack(&sum, nt, conj, acc);
+        // grad F(u) = -conj (grad F)(-u): the derivative's real part flips.
+        unpack(&dsum, nt, false, dacc);
+        if conj {
+            dacc[..nt].iter_mut().for_each(|a| *a = -a.conj());
+        }
+    }
+}
+
 /// Calls `$body` with the const kernel width `$w` bound to the runtime width.
 macro_rules! with_width {
     ($width:expr, $w:ident, $body:expr) => {
@@ -337,5 +524,136 @@ impl<T: Real> SpectralVolume<T> {
             out[t] = a * phase * k;
             dout[t] = (da + a * dphase) * phase * k;
         }
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use crate::kernel::Kernel;
+    use crate::simd::{SimdLevel, Token};
+    use crate::volume::Volume;
+
+    /// `[vector value, vector value beside the derivative, vector
+    /// derivative, portable value, portable derivative]` at one point.
+    type Sums = [[Complex<f32>; MAX_TERMS]; 5];
+
+    /// Gathers at `u` with the vector loops of the level and the portable ones.
+    struct Both<'a> {
+        spec: &'a SpectralVolume<f32>,
+        u: [f64; 3],
+        dgrid: [f64; 3],
+    }
+
+    impl pulp::WithSimd for Both<'_> {
+        type Output = Sums;
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, simd: S) -> Sums {
+            let (spec, u, dgrid) = (self.spec, self.u, self.dgrid);
+            let table = spec.kernel_table();
+            let data = <f32 as Real>::f32_view(spec.data()).expect("f32");
+            let mut out = [[Complex::new(0.0f32, 0.0); MAX_TERMS]; 5];
+            let nv = (2 * spec.shape().terms).div_ceil(S::F32_LANES);
+            macro_rules! run {
+                ($w:literal, $nv:literal) => {{
+                    let lanes = Lanes::<S, $w, $nv> { simd, data };
+                    let [a, b, c, d, e] = &mut out;
+                    lanes.gather(spec, table, u, a);
+                    lanes.gather_with_derivative(spec, table, u, dgrid, b, c);
+                    Portable::<$w, 0>.gather_with_derivative(spec, table, u, dgrid, d, e);
+                }};
+            }
+            match (spec.kernel().width(), nv) {
+                (2, 1) => run!(2, 1),
+                (2, 2) => run!(2, 2),
+                (4, 1) => run!(4, 1),
+                (4, 2) => run!(4, 2),
+                (6, 1) => run!(6, 1),
+                (6, 2) => run!(6, 2),
+                (6, 3) => run!(6, 3),
+                other => panic!("no vector loop for {other:?}"),
+            }
+            out
+        }
+    }
+
+    /// The vector loops against the portable ones at every SIMD level the
+    /// machine has, for 1, 3 and 7 terms and three kernel widths, at
+    /// random points, both signs of `u_x` (the Hermitian half) and the
+    /// band's corners (whose stencils reach the storage's end, where the
+    /// vector loops hand over to the portable ones). Bound: 2e-6 of the
+    /// largest magnitude of the term's values over the points (f32 sums of
+    /// up to 216 products in another order).
+    #[test]
+    fn vector_gathers_match_the_portable_loops() {
+        let n = 12;
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let vols: Vec<Volume> = (0..7)
+            .map(|_| {
+                let v: Vec<f32> = (0..n * n * n).map(|_| (next() - 0.3) as f32).collect();
+                Volume::from_vec([n, n, n], [1.0, 1.2, 0.9], v).unwrap()
+            })
+            .collect();
+        let levels: Vec<Token> = SimdLevel::available()
+            .into_iter()
+            .filter(|&l| l != SimdLevel::Portable)
+            .filter_map(Token::new)
+            .collect();
+        if levels.is_empty() {
+            eprintln!("no vector level on this CPU: nothing to compare");
+            return;
+        }
+        let mut worst = 0.0f64;
+        for kernel in [Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(6, 2.0)] {
+            for nt in [1usize, 3, 7] {
+                let refs: Vec<&Volume> = vols[..nt].iter().collect();
+                let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).unwrap();
+                let band = spec.shape().band.map(|b| b as f64);
+                let mut points: Vec<[f64; 3]> = (0..300)
+                    .map(|_| std::array::from_fn(|a| (2.0 * next() - 1.0) * band[a]))
+                    .collect();
+                for corner in 0..8 {
+                    let sign = |bit: usize| if corner >> bit & 1 == 1 { 1.0 } else { -1.0 };
+                    points.push([sign(0) * band[0], sign(1) * band[1], sign(2) * band[2]]);
+                }
+                let dgrid = [0.3, -0.5, 0.8];
+                for &token in &levels {
+                    let sums: Vec<Sums> = points
+                        .iter()
+                        .map(|&u| {
+                            let op = Both { spec: &spec, u, dgrid };
+                            match token {
+                                Token::Avx2(s) => pulp::Simd::vectorize(s, op),
+                                Token::Avx512(s) => pulp::Simd::vectorize(s, op),
+                                Token::Portable => unreachable!(),
+                            }
+                        })
+                        .collect();
+                    for t in 0..nt {
+                        let scale = |i: usize| sums.iter().map(|s| s[i][t].norm() as f64).fold(0.0, f64::max);
+                        let (sv, sd) = (scale(3), scale(4));
+                        for s in &sums {
+                            let d = |a: Complex<f32>, b: Complex<f32>| (a - b).norm() as f64;
+                            let e = (d(s[0][t], s[3][t]) / sv)
+                                .max(d(s[1][t], s[3][t]) / sv)
+                                .max(d(s[2][t], s[4][t]) / sd);
+                            worst = worst.max(e);
+                            assert!(
+                                e < 2e-6,
+                                "{:?}, {kernel:?}, {nt} terms, term {t}: {e:.2e} of the largest value",
+                                token.level()
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        eprintln!("vector gathers against the portable loops: worst {worst:.2e} of the largest value (bound 2e-6)");
     }
 }

@@ -1143,13 +1143,15 @@ fn the_term_count_names_the_shading_models_it_can_be() {
     );
     assert_eq!(with(7), ["sh order 2"]);
     assert_eq!(with(16), ["sh order 4"]);
-    assert_eq!(with(18), ["gchs relightable"]);
+    assert_eq!(with(14), ["gchs relightable"]);
     // A noise floor adds the floored gradient's three components.
     assert_eq!(with(5), ["hemispherical with a noise floor"]);
     assert_eq!(with(10), ["sh order 2 with a noise floor"]);
     assert_eq!(with(19), ["sh order 4 with a noise floor"]);
-    assert_eq!(with(21), ["gchs relightable with a noise floor"]);
+    assert_eq!(with(17), ["gchs relightable with a noise floor"]);
     assert!(with(6).is_empty());
+    // The former relightable GCHS (18, 21 with a floor) is no model's now.
+    assert!(with(18).is_empty() && with(21).is_empty());
     assert!(EntryHeader { terms: 6, ..base }
         .describe()
         .starts_with("unknown shading, 6 terms"));

@@ -19,7 +19,7 @@ use fvr_core::image::relative_rmse;
 use fvr_core::kernel::Kernel;
 use fvr_core::phantom::Phantom;
 use fvr_core::reference::project_emission_f64;
-use fvr_core::renderer::{alias_free_pixel_size, Renderer, TermWeight};
+use fvr_core::renderer::{alias_free_pixel_size, Emission, Renderer, TermWeight};
 use fvr_core::shading::{AutoNoiseFloor, Light, Scene, ShadingModel, TermSet};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::{DVec3, Volume};
@@ -175,14 +175,16 @@ fn relighting_is_consistent() {
     let vol = ph.sample(DIMS, SPACING, 1);
     let geom = ImageGeometry::covering(40, 36, vol.bounding_radius()).unwrap();
     let kernel = Kernel::exp_semicircle(6, 2.0);
-    // Relightable and baked GCHS are the same function: they agree to the
-    // kernel's error on the different term volumes (bound 1e-4).
+    // Relightable and baked GCHS are the same function per voxel: they
+    // differ by the f32 rounding of their term volumes and by band 1,
+    // sliced from the density's spectrum rather than from the voxels'
+    // gradient (measured 7.2e-8; bound 3e-7).
     let sc = scene(ShadingModel::Gchs, 0.3);
     let (baked, _) = fvr(&vol, &sc, false, kernel, geom);
     let (relit, _) = fvr(&vol, &sc, true, kernel, geom);
     let e = rel(&relit, &baked);
-    println!("GCHS relightable vs baked: {e:.2e} (bound 1e-4)");
-    assert!(e < 1e-4, "{e:e}");
+    println!("GCHS relightable vs baked: {e:.2e} (bound 3e-7)");
+    assert!(e < 3e-7, "relightable vs baked GCHS: relative RMSE {e:e} (bound 3e-7)");
     // SH is linear in the lighting: two lights from different directions
     // render the sum of each alone, less the ambient part counted twice
     // (the unlit image): different per-frame weights, same volumes, so to
@@ -220,6 +222,138 @@ fn relighting_is_consistent() {
     let apart = relative_rmse(images[0].data(), images[1].data());
     println!("SH two lights vs the sum of each alone: {e:.1e} (bound 1e-6, f32 images; the two differ by {apart:.2})");
     assert!(e < 1e-6 && apart > 1e-2, "{e:e}, {apart:e}");
+}
+
+#[test]
+fn relightable_gchs_terms_are_its_closed_form_per_voxel() {
+    // kd I |g| ((1 + N.L)/2)^3 written out, against the weighted term
+    // values (band 1 as the density's gradient weight dotted with g) for
+    // random unit normals and lights, |g| from 1e-3 to 1e3; with a noise
+    // floor t the 17 terms (the linear part as volumes) against
+    // kd I (|g| - t)+ (...)^3. The error is relative to kd I |g|, the
+    // response's scale (S runs from 0 to 1); bound 1e-12.
+    let mut rng = Noise(0x6c68_7321);
+    let unit = |rng: &mut Noise| DVec3::new(rng.gauss(), rng.gauss(), rng.gauss()).normalize();
+    let no_baked = |_: DVec3| -> f64 { unreachable!("relightable GCHS bakes nothing") };
+    let mut worst = [0.0f64; 2];
+    for _ in 0..2000 {
+        let (n, l) = (unit(&mut rng), unit(&mut rng));
+        let intensity = 0.1 + 2.0 * rng.uniform();
+        let kd = 0.1 + 5.0 * rng.uniform();
+        let mag = 10f64.powf(6.0 * rng.uniform() - 3.0);
+        let f = rng.gauss();
+        for (k, floor) in [0.0, 0.3 * mag].into_iter().enumerate() {
+            let sc = Scene {
+                ambient: 0.0,
+                diffuse: kd,
+                lights: vec![Light::new(l, intensity).unwrap()],
+                noise_floor: floor,
+                ..Scene::gchs()
+            };
+            let set = TermSet::plan(&sc, true).unwrap();
+            assert_eq!(set.terms().len(), [14, 17][k], "noise floor {floor}");
+            let mut w = vec![TermWeight::constant(0.0); set.terms().len()];
+            set.weights(&sc, &mut w).unwrap();
+            // The volumes hold the floored gradient, as build_volumes makes them.
+            let m = (mag - floor).max(0.0);
+            let g = -m * n;
+            let got: f64 = set
+                .terms()
+                .iter()
+                .zip(&w)
+                .map(|(t, w)| w.constant * t.value(f, g, &no_baked) + w.gradient.dot(g))
+                .sum();
+            let want = kd * intensity * m * ((1.0 + n.dot(l)) / 2.0).powi(3);
+            worst[k] = worst[k].max((got - want).abs() / (kd * intensity * mag));
+        }
+    }
+    println!(
+        "relightable GCHS, weighted terms vs kd I |g| ((1 + N.L)/2)^3 per voxel: max relative error {:.1e} (14 terms), {:.1e} (17, noise floor) (bound 1e-12)",
+        worst[0], worst[1]
+    );
+    assert!(worst[0] <= 1e-12 && worst[1] <= 1e-12, "{worst:?}");
+}
+
+#[test]
+fn relightable_gchs_renders_the_former_eighteen_volumes() {
+    // Before its SH bands, relightable GCHS held 18 volumes: f, |g|, the
+    // six f_i f_j / |g| and the ten f_i f_j f_k / |g|^2, weighted
+    // kd I/8 (|g| - 3 g.L + 3 (g.L)^2/|g| - (g.L)^3/|g|^2). Built here
+    // from the library's smoothed gradient, rendered on the same spectrum
+    // settings: the same function per voxel, so they agree to the f32
+    // term volumes' rounding and to the part of band 1 (3/40 kd g.L) that
+    // the former set held in its cubic volumes rather than through the
+    // density's spectrum (measured 9.5e-9; bound 1e-7).
+    let ph = phantom();
+    let vol = ph.sample(DIMS, SPACING, 1);
+    let geom = ImageGeometry::covering(40, 36, vol.bounding_radius()).unwrap();
+    let kernel = Kernel::exp_semicircle(6, 2.0);
+    let sc = scene(ShadingModel::Gchs, 0.3);
+    let (relit, terms) = fvr(&vol, &sc, true, kernel, geom);
+    assert_eq!(terms, 14);
+
+    let pairs: Vec<[usize; 2]> = (0..3).flat_map(|i| (i..3).map(move |j| [i, j])).collect();
+    let triples: Vec<[usize; 3]> = (0..3)
+        .flat_map(|i| (i..3).flat_map(move |j| (j..3).map(move |k| [i, j, k])))
+        .collect();
+    assert_eq!((pairs.len(), triples.len()), (6, 10));
+    let g = smoothed_gradient(&vol, sc.smoothing, |_| {}).unwrap();
+    let mut values: Vec<Vec<f32>> = (0..18).map(|_| Vec::with_capacity(vol.len())).collect();
+    for (idx, &f) in vol.as_slice().iter().enumerate() {
+        let a = g.at_index(idx);
+        let m = DVec3::from_array(a).length();
+        let term = |x: f64| if m > 0.0 { x as f32 } else { 0.0 };
+        values[0].push(f);
+        values[1].push(m as f32);
+        for (t, &[i, j]) in pairs.iter().enumerate() {
+            values[2 + t].push(term(a[i] * a[j] / m));
+        }
+        for (t, &[i, j, k]) in triples.iter().enumerate() {
+            values[8 + t].push(term(a[i] * a[j] / m * a[k] / m));
+        }
+    }
+    let volumes: Vec<Volume> = values
+        .into_iter()
+        .map(|v| Volume::from_vec(vol.dims(), vol.spacing(), v).unwrap())
+        .collect();
+    // (g.L)^2 and (g.L)^3 summed over every ordered index tuple, each into
+    // the volume of its sorted tuple.
+    let mut w = vec![TermWeight::constant(0.0); 18];
+    w[0].constant = sc.ambient;
+    for light in &sc.lights {
+        let c = sc.diffuse * light.intensity / 8.0;
+        let d = light.direction.to_array();
+        w[1].constant += c;
+        w[0].gradient -= 3.0 * c * light.direction;
+        for i in 0..3 {
+            for j in 0..3 {
+                let mut p = [i, j];
+                p.sort();
+                let t = pairs.iter().position(|&q| q == p).unwrap();
+                w[2 + t].constant += 3.0 * c * d[i] * d[j];
+                for k in 0..3 {
+                    let mut q = [i, j, k];
+                    q.sort();
+                    let t = triples.iter().position(|&r| r == q).unwrap();
+                    w[8 + t].constant -= c * d[i] * d[j] * d[k];
+                }
+            }
+        }
+    }
+    let refs: Vec<&Volume> = volumes.iter().collect();
+    let spec = Arc::new(SpectralVolume::<f64>::build(&refs, kernel, 2.0, |_| {}).unwrap());
+    let mut r = Renderer::new(spec, geom);
+    let mut img = r.new_image();
+    let emission = Emission {
+        weights: &w,
+        gradient_smoothing: sc.smoothing,
+        depth_cue: sc.depth_cue,
+    };
+    r.render_emission(&view(), &emission, &mut img).unwrap();
+    let former: Vec<f64> = img.data().iter().map(|&v| v as f64).collect();
+    let e = rel(&relit, &former);
+    println!("GCHS relightable, 14 volumes vs the former 18: {e:.2e} (bound 1e-7)");
+    assert!(e <= 1e-7, "14 vs 18 volumes: relative RMSE {e:e} (bound 1e-7)");
 }
 
 #[test]

@@ -31,7 +31,7 @@ const GROUP: u32 = 8;
 /// within the device's `max_sampled_textures_per_shader_stage` (WebGPU
 /// guarantees 16, so 8 unless a device was created with lower limits).
 /// Eight covers SH order 2 (7 terms) in one dispatch and SH order 4 or
-/// relightable GCHS (16, 18) in two or three (one or two packed).
+/// relightable GCHS (16, 14) in two (one packed).
 const GROUP_SIZES: [usize; 4] = [8, 4, 2, 1];
 
 /// Binding of the first texture in the group layout (0: the group's

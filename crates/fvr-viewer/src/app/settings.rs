@@ -26,7 +26,7 @@ pub const MAX_LIGHTS: usize = 8;
 pub struct Settings {
     /// The shading model.
     pub model: ShadingModel,
-    /// GCHS: the 18 relightable term volumes instead of the baked one.
+    /// GCHS: the 14 relightable term volumes instead of the baked one.
     pub relightable: bool,
     /// `ka`.
     pub ambient: f64,

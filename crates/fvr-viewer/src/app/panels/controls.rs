@@ -105,7 +105,7 @@ pub(crate) fn ui(ui: &mut egui::Ui, s: &mut Settings, state: &mut State, shown: 
             }
         });
     if s.model == ShadingModel::Gchs {
-        ui.checkbox(&mut s.relightable, "relightable (18 term volumes)");
+        ui.checkbox(&mut s.relightable, "relightable (14 term volumes)");
     }
     if s.baked() {
         ui.small("baked for the light: moving it rebuilds the term volumes");

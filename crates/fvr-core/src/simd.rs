@@ -1,0 +1,161 @@
+//! SIMD levels of the frame's inner loops, chosen at run time.
+//!
+//! The build targets baseline x86-64; the slice's stencil sums run with
+//! AVX2 and FMA, or AVX-512, where the CPU has them. [`pulp`] detects the
+//! CPU and compiles the loops once per level behind a safe token, so the
+//! project has no `unsafe` of its own. Other CPUs (and `f64` spectra) run
+//! the portable loops, which LLVM vectorises for the baseline.
+//!
+//! The levels agree to `f32` rounding: the vector loops add the same
+//! products in a different order and fuse multiply and add.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// An instruction-set level of the frame's inner loops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum SimdLevel {
+    /// The portable loops (baseline instructions).
+    Portable,
+    /// 256-bit AVX2 with fused multiply-add (x86-64-v3).
+    Avx2,
+    /// 512-bit AVX-512 (x86-64-v4).
+    Avx512,
+}
+
+/// The environment variable that caps the level [`SimdLevel::detect`]
+/// picks (`portable`, `avx2` or `avx512`), to compare levels or to
+/// rule a faulty one out.
+pub const SIMD_ENV: &str = "FVR_SIMD";
+
+impl SimdLevel {
+    /// Every level, lowest first.
+    pub const ALL: [SimdLevel; 3] = [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512];
+
+    /// Whether this CPU runs the level.
+    pub fn is_available(self) -> bool {
+        match self {
+            SimdLevel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2 => pulp::x86::V3::is_available(),
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => pulp::x86::V4::is_available(),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The levels this CPU runs, lowest first.
+    pub fn available() -> Vec<SimdLevel> {
+        Self::ALL.into_iter().filter(|l| l.is_available()).collect()
+    }
+
+    /// The highest level this CPU runs, capped by [`SIMD_ENV`] when that
+    /// names a level (an unknown name is ignored: the frame is the same at
+    /// every level, only slower or faster).
+    pub fn detect() -> SimdLevel {
+        let best = Self::available().into_iter().max().unwrap_or(SimdLevel::Portable);
+        match std::env::var(SIMD_ENV).ok().and_then(|s| s.parse::<SimdLevel>().ok()) {
+            Some(cap) => best.min(cap),
+            None => best,
+        }
+    }
+
+    /// `f32` lanes per vector.
+    pub fn f32_lanes(self) -> usize {
+        match self {
+            SimdLevel::Portable => 1,
+            SimdLevel::Avx2 => 8,
+            SimdLevel::Avx512 => 16,
+        }
+    }
+
+    /// The name reports and [`SIMD_ENV`] use.
+    pub fn name(self) -> &'static str {
+        match self {
+            SimdLevel::Portable => "portable",
+            SimdLevel::Avx2 => "avx2",
+            SimdLevel::Avx512 => "avx512",
+        }
+    }
+}
+
+impl fmt::Display for SimdLevel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let what = match self {
+            SimdLevel::Portable => "portable (baseline)",
+            SimdLevel::Avx2 => "avx2 (AVX2 + FMA, 8 x f32)",
+            SimdLevel::Avx512 => "avx512 (AVX-512, 16 x f32)",
+        };
+        f.write_str(what)
+    }
+}
+
+impl FromStr for SimdLevel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "portable" | "scalar" | "baseline" => Ok(SimdLevel::Portable),
+            "avx2" | "v3" => Ok(SimdLevel::Avx2),
+            "avx512" | "avx-512" | "v4" => Ok(SimdLevel::Avx512),
+            other => Err(format!("unknown SIMD level '{other}': use portable, avx2 or avx512")),
+        }
+    }
+}
+
+/// A level's token: proof that the CPU runs it, which the vector loops
+/// are compiled against (public only for [`crate::Real::slice_simd`]).
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy)]
+pub enum Token {
+    /// The portable loops.
+    Portable,
+    /// AVX2 + FMA.
+    #[cfg(target_arch = "x86_64")]
+    Avx2(pulp::x86::V3),
+    /// AVX-512.
+    #[cfg(target_arch = "x86_64")]
+    Avx512(pulp::x86::V4),
+}
+
+impl Token {
+    /// The token of `level`, or `None` where the CPU lacks it.
+    pub(crate) fn new(level: SimdLevel) -> Option<Token> {
+        match level {
+            SimdLevel::Portable => Some(Token::Portable),
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2 => pulp::x86::V3::try_new().map(Token::Avx2),
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => pulp::x86::V4::try_new().map(Token::Avx512),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => None,
+        }
+    }
+
+    pub(crate) fn level(self) -> SimdLevel {
+        match self {
+            Token::Portable => SimdLevel::Portable,
+            #[cfg(target_arch = "x86_64")]
+            Token::Avx2(_) => SimdLevel::Avx2,
+            #[cfg(target_arch = "x86_64")]
+            Token::Avx512(_) => SimdLevel::Avx512,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_portable_is_always_there() {
+        for l in SimdLevel::ALL {
+            assert_eq!(l.name().parse::<SimdLevel>().unwrap(), l);
+        }
+        assert!(SimdLevel::available().contains(&SimdLevel::Portable));
+        assert!("sse9".parse::<SimdLevel>().unwrap_err().contains("sse9"));
+        for l in SimdLevel::available() {
+            assert_eq!(Token::new(l).map(Token::level), Some(l));
+        }
+    }
+}
