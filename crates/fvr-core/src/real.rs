@@ -20,9 +20,6 @@ pub trait Real: rustfft::FftNum + Float + FloatConst + Default + std::iter::Sum 
     fn widen(self) -> f64;
     /// A short name for reports ("f32" or "f64").
     const NAME: &'static str;
-    /// The values as interleaved `f32` (re, im) pairs when `Self` is
-    /// `f32`: what the SIMD loops read.
-    fn f32_view(data: &[num_complex::Complex<Self>]) -> Option<&[f32]>;
     /// Slices one chunk of a frame with the vector loops of `token`'s
     /// level where they serve this precision (`false`: the portable loops
     /// do it). A method of the concrete type, so the loops compile once,
@@ -47,10 +44,6 @@ impl Real for f32 {
         self as f64
     }
     const NAME: &'static str = "f32";
-    #[inline(always)]
-    fn f32_view(data: &[num_complex::Complex<Self>]) -> Option<&[f32]> {
-        Some(bytemuck::cast_slice(data))
-    }
     fn slice_simd(
         token: Token,
         spec: &SpectralVolume<Self>,
@@ -72,10 +65,6 @@ impl Real for f64 {
         self
     }
     const NAME: &'static str = "f64";
-    #[inline(always)]
-    fn f32_view(_: &[num_complex::Complex<Self>]) -> Option<&[f32]> {
-        None
-    }
     fn slice_simd(
         _: Token,
         _: &SpectralVolume<Self>,

@@ -551,7 +551,7 @@ mod tests {
         fn with_simd<S: pulp::Simd>(self, simd: S) -> Sums {
             let (spec, u, dgrid) = (self.spec, self.u, self.dgrid);
             let table = spec.kernel_table();
-            let data = <f32 as Real>::f32_view(spec.data()).expect("f32");
+            let data: &[f32] = bytemuck::cast_slice(spec.data());
             let mut out = [[Complex::new(0.0f32, 0.0); MAX_TERMS]; 5];
             let nv = (2 * spec.shape().terms).div_ceil(S::F32_LANES);
             macro_rules! run {
