@@ -9,7 +9,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use fvr_core::gradient::smoothed_gradient;
 use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
 use fvr_core::kernel::Kernel;
-use fvr_core::pipeline::{CacheOutcome, Fvr, PrepareReport};
+use fvr_core::pipeline::{CacheOutcome, Fvr, PrepareReport, Prepared};
 use fvr_core::plan::RenderPlan;
 use fvr_core::raycast::{RayCaster, RaycastError};
 use fvr_core::renderer::{FrameGrid, FrameTimings};
@@ -51,6 +51,9 @@ struct Rendered {
     /// The term volumes the frames sliced (FVR only: a measured noise
     /// floor may add three to those planned from the header).
     terms: Option<TermSet>,
+    /// The prepared FVR scene while its cache entry is written in the
+    /// background (the frames and the image do not wait for it).
+    prepared: Option<Prepared>,
 }
 
 /// The wall times of GPU frames and whether `Rendered::frames` are timestamps.
@@ -93,11 +96,25 @@ pub fn run(args: &RenderArgs) -> Result<()> {
                 note("--step and --interp apply to --method raycast only");
             }
             let t = Instant::now();
+            // Probing the GPU (a Vulkan instance, its adapters) takes a
+            // fifth of a second even where it finds none: it runs beside
+            // the plan and the load, and is waited for before preparing.
+            let backend = args.backend;
+            let probe = std::thread::Builder::new()
+                .name("fvr gpu probe".into())
+                .spawn(move || Device::open(backend))
+                .context("cannot start a thread to probe the GPU")?;
             cache = crate::cache::resolve(plan_args)?;
             let plan = setup.plan(plan_args)?;
-            let device = open_device(&plan, args)?;
+            check_device_flags(&plan, args)?;
+            // `--backend gpu` without a usable GPU fails before the load.
+            let probe = if backend == Backend::Gpu {
+                Probe::Done(join_probe(probe)?)
+            } else {
+                Probe::Running(probe)
+            };
             stages.push(("plan", t.elapsed()));
-            Some((plan, device))
+            Some((plan, probe))
         }
         Method::Raycast => {
             if plan_args.kernel.is_some()
@@ -129,7 +146,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
     let repeat = args.repeat as usize;
     let (plan, rendered) = match plan {
-        Some((_, device)) => {
+        Some((_, probe)) => {
+            let device = match probe {
+                Probe::Done(device) => device,
+                Probe::Running(handle) => join_probe(handle)?,
+            };
+            let device = device.textures(texture_format(args));
             let (plan, rendered) = render_fvr(&volume, &setup, repeat, args, device, cache)?;
             (Some(plan), rendered)
         }
@@ -152,6 +174,14 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let t = Instant::now();
     let saved = save_image(&rendered.image, &args.out, &save_opts).context("cannot write --out")?;
     let t_save = t.elapsed();
+    // The image is written: now wait for the cache entry the frames did not.
+    let mut rendered = rendered;
+    if let Some(mut prepared) = rendered.prepared.take() {
+        let report = prepared.finish_cache();
+        cache_notes(&report.cache);
+        rendered.cache = report.cache.clone();
+        rendered.cache_write = report.cache_write;
+    }
 
     report(
         args,
@@ -183,9 +213,23 @@ fn check_output_dir(out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The device `--backend` asks for, checked against the plan before the
-/// volume is loaded (`--gpu-textures f16` needs the trilinear kernel).
-fn open_device(plan: &RenderPlan, args: &RenderArgs) -> Result<Device> {
+/// The GPU probe of `fvr render`, running or done.
+enum Probe {
+    Running(std::thread::JoinHandle<Result<Device, GpuError>>),
+    Done(Device),
+}
+
+/// The device the probe opened.
+fn join_probe(probe: std::thread::JoinHandle<Result<Device, GpuError>>) -> Result<Device> {
+    probe
+        .join()
+        .map_err(|_| anyhow!("the GPU probe panicked"))?
+        .map_err(|e| anyhow!("--backend gpu: {e}"))
+}
+
+/// The device flags checked against the plan before the volume is loaded
+/// (`--gpu-textures f16` needs the trilinear kernel).
+fn check_device_flags(plan: &RenderPlan, args: &RenderArgs) -> Result<()> {
     if args.gpu_textures == GpuTextures::F16 && plan.kernel != Kernel::Trilinear {
         bail!(
             "--gpu-textures f16 samples with the hardware trilinear filter: it needs --kernel trilinear (the plan has {})",
@@ -195,12 +239,15 @@ fn open_device(plan: &RenderPlan, args: &RenderArgs) -> Result<Device> {
     if args.backend == Backend::Cpu && args.gpu_textures != GpuTextures::F32 {
         note("--gpu-textures applies to the GPU backend only");
     }
-    let format = match args.gpu_textures {
+    Ok(())
+}
+
+/// The spectrum's texture format `--gpu-textures` asks for.
+fn texture_format(args: &RenderArgs) -> SpectrumFormat {
+    match args.gpu_textures {
         GpuTextures::F32 => SpectrumFormat::Complex32,
         GpuTextures::F16 => SpectrumFormat::PackedHalf,
-    };
-    let device = Device::open(args.backend).map_err(|e| anyhow!("--backend gpu: {e}"))?;
-    Ok(device.textures(format))
+    }
 }
 
 /// A GPU refusal under `--backend gpu`, naming the flag.
@@ -236,31 +283,16 @@ fn render_fvr(
         note(n);
     }
     let bar = progress_bar("preprocessing");
-    let prepared = fvr.prepare(prepare_progress(&bar));
+    // The cache entry is written while the frames render and the image is
+    // saved; `run` waits for it before it reports.
+    let prepared = fvr.store_in_background(true).prepare(prepare_progress(&bar));
     bar.finish_and_clear();
     let prepared = prepared.map_err(|e| setup.error(e, &args.setup.plan).context("preprocessing failed"))?;
     let report = prepared.report();
     for n in &report.notes {
         note(n);
     }
-    match &report.cache {
-        CacheOutcome::Stored { evicted, .. } if !evicted.is_empty() => {
-            let freed: u64 = evicted.iter().map(|e| e.bytes).sum();
-            note(&format!(
-                "spectral cache: removed {} least recently used entr{} ({}) to stay within --cache-size",
-                evicted.len(),
-                if evicted.len() == 1 { "y" } else { "ies" },
-                mib(freed),
-            ));
-        }
-        CacheOutcome::TooLarge { bytes, max_bytes } => note(&format!(
-            "spectral cache: not stored, the entry's {} exceeds --cache-size {}",
-            mib(*bytes),
-            mib(*max_bytes)
-        )),
-        CacheOutcome::WriteFailed { reason } => note(&format!("cannot write the spectral cache: {reason}")),
-        _ => {}
-    }
+    cache_notes(&report.cache);
 
     let t = Instant::now();
     let mut renderer = device
@@ -298,8 +330,39 @@ fn render_fvr(
         diffuse: report.diffuse,
         noise_floor: report.noise_floor,
         terms: Some(prepared.terms().clone()),
+        prepared: None,
     };
-    Ok((*prepared.plan(), rendered))
+    let plan = *prepared.plan();
+    Ok((
+        plan,
+        Rendered {
+            prepared: Some(prepared),
+            ..rendered
+        },
+    ))
+}
+
+/// Notes on what the spectral cache did that the user should know (an
+/// eviction, an entry not stored).
+fn cache_notes(outcome: &CacheOutcome) {
+    match outcome {
+        CacheOutcome::Stored { evicted, .. } if !evicted.is_empty() => {
+            let freed: u64 = evicted.iter().map(|e| e.bytes).sum();
+            note(&format!(
+                "spectral cache: removed {} least recently used entr{} ({}) to stay within --cache-size",
+                evicted.len(),
+                if evicted.len() == 1 { "y" } else { "ies" },
+                mib(freed),
+            ));
+        }
+        CacheOutcome::TooLarge { bytes, max_bytes } => note(&format!(
+            "spectral cache: not stored, the entry's {} exceeds --cache-size {}",
+            mib(*bytes),
+            mib(*max_bytes)
+        )),
+        CacheOutcome::WriteFailed { reason } => note(&format!("cannot write the spectral cache: {reason}")),
+        _ => {}
+    }
 }
 
 /// The preprocessing stages of `report` and the renderer setup, for the report.
@@ -402,6 +465,7 @@ fn render_raycast(volume: &Volume, setup: &Setup, args: &RenderArgs, repeat: usi
         diffuse,
         noise_floor,
         terms: None,
+        prepared: None,
     })
 }
 
@@ -499,6 +563,7 @@ fn report(
                 CacheOutcome::TooLarge { .. } | CacheOutcome::WriteFailed { .. } => {
                     say!("cache       spectrum not stored (see the note)")
                 }
+                CacheOutcome::Storing { path } => say!("cache       spectrum being written to {}", path.display()),
             }
             say!("backend     {}", rendered.backend);
             if let Some(fg) = rendered.grid {
@@ -561,7 +626,10 @@ fn report(
             line += &format!(", {CACHE_STAGE} {}", ms(t));
         }
         if let CacheOutcome::Stored { .. } = &rendered.cache {
-            line += &format!(", spectral cache write {}", ms(rendered.cache_write));
+            line += &format!(
+                ", spectral cache write {} (in the background, beside the frames)",
+                ms(rendered.cache_write)
+            );
         }
         match &rendered.gpu_wall {
             Some(wall) if wall.timestamps => {

@@ -9,12 +9,13 @@
 //!
 //! ## The key
 //! [`CacheKey::of`] is the xxh3-128 hash of the volume (dimensions, spacing,
-//! every sample's bits), [`SPECTRUM_REVISION`], [`FORMAT_VERSION`] and a
-//! `params` string the caller builds: a canonical description of everything
-//! else that changes the spectra (the term set, kernel, sigma, precision, band,
-//! ...). The entry is `<dir>/<hex key>.fvrspec`. Hashing is streaming and
-//! copies nothing (a 256^3 `f32` volume, 64 MiB, hashes in about 25 ms on
-//! one core).
+//! and its samples' content hash, [`VolumeSummary::content_hash`](crate::volume::VolumeSummary::content_hash): xxh3-128
+//! over the per-plane xxh3-128 of every sample's bits), [`SPECTRUM_REVISION`],
+//! [`FORMAT_VERSION`] and a `params` string the caller builds: a canonical
+//! description of everything else that changes the spectra (the term set,
+//! kernel, sigma, precision, band, ...). The entry is `<dir>/<hex key>.fvrspec`.
+//! The planes hash in parallel, in the same read that checks and summarises
+//! the volume for preprocessing, and nothing is copied.
 //!
 //! ## File format (version 1, little-endian)
 //! | offset | bytes | field |
@@ -47,9 +48,11 @@
 //! and [`SpectralVolume::from_parts`] checks the parts fit together. Any
 //! failure is [`CacheError::Invalid`]; the caller rebuilds (and may
 //! [`SpectralCache::remove`] the entry first). [`SpectralCache::store`]
-//! writes a temporary file, syncs it and renames it into place, so an
-//! entry is complete or absent, and concurrent writers of one key leave one
-//! valid entry. After a store the cache is trimmed to its byte limit,
+//! writes a temporary file and renames it into place, so while the system
+//! runs an entry is complete or absent, and concurrent writers of one key
+//! leave one valid entry. The file is not synced to the disk (the kernel
+//! writes it back): an entry a crash tore fails the checksum and is
+//! rebuilt, and nobody waits on the disk. After a store the cache is trimmed to its byte limit,
 //! least recently used first (a load refreshes an entry's modification
 //! time).
 //!
@@ -76,7 +79,7 @@ use num_complex::Complex;
 use thiserror::Error;
 use xxhash_rust::xxh3::{xxh3_64, Xxh3};
 
-use crate::io::write_atomic_with;
+use crate::io::{write_atomic_with, Durability};
 use crate::kernel::{Kernel, MAX_WIDTH};
 use crate::plan::{Precision, RenderPlan};
 use crate::real::Real;
@@ -179,18 +182,9 @@ impl CacheKey {
         }
         h.update(&(params.len() as u64).to_le_bytes());
         h.update(params.as_bytes());
-        let samples = volume.as_slice();
-        if cfg!(target_endian = "little") {
-            // The samples' memory is their little-endian bits: hash it in place.
-            h.update(bytemuck::cast_slice(samples));
-        } else {
-            let mut buf = Vec::with_capacity(4096 * 4);
-            for chunk in samples.chunks(4096) {
-                buf.clear();
-                buf.extend(chunk.iter().flat_map(|x| x.to_bits().to_le_bytes()));
-                h.update(&buf);
-            }
-        }
+        // The samples enter through their tree hash, made in the volume's
+        // one summary read (with the checks and statistics preprocessing needs).
+        h.update(&volume.summary().content_hash.to_le_bytes());
         CacheKey(h.digest128().to_le_bytes())
     }
 
@@ -721,6 +715,10 @@ impl SpectralCache {
                 op,
                 source,
             },
+            // Not synced: the entry's checksum finds one a crash tore, and a
+            // lookup then rebuilds it; waiting on the disk would only delay
+            // the caller (a second or more for a large spectrum).
+            Durability::WriteBack,
             |out| {
                 let fail = |e| io_error(&path, "cannot write", e);
                 let mut hasher = Xxh3::new();

@@ -71,7 +71,7 @@ pub fn smoothed_gradient(volume: &Volume, s: f64, mut progress: impl FnMut(f64))
     // Forward: x rows (real to complex), then y columns per z plane, then a
     // transpose to [y][z][x] and z columns per y slab.
     let r2c = RealFftPlanner::<f32>::new().plan_fft_forward(px);
-    let mut a = vec![zero; pz * py * pxh];
+    let mut a: Vec<Complex<f32>> = bytemuck::zeroed_vec(pz * py * pxh);
     a.par_chunks_mut(pxh).enumerate().for_each_init(
         || (r2c.make_input_vec(), r2c.make_scratch_vec()),
         |(row, scratch), (r, out)| {
@@ -93,7 +93,7 @@ pub fn smoothed_gradient(volume: &Volume, s: f64, mut progress: impl FnMut(f64))
     let (fz, iz) = (planner.plan_fft_forward(pz), planner.plan_fft_inverse(pz));
     columns(&mut a, py, pxh, &*fy);
     progress(0.2);
-    let mut spec = vec![zero; py * pz * pxh];
+    let mut spec: Vec<Complex<f32>> = bytemuck::zeroed_vec(py * pz * pxh);
     transpose_planes(&a, &mut spec, pz, py, pxh);
     drop(a);
     columns(&mut spec, pz, pxh, &*fz);
@@ -108,8 +108,8 @@ pub fn smoothed_gradient(volume: &Volume, s: f64, mut progress: impl FnMut(f64))
     };
     let gauss = |w2: f64| (-2.0 * std::f64::consts::PI.powi(2) * s * s * w2).exp();
     let norm = 1.0 / (px * py * pz) as f64;
-    let mut work = vec![zero; spec.len()];
-    let mut back = vec![zero; pz * py * pxh];
+    let mut work: Vec<Complex<f32>> = bytemuck::zeroed_vec(spec.len());
+    let mut back: Vec<Complex<f32>> = bytemuck::zeroed_vec(pz * py * pxh);
     let components: [Volume; 3] = std::array::from_fn(|axis| {
         // work[y][z][x] = spec * 2 pi i w_axis G(w) / N
         work.par_chunks_mut(pz * pxh).enumerate().for_each(|(y, slab)| {
@@ -137,7 +137,7 @@ pub fn smoothed_gradient(volume: &Volume, s: f64, mut progress: impl FnMut(f64))
         columns(&mut work, pz, pxh, &*iz);
         transpose_planes(&work, &mut back, py, pz, pxh);
         columns(&mut back, py, pxh, &*iy);
-        let mut out = vec![0.0f32; nx * ny * nz];
+        let mut out: Vec<f32> = bytemuck::zeroed_vec(nx * ny * nz);
         out.par_chunks_mut(nx).enumerate().for_each_init(
             || (c2r.make_input_vec(), c2r.make_output_vec(), c2r.make_scratch_vec()),
             |(row, real, scratch), (r, line)| {

@@ -96,7 +96,7 @@ pub use geometry::{GeometryError, ImageGeometry, View};
 pub use image::Image;
 pub use pipeline::{FrameRenderer, Fvr, Prepared};
 pub use real::Real;
-pub use volume::{Volume, VolumeError};
+pub use volume::{Volume, VolumeError, VolumeSummary};
 
 /// Re-exported so callers build views without naming glam themselves.
 pub use glam::DVec3;

@@ -23,10 +23,11 @@
 
 use std::fmt;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::cache::{CacheKey, Evicted, Expected, Lookup, SpectralCache, Stored};
+use crate::cache::{CacheError, CacheKey, Evicted, Expected, Lookup, SpectralCache, Stored};
 use crate::error::Result;
 use crate::geometry::{ImageGeometry, View};
 use crate::gradient::{smoothed_gradient, Gradient};
@@ -51,6 +52,7 @@ pub struct Fvr<'a> {
     auto_noise_floor: bool,
     request: PlanRequest,
     cache: Option<SpectralCache>,
+    store_in_background: bool,
 }
 
 impl<'a> Fvr<'a> {
@@ -66,6 +68,7 @@ impl<'a> Fvr<'a> {
             auto_noise_floor: false,
             request: PlanRequest::default(),
             cache: None,
+            store_in_background: false,
         }
     }
 
@@ -150,6 +153,18 @@ impl<'a> Fvr<'a> {
         self
     }
 
+    /// Write a newly built spectrum to the cache on a thread of its own,
+    /// so the first frame need not wait for it: [`Fvr::prepare`] returns as
+    /// soon as the spectrum is built, its report's cache outcome is
+    /// [`CacheOutcome::Storing`], and [`Prepared::finish_cache`] waits for
+    /// the entry (dropping the last clone of the [`Prepared`] scene waits
+    /// too, so the entry is complete before the scene goes). Off by default:
+    /// the entry is written before `prepare` returns.
+    pub fn store_in_background(mut self, on: bool) -> Self {
+        self.store_in_background = on;
+        self
+    }
+
     /// The plan request so far (its depth cue is replaced by the scene's
     /// when planning).
     pub fn plan_request(&self) -> &PlanRequest {
@@ -216,10 +231,21 @@ impl<'a> Fvr<'a> {
             plan: &plan,
             cache: self.cache.as_ref(),
             gradient,
+            store_in_background: self.store_in_background,
         };
-        let spectrum = match plan.precision {
-            Precision::F32 => Spectrum::F32(Arc::new(build::<f32>(inputs, &mut progress, &mut report)?)),
-            Precision::F64 => Spectrum::F64(Arc::new(build::<f64>(inputs, &mut progress, &mut report)?)),
+        let (spectrum, pending) = match plan.precision {
+            Precision::F32 => {
+                let (s, store) = build::<f32>(inputs, &mut progress, &mut report)?;
+                let s = Arc::new(s);
+                let pending = store.map(|(cache, key)| PendingStore::start(cache, key, Arc::clone(&s), &mut report));
+                (Spectrum::F32(s), pending)
+            }
+            Precision::F64 => {
+                let (s, store) = build::<f64>(inputs, &mut progress, &mut report)?;
+                let s = Arc::new(s);
+                let pending = store.map(|(cache, key)| PendingStore::start(cache, key, Arc::clone(&s), &mut report));
+                (Spectrum::F64(s), pending)
+            }
         };
         Ok(Prepared {
             scene,
@@ -227,6 +253,7 @@ impl<'a> Fvr<'a> {
             plan,
             spectrum,
             report,
+            pending: pending.flatten(),
         })
     }
 }
@@ -270,20 +297,101 @@ struct Inputs<'a> {
     cache: Option<&'a SpectralCache>,
     /// The smoothed gradient, when kd auto computed it already.
     gradient: Option<Gradient>,
+    /// Leave the cache write to the caller ([`PendingStore`]).
+    store_in_background: bool,
 }
 
-/// The term volumes' spectrum for `plan`, from the cache or built.
+/// A cache entry to write: where, and under which key.
+type ToStore = (SpectralCache, CacheKey);
+
+/// A spectral cache entry being written on a thread of its own
+/// ([`Fvr::store_in_background`]). Dropping it waits for the thread.
+#[derive(Debug)]
+struct PendingStore {
+    writer: Mutex<Option<JoinHandle<(CacheOutcome, Duration)>>>,
+    done: OnceLock<(CacheOutcome, Duration)>,
+}
+
+impl PendingStore {
+    /// Starts writing `spectrum` as `key`'s entry of `cache`, noting it in
+    /// `report`; without a thread (the system refused one) it writes the
+    /// entry now and returns `None`.
+    fn start<T: Real>(
+        cache: SpectralCache,
+        key: CacheKey,
+        spectrum: Arc<SpectralVolume<T>>,
+        report: &mut PrepareReport,
+    ) -> Option<Arc<Self>> {
+        let path = cache.path(key);
+        let write = {
+            let (cache, spectrum) = (cache.clone(), Arc::clone(&spectrum));
+            move || {
+                let t = Instant::now();
+                let outcome = stored_outcome(cache.store(key, &spectrum));
+                (outcome, t.elapsed())
+            }
+        };
+        match std::thread::Builder::new().name("fvr cache write".into()).spawn(write) {
+            Ok(handle) => {
+                report.cache = CacheOutcome::Storing { path };
+                Some(Arc::new(Self {
+                    writer: Mutex::new(Some(handle)),
+                    done: OnceLock::new(),
+                }))
+            }
+            Err(_) => {
+                let t = Instant::now();
+                report.cache = stored_outcome(cache.store(key, &spectrum));
+                report.cache_write = t.elapsed();
+                None
+            }
+        }
+    }
+
+    /// Waits for the write (once; later calls return the same outcome).
+    fn finish(&self) -> &(CacheOutcome, Duration) {
+        if let Some(handle) = self.writer.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            let result = handle.join().unwrap_or_else(|_| {
+                let reason = "the cache writer thread panicked".to_string();
+                (CacheOutcome::WriteFailed { reason }, Duration::ZERO)
+            });
+            let _ = self.done.set(result);
+        }
+        self.done.get().expect("set when the writer was joined")
+    }
+}
+
+impl Drop for PendingStore {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
+/// What the cache's answer to a store means for the report.
+fn stored_outcome(stored: Result<Stored, CacheError>) -> CacheOutcome {
+    match stored {
+        Ok(Stored::Written {
+            path, bytes, evicted, ..
+        }) => CacheOutcome::Stored { path, bytes, evicted },
+        Ok(Stored::Skipped { bytes, max_bytes }) => CacheOutcome::TooLarge { bytes, max_bytes },
+        Err(e) => CacheOutcome::WriteFailed { reason: e.to_string() },
+    }
+}
+
+/// The term volumes' spectrum for `plan`, from the cache or built, and
+/// the entry left to write when the write goes to the background.
 fn build<T: Real>(
     inputs: Inputs<'_>,
     progress: &mut impl FnMut(Progress),
     report: &mut PrepareReport,
-) -> Result<SpectralVolume<T>> {
+) -> Result<(SpectralVolume<T>, Option<ToStore>)> {
     let Inputs {
         volume,
         terms,
         plan,
         cache,
         gradient,
+        store_in_background,
     } = inputs;
     let key = cache.map(|c| {
         progress(Progress::at(Step::CacheLookup, 0.0));
@@ -297,7 +405,7 @@ fn build<T: Real>(
                 let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
                 report.spectrum = t.elapsed();
                 report.cache = CacheOutcome::Hit { path, bytes };
-                return Ok((*spectrum).with_band_tolerance(plan.band_error()));
+                return Ok(((*spectrum).with_band_tolerance(plan.band_error()), None));
             }
             Lookup::Miss => {}
             Lookup::Invalid {
@@ -355,20 +463,17 @@ fn build<T: Real>(
     drop(sources);
     drop(built);
     report.spectrum = t.elapsed();
-    if let Some((c, key, _)) = key {
-        progress(Progress::at(Step::CacheStore, 0.0));
-        let t = Instant::now();
-        let stored = c.store(key, &spectrum);
-        report.cache_write = t.elapsed();
-        report.cache = match stored {
-            Ok(Stored::Written {
-                path, bytes, evicted, ..
-            }) => CacheOutcome::Stored { path, bytes, evicted },
-            Ok(Stored::Skipped { bytes, max_bytes }) => CacheOutcome::TooLarge { bytes, max_bytes },
-            Err(e) => CacheOutcome::WriteFailed { reason: e.to_string() },
-        };
+    match key {
+        Some((c, key, _)) if store_in_background => Ok((spectrum, Some((c.clone(), key)))),
+        Some((c, key, _)) => {
+            progress(Progress::at(Step::CacheStore, 0.0));
+            let t = Instant::now();
+            report.cache = stored_outcome(c.store(key, &spectrum));
+            report.cache_write = t.elapsed();
+            Ok((spectrum, None))
+        }
+        None => Ok((spectrum, None)),
     }
-    Ok(spectrum)
 }
 
 /// A step of [`Fvr::prepare`].
@@ -443,6 +548,13 @@ pub enum CacheOutcome {
         /// Its size.
         bytes: u64,
     },
+    /// The spectrum was built and is being written to this entry on a
+    /// thread of its own ([`Fvr::store_in_background`]);
+    /// [`Prepared::finish_cache`] waits for it and gives the outcome.
+    Storing {
+        /// The entry.
+        path: PathBuf,
+    },
     /// The spectrum was built and written to this entry.
     Stored {
         /// The entry.
@@ -481,7 +593,8 @@ pub struct PrepareReport {
     /// The noise floor measured for [`Fvr::auto_noise_floor`] (`None`
     /// when the scene's own was used).
     pub noise_floor: Option<AutoNoiseFloor>,
-    /// Writing the spectrum to the cache (zero without a store).
+    /// Writing the spectrum to the cache (zero without a store, and while
+    /// it is [`CacheOutcome::Storing`]).
     pub cache_write: Duration,
     /// The cache's part.
     pub cache: CacheOutcome,
@@ -517,6 +630,8 @@ pub struct Prepared {
     plan: RenderPlan,
     spectrum: Spectrum,
     report: PrepareReport,
+    /// The cache entry still being written ([`Fvr::store_in_background`]).
+    pending: Option<Arc<PendingStore>>,
 }
 
 impl Prepared {
@@ -557,8 +672,20 @@ impl Prepared {
         &self.spectrum
     }
 
-    /// What the preparation did.
+    /// What the preparation did (a cache entry written in the background
+    /// shows as [`CacheOutcome::Storing`] until [`Prepared::finish_cache`]).
     pub fn report(&self) -> &PrepareReport {
+        &self.report
+    }
+
+    /// Waits for the cache entry written in the background, if any, and
+    /// returns the report with its outcome and time.
+    pub fn finish_cache(&mut self) -> &PrepareReport {
+        if let Some(pending) = self.pending.take() {
+            let (outcome, time) = pending.finish();
+            self.report.cache = outcome.clone();
+            self.report.cache_write = *time;
+        }
         &self.report
     }
 }

@@ -43,6 +43,9 @@
 //! band-edge share. `--kernel` and `--oversampling` override the choice;
 //! then the band-edge share is the kernel's own error.
 
+use std::sync::Mutex;
+
+use rayon::prelude::*;
 use thiserror::Error;
 
 use crate::kernel::{Kernel, KernelChoice, MAX_WIDTH};
@@ -132,6 +135,9 @@ pub enum PlanError {
     #[error("unknown precision '{0}': expected f32 or f64")]
     BadPrecision(String),
 }
+
+/// A plan [`RenderPlan::choose`] gave, with its arguments (dims, terms, request).
+type Remembered = ([usize; 3], usize, PlanRequest, RenderPlan);
 
 /// What the user asked of the plan.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -373,6 +379,30 @@ impl RenderPlan {
 
     /// Chooses a plan for a volume of `dims` with `terms` term volumes.
     pub fn choose(dims: [usize; 3], terms: usize, req: &PlanRequest) -> Result<Self, PlanError> {
+        // The choice is a pure function of its arguments, and every front end
+        // asks it more than once per scene (the CLI before loading, the GPU's
+        // memory check, the preparation): the last few answers are kept.
+        static RECENT: Mutex<Vec<Remembered>> = Mutex::new(Vec::new());
+        let found = RECENT.lock().ok().and_then(|r| {
+            r.iter()
+                .find(|e| e.0 == dims && e.1 == terms && e.2 == *req)
+                .map(|e| e.3)
+        });
+        if let Some(plan) = found {
+            return Ok(plan);
+        }
+        let plan = Self::search(dims, terms, req)?;
+        if let Ok(mut r) = RECENT.lock() {
+            if r.len() >= 8 {
+                r.remove(0);
+            }
+            r.push((dims, terms, *req, plan));
+        }
+        Ok(plan)
+    }
+
+    /// [`RenderPlan::choose`] without the memo.
+    fn search(dims: [usize; 3], terms: usize, req: &PlanRequest) -> Result<Self, PlanError> {
         if let Some(s) = req.oversampling {
             if !(s.is_finite() && (1.0..=4.0).contains(&s)) {
                 return Err(PlanError::BadOversampling(s));
@@ -481,39 +511,51 @@ impl RenderPlan {
             Some(s) => vec![s],
             None => vec![2.0, 1.5, 1.25],
         };
+        // Per oversampling, the narrowest kernel that fits (and the smallest
+        // error reached): the oversamplings are searched in parallel, then
+        // taken in order, so the choice is the sequential one.
+        let per_sigma: Vec<(Option<RenderPlan>, f64)> = sigmas
+            .par_iter()
+            .map(|&sigma| {
+                let mut best_error = f64::INFINITY;
+                let candidates =
+                    std::iter::once(Kernel::Trilinear).chain((3..=MAX_WIDTH).map(|w| Kernel::exp_semicircle(w, sigma)));
+                for kernel in candidates {
+                    // f32 unless its rounding (with the deapodization gain) is
+                    // what keeps the kernel from the tolerance.
+                    let fits = |p: &RenderPlan| {
+                        let rest = p.errors.kernel + p.errors.float + p.errors.table;
+                        rest <= 0.75 * tol && tol - rest >= crate::window::MIN_TOLERANCE
+                    };
+                    let mut tried = precisions.iter().map(|&pr| make(kernel, sigma, pr));
+                    let first = tried.next().expect("at least one precision");
+                    let plan = if fits(&first) {
+                        first
+                    } else {
+                        tried.find(|p| fits(p)).unwrap_or(first)
+                    };
+                    let plan = with_band(plan, tol);
+                    best_error = best_error.min(plan.errors.kernel + plan.errors.float + plan.errors.table);
+                    if fits(&plan) {
+                        return (Some(plan), best_error);
+                    }
+                }
+                (None, best_error)
+            })
+            .collect();
         let mut best: Option<RenderPlan> = None;
         let mut best_error = f64::INFINITY;
         let mut smallest_fit: Option<RenderPlan> = None;
-        for &sigma in &sigmas {
-            let candidates =
-                std::iter::once(Kernel::Trilinear).chain((3..=MAX_WIDTH).map(|w| Kernel::exp_semicircle(w, sigma)));
-            for kernel in candidates {
-                // f32 unless its rounding (with the deapodization gain) is
-                // what keeps the kernel from the tolerance.
-                let fits = |p: &RenderPlan| {
-                    let rest = p.errors.kernel + p.errors.float + p.errors.table;
-                    rest <= 0.75 * tol && tol - rest >= crate::window::MIN_TOLERANCE
-                };
-                let mut tried = precisions.iter().map(|&pr| make(kernel, sigma, pr));
-                let first = tried.next().expect("at least one precision");
-                let plan = if fits(&first) {
-                    first
-                } else {
-                    tried.find(|p| fits(p)).unwrap_or(first)
-                };
-                let plan = with_band(plan, tol);
-                best_error = best_error.min(plan.errors.kernel + plan.errors.float + plan.errors.table);
-                if fits(&plan) {
-                    if smallest_fit.is_none_or(|s| plan.spectrum_bytes() < s.spectrum_bytes()) {
-                        smallest_fit = Some(plan);
-                    }
-                    if plan.spectrum_bytes() <= req.memory_limit {
-                        let cost = |p: &RenderPlan| (p.kernel.width().pow(3), p.spectrum_bytes());
-                        if best.is_none_or(|b| cost(&plan) < cost(&b)) {
-                            best = Some(plan);
-                        }
-                    }
-                    break;
+        for (fit, error) in per_sigma {
+            best_error = best_error.min(error);
+            let Some(plan) = fit else { continue };
+            if smallest_fit.is_none_or(|s| plan.spectrum_bytes() < s.spectrum_bytes()) {
+                smallest_fit = Some(plan);
+            }
+            if plan.spectrum_bytes() <= req.memory_limit {
+                let cost = |p: &RenderPlan| (p.kernel.width().pow(3), p.spectrum_bytes());
+                if best.is_none_or(|b| cost(&plan) < cost(&b)) {
+                    best = Some(plan);
                 }
             }
         }

@@ -883,7 +883,7 @@ impl AutoDiffuse {
     pub fn of(volume: &Volume, gradient: &Gradient, scene: &Scene) -> Self {
         let noise_floor = scene.noise_floor;
         let n = volume.len().max(1) as f64;
-        let mean_density = volume.as_slice().par_iter().map(|&v| v as f64).sum::<f64>() / n;
+        let mean_density = volume.summary().sum / n;
         let [gx, gy, gz] = &gradient.components;
         let mean_gradient = (gx.as_slice(), gy.as_slice(), gz.as_slice())
             .into_par_iter()
@@ -958,11 +958,10 @@ impl AutoNoiseFloor {
     /// The background level and its noise deviation, from the border alone
     /// (cheap: whether a floor will be needed, before the gradient exists).
     pub fn background_noise(volume: &Volume) -> (f64, f64) {
-        let mut border = volume.border_voxels();
-        let level = crate::volume::median(&mut border);
-        let mut dev: Vec<f32> = border.iter().map(|&v| (v as f64 - level).abs() as f32).collect();
-        let noise = Self::MAD_TO_STD * crate::volume::median(&mut dev);
-        let (lo, hi) = volume.value_range();
+        let summary = volume.summary();
+        let level = summary.background;
+        let noise = Self::MAD_TO_STD * summary.border_mad;
+        let (lo, hi) = (summary.min, summary.max);
         let range = (hi as f64 - level).abs().max((lo as f64 - level).abs());
         (
             level,

@@ -426,9 +426,10 @@ impl<T: Real> SpectralVolume<T> {
         if width == 0 || width > MAX_WIDTH {
             return Err(SpectrumError::BadKernel(width));
         }
-        // Every term is checked before any is transformed.
+        // Every term is checked before any is transformed (in parallel: a
+        // volume's check is one read of its summary).
         let stats = sources
-            .iter()
+            .par_iter()
             .enumerate()
             .map(|(term, v)| v.stats().map_err(|source| SpectrumError::NonFinite { term, source }))
             .collect::<Result<Vec<PlaneStats>, _>>()?;
@@ -622,8 +623,13 @@ impl<T: Real> SpectralVolume<T> {
         // Every pass below overwrites its whole buffer, so reused buffers
         // need no clearing.
         let PassBuffers { b, c } = buffers;
-        b.resize(nz * ky * kx, zero);
-        c.resize(ky * kz * kx, zero);
+        // Allocated zeroed (untouched pages cost nothing), so each page is
+        // first written by the parallel passes, not by one thread here.
+        for (buf, len) in [(&mut *b, nz * ky * kx), (&mut *c, ky * kz * kx)] {
+            if buf.len() != len {
+                *buf = bytemuck::zeroed_vec(len);
+            }
+        }
         par_units_reporting(
             b,
             ky * kx,

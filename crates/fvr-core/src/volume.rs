@@ -1,7 +1,11 @@
 //! A scalar volume on a regular grid, with voxel spacing, centred at the origin.
 
+use std::sync::OnceLock;
+
 use ndarray::Array3;
+use rayon::prelude::*;
 use thiserror::Error;
+use xxhash_rust::xxh3::{xxh3_128, Xxh3};
 
 /// Errors from constructing or checking a [`Volume`].
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -48,10 +52,47 @@ pub enum VolumeError {
 /// at world position `((i - (nx-1)/2) sx, (j - (ny-1)/2) sy, (k - (nz-1)/2) sz)`:
 /// the grid is centred at the origin. Each sample stands for a cell of size
 /// `sx * sy * sz`, so the volume occupies the box `[-nx sx/2, nx sx/2] x ...`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Volume {
     data: Array3<f32>,
     spacing: [f64; 3],
+    /// The one read every check and statistic comes from, made on first use.
+    summary: OnceLock<VolumeSummary>,
+}
+
+impl PartialEq for Volume {
+    /// Equal samples and spacing (whether a summary was made does not count).
+    fn eq(&self, other: &Self) -> bool {
+        self.spacing == other.spacing && self.data == other.data
+    }
+}
+
+/// Everything preprocessing asks of a volume's samples, from one parallel
+/// read of them ([`Volume::summary`]): the finiteness check, the range and
+/// sum, the border's median and spread, and the content hash the spectral
+/// cache keys on. The loader, the gradient, the noise floor, kd auto, the
+/// spectrum's per-term constants and the cache key all read it here
+/// instead of making a pass of their own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VolumeSummary {
+    /// The first voxel (in storage order) that is NaN or infinite: its
+    /// index in [`Volume::as_slice`] and value.
+    pub first_non_finite: Option<(usize, f32)>,
+    /// Smallest value (NaN ignored).
+    pub min: f32,
+    /// Largest value (NaN ignored).
+    pub max: f32,
+    /// Sum of the values, in f64.
+    pub sum: f64,
+    /// The median of the voxels on the six faces ([`Volume::background`]).
+    pub background: f64,
+    /// The median absolute deviation of the face voxels from
+    /// [`VolumeSummary::background`].
+    pub border_mad: f64,
+    /// xxh3-128 of the per-plane xxh3-128 digests of every sample's
+    /// little-endian bits, z plane by z plane (a tree hash, so the planes
+    /// hash in parallel).
+    pub content_hash: u128,
 }
 
 impl Volume {
@@ -69,7 +110,11 @@ impl Volume {
         } else {
             data.as_standard_layout().to_owned()
         };
-        Ok(Self { data, spacing })
+        Ok(Self {
+            data,
+            spacing,
+            summary: OnceLock::new(),
+        })
     }
 
     /// Builds a volume from values in x-fastest order.
@@ -226,16 +271,22 @@ impl Volume {
         self.spacing[0] * self.spacing[1] * self.spacing[2]
     }
 
+    /// The volume's [`VolumeSummary`]: made by one parallel read of the
+    /// samples on the first call, then kept.
+    pub fn summary(&self) -> &VolumeSummary {
+        self.summary.get_or_init(|| summarize(self.as_slice(), self.dims()))
+    }
+
     /// The first voxel (in storage order) that is NaN or infinite, as an error.
     pub fn check_finite(&self) -> Result<(), VolumeError> {
         let [nx, ny, _] = self.dims();
-        match self.as_slice().iter().position(|v| !v.is_finite()) {
+        match self.summary().first_non_finite {
             None => Ok(()),
-            Some(p) => Err(VolumeError::NonFinite {
+            Some((p, value)) => Err(VolumeError::NonFinite {
                 i: p % nx,
                 j: (p / nx) % ny,
                 k: p / (nx * ny),
-                value: self.as_slice()[p],
+                value,
             }),
         }
     }
@@ -250,7 +301,7 @@ impl Volume {
     /// face) keeps the air's value, where the mean would put a step at
     /// every face of air and light the box's faces in shaded images.
     pub fn background(&self) -> f64 {
-        median(&mut self.border_voxels())
+        self.summary().background
     }
 
     /// The values of the voxels on the six faces of the grid (each once).
@@ -265,16 +316,96 @@ impl Volume {
 
     /// Smallest and largest value.
     pub fn value_range(&self) -> (f32, f32) {
-        self.as_slice()
-            .iter()
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-                (lo.min(v), hi.max(v))
-            })
+        let s = self.summary();
+        (s.min, s.max)
     }
 
     /// Largest absolute value, in f64.
     pub fn max_abs(&self) -> f64 {
-        self.as_slice().iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()))
+        let s = self.summary();
+        (s.min as f64).abs().max((s.max as f64).abs())
+    }
+}
+
+/// One plane's share of a [`VolumeSummary`].
+struct PlaneSummary {
+    first_non_finite: Option<(usize, f32)>,
+    min: f32,
+    max: f32,
+    sum: f64,
+    border: Vec<f32>,
+    hash: u128,
+}
+
+/// The summary of `samples` (x fastest, `dims`), its z planes read in
+/// parallel, each once.
+fn summarize(samples: &[f32], dims: [usize; 3]) -> VolumeSummary {
+    let [nx, ny, nz] = dims;
+    let plane_len = nx * ny;
+    let planes: Vec<PlaneSummary> = samples
+        .par_chunks(plane_len)
+        .enumerate()
+        .map(|(k, plane)| {
+            let (mut min, mut max, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
+            let mut first_non_finite = None;
+            let mut border = Vec::new();
+            for (j, row) in plane.chunks_exact(nx).enumerate() {
+                let mut row_sum = 0.0f64;
+                for (i, &v) in row.iter().enumerate() {
+                    min = min.min(v);
+                    max = max.max(v);
+                    row_sum += v as f64;
+                    if first_non_finite.is_none() && !v.is_finite() {
+                        first_non_finite = Some((k * plane_len + j * nx + i, v));
+                    }
+                }
+                sum += row_sum;
+                push_border_of_row(row, j, k, ny, nz, &mut border);
+            }
+            let hash = if cfg!(target_endian = "little") {
+                // The samples' memory is their little-endian bits.
+                xxh3_128(bytemuck::cast_slice(plane))
+            } else {
+                let bytes: Vec<u8> = plane.iter().flat_map(|x| x.to_bits().to_le_bytes()).collect();
+                xxh3_128(&bytes)
+            };
+            PlaneSummary {
+                first_non_finite,
+                min,
+                max,
+                sum,
+                border,
+                hash,
+            }
+        })
+        .collect();
+    let mut tree = Xxh3::new();
+    tree.update(&(planes.len() as u64).to_le_bytes());
+    let mut border = Vec::with_capacity(border_count(dims));
+    let (mut min, mut max, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
+    let mut first_non_finite = None;
+    for p in &planes {
+        tree.update(&p.hash.to_le_bytes());
+        min = min.min(p.min);
+        max = max.max(p.max);
+        sum += p.sum;
+        first_non_finite = first_non_finite.or(p.first_non_finite);
+        border.extend_from_slice(&p.border);
+    }
+    drop(planes);
+    let background = median(&mut border);
+    border
+        .iter_mut()
+        .for_each(|v| *v = (*v as f64 - background).abs() as f32);
+    let border_mad = median(&mut border);
+    VolumeSummary {
+        first_non_finite,
+        min,
+        max,
+        sum,
+        background,
+        border_mad,
+        content_hash: tree.digest128(),
     }
 }
 
@@ -395,11 +526,11 @@ impl PlaneSource for Volume {
     }
     fn stats(&self) -> Result<PlaneStats, VolumeError> {
         self.check_finite()?;
-        let (min, max) = self.value_range();
+        let s = self.summary();
         Ok(PlaneStats {
-            background: self.background(),
-            min: min as f64,
-            max: max as f64,
+            background: s.background,
+            min: s.min as f64,
+            max: s.max as f64,
         })
     }
 }
@@ -407,6 +538,89 @@ impl PlaneSource for Volume {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The median by sorting a copy (not the selection `median` uses).
+    fn sorted_median(mut v: Vec<f64>) -> f64 {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    }
+
+    #[test]
+    fn the_summary_matches_direct_sums_and_medians() {
+        // Unequal sides, one of them 2 (no interior along y), a value pattern
+        // with a background of 3 on most faces.
+        for dims in [[7usize, 5, 6], [4, 2, 9], [1, 3, 3], [9, 8, 1]] {
+            let [nx, ny, nz] = dims;
+            let mut values = Vec::new();
+            let mut border = Vec::new();
+            for k in 0..nz {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let v = 3.0 + ((i * 7 + j * 13 + k * 29) % 11) as f32 * 0.25 - if i == 0 { 1.0 } else { 0.0 };
+                        values.push(v);
+                        let face = i == 0 || i == nx - 1 || j == 0 || j == ny - 1 || k == 0 || k == nz - 1;
+                        if face {
+                            border.push(v as f64);
+                        }
+                    }
+                }
+            }
+            let vol = Volume::from_vec(dims, [1.0, 2.0, 0.5], values.clone()).unwrap();
+            let s = *vol.summary();
+            let background = sorted_median(border.clone());
+            let mad = sorted_median(border.iter().map(|v| (v - background).abs()).collect());
+            let sum: f64 = values.iter().map(|&v| v as f64).sum();
+            let (lo, hi) = values
+                .iter()
+                .fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+            assert_eq!(s.first_non_finite, None);
+            assert_eq!((s.min, s.max), (lo, hi), "{dims:?}");
+            assert!((s.sum - sum).abs() <= 1e-12 * sum.abs(), "{dims:?}: {} vs {sum}", s.sum);
+            assert_eq!(s.background, background, "{dims:?}");
+            assert!((s.border_mad - mad).abs() < 1e-6, "{dims:?}: {} vs {mad}", s.border_mad);
+            assert_eq!(vol.border_voxels().len(), border.len());
+            // The hash follows the content: one changed sample changes it,
+            // an equal volume (and a clone, which keeps the summary) agrees.
+            let same = Volume::from_vec(dims, [1.0, 2.0, 0.5], values.clone()).unwrap();
+            assert_eq!(same.summary().content_hash, s.content_hash);
+            assert_eq!(vol.clone().summary(), vol.summary());
+            let mut changed = values.clone();
+            let last = changed.len() - 1;
+            changed[last] += 1e-3;
+            let other = Volume::from_vec(dims, [1.0, 2.0, 0.5], changed).unwrap();
+            assert_ne!(other.summary().content_hash, s.content_hash, "{dims:?}");
+        }
+    }
+
+    #[test]
+    fn the_first_non_finite_voxel_in_storage_order_is_reported() {
+        let dims = [5, 4, 6];
+        let mut values = vec![1.0f32; 120];
+        // Later planes first in the list: the parallel read must still
+        // report the earliest in storage order.
+        for (p, v) in [(117, f32::NAN), (61, f32::NEG_INFINITY), (43, f32::INFINITY)] {
+            values[p] = v;
+        }
+        let vol = Volume::from_vec(dims, [1.0; 3], values).unwrap();
+        assert_eq!(vol.summary().first_non_finite, Some((43, f32::INFINITY)));
+        let err = vol.check_finite().unwrap_err();
+        assert_eq!(
+            err,
+            VolumeError::NonFinite {
+                i: 43 % 5,
+                j: (43 / 5) % 4,
+                k: 43 / 20,
+                value: f32::INFINITY
+            }
+        );
+        // NaN is ignored by the range, as by f32::min and max.
+        assert_eq!(vol.value_range(), (f32::NEG_INFINITY, f32::INFINITY));
+    }
 
     #[test]
     fn resampling_keeps_the_box_and_linear_functions() {

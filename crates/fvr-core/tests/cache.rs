@@ -933,7 +933,7 @@ fn load_throughput_of_a_large_entry() {
     let loaded = cache.load::<f32>(key, &expect).unwrap().unwrap();
     let load = t.elapsed();
     println!(
-        "{mb:.0} MB: store {store:?} ({:.0} MB/s, with fsync), load {load:?} ({:.0} MB/s)",
+        "{mb:.0} MB: store {store:?} ({:.0} MB/s, not synced), load {load:?} ({:.0} MB/s)",
         mb / store.as_secs_f64(),
         mb / load.as_secs_f64()
     );

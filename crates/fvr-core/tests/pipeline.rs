@@ -132,6 +132,60 @@ fn the_cache_serves_the_second_preparation() {
 }
 
 #[test]
+fn a_cache_entry_written_in_the_background_is_complete_when_waited_for_or_dropped() {
+    let (_, vol) = wide_blobs();
+    let dir = common::temp_dir("pipeline", "background-store");
+    let cache = SpectralCache::new(&dir, 1 << 30);
+    let geom = ImageGeometry::covering(32, 32, vol.bounding_radius()).unwrap();
+    let scene = Scene::sh(2).light(Light::towards(0.3, 0.4, 1.0));
+    let prepare = |background: bool| {
+        Fvr::new(&vol)
+            .scene(scene.clone())
+            .cache(cache.clone())
+            .store_in_background(background)
+            .prepare(|_| {})
+            .unwrap()
+    };
+    // Waited for: the report says the write is under way, then what it did.
+    let mut built = prepare(true);
+    let CacheOutcome::Storing { path } = built.report().cache.clone() else {
+        panic!("{:?}", built.report())
+    };
+    let image = built.renderer(geom).unwrap().render(&view()).unwrap();
+    // A later preparation reads the entry and renders the same image.
+    let read_back_renders = |image: &fvr_core::Image| {
+        let read = prepare(false);
+        let outcome = &read.report().cache;
+        assert!(matches!(outcome, CacheOutcome::Hit { .. }), "{outcome:?}");
+        assert_eq!(
+            read.renderer(geom).unwrap().render(&view()).unwrap().data(),
+            image.data()
+        );
+    };
+    let CacheOutcome::Stored {
+        path: stored, bytes, ..
+    } = built.finish_cache().cache.clone()
+    else {
+        panic!("{:?}", built.report())
+    };
+    assert_eq!(stored, path);
+    assert_eq!(std::fs::metadata(&path).unwrap().len(), bytes);
+    assert!(built.report().cache_write > std::time::Duration::ZERO);
+    // Waiting again changes nothing.
+    assert!(matches!(built.finish_cache().cache, CacheOutcome::Stored { .. }));
+    read_back_renders(&image);
+    // Dropped unwaited (a clone held meanwhile): the last drop waits, so
+    // the entry is whole when the scene is gone.
+    std::fs::remove_file(&path).unwrap();
+    let built = prepare(true);
+    let clone = built.clone();
+    drop(built);
+    drop(clone);
+    read_back_renders(&image);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_parameters_are_errors_that_name_them() {
     let (_, vol) = wide_blobs();
     let err = Fvr::new(&vol).tolerance(2.0).prepare(|_| {}).unwrap_err();

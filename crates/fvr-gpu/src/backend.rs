@@ -108,13 +108,19 @@ impl Device {
         match backend {
             Backend::Cpu => {}
             Backend::Gpu => device.gpu = Some(Arc::new(GpuContext::new(options)?)),
-            Backend::Auto => match GpuContext::new(options) {
-                Ok(ctx) if ctx.is_software() => device.notes.push(format!(
-                    "rendering on the CPU: the only GPU adapter is {}, a software rasterizer, slower than \
-                     the CPU renderer (the gpu backend uses it anyway)",
-                    ctx.describe()
-                )),
-                Ok(ctx) => device.gpu = Some(Arc::new(ctx)),
+            // A software adapter is refused before its device is created.
+            Backend::Auto => match GpuContext::choose_adapter(options) {
+                Ok((_, adapter)) if adapter.get_info().device_type == wgpu::DeviceType::Cpu => {
+                    device.notes.push(format!(
+                        "rendering on the CPU: the only GPU adapter is {}, a software rasterizer, slower than \
+                         the CPU renderer (the gpu backend uses it anyway)",
+                        GpuContext::describe_adapter(&adapter)
+                    ))
+                }
+                Ok((instance, adapter)) => match GpuContext::from_adapter(instance, adapter, options.limits.clone()) {
+                    Ok(ctx) => device.gpu = Some(Arc::new(ctx)),
+                    Err(e) => device.notes.push(format!("rendering on the CPU: {e}")),
+                },
                 Err(e) => device.notes.push(format!("rendering on the CPU: {e}")),
             },
         }

@@ -111,6 +111,14 @@ impl GpuContext {
     /// that has compute shaders, and creates its device with the adapter's
     /// own limits (wgpu's defaults are lower, e.g. 2048 texels per 3D texture side).
     pub fn new(options: &GpuOptions) -> Result<Self, GpuError> {
+        let (instance, adapter) = Self::choose_adapter(options)?;
+        Self::from_adapter(instance, adapter, options.limits.clone())
+    }
+
+    /// The adapter [`GpuContext::new`] would open, not opened yet (a
+    /// caller that would refuse a software adapter need not create its
+    /// device).
+    pub(crate) fn choose_adapter(options: &GpuOptions) -> Result<(Instance, Adapter), GpuError> {
         let desc = InstanceDescriptor::new_without_display_handle_from_env();
         // wgpu's GL backend (compiled in through eframe's features) is left
         // out unless WGPU_BACKEND names it: on Mesa's llvmpipe GL 4.5 its
@@ -164,7 +172,7 @@ impl GpuContext {
                 seen: seen_list.clone(),
             })?
         };
-        Self::from_adapter(instance, chosen, options.limits.clone())
+        Ok((instance, chosen))
     }
 
     /// Wraps a device someone else created (a GUI toolkit's, such as
@@ -244,6 +252,11 @@ impl GpuContext {
     /// One line naming the adapter, for reports beside every figure.
     pub fn describe(&self) -> String {
         describe_info(&self.info)
+    }
+
+    /// [`GpuContext::describe`] of an adapter not opened.
+    pub(crate) fn describe_adapter(adapter: &Adapter) -> String {
+        describe_info(&adapter.get_info())
     }
 
     /// Whether the device can time compute passes (`TIMESTAMP_QUERY`).

@@ -304,7 +304,7 @@ pub(crate) fn run(job: Job, cache: Option<&SpectralCache>, report: impl Fn(f64, 
         )),
         CacheOutcome::TooLarge { .. } => notes.push("spectrum too large for the cache: not stored".into()),
         CacheOutcome::WriteFailed { reason } => notes.push(format!("cannot write the spectral cache: {reason}")),
-        CacheOutcome::Off | CacheOutcome::Stored { .. } => {}
+        CacheOutcome::Off | CacheOutcome::Stored { .. } | CacheOutcome::Storing { .. } => {}
     }
     let gpu_spectrum = job.gpu.as_ref().map(|gpu| {
         report(0.95, "uploading to the GPU");

@@ -18,9 +18,9 @@ mod raw;
 mod save;
 
 pub use envmap::{load_env_map, EnvMap, EnvMapError, MAX_ENV_PIXELS};
-/// Atomic file writing, shared with the spectral cache.
-pub(crate) use save::write_atomic_with;
 pub use save::{percentile_window, save_image, BitDepth, ImageFormat, SaveError, SaveOptions, SavedImage};
+/// Atomic file writing, shared with the spectral cache.
+pub(crate) use save::{write_atomic_with, Durability};
 
 use crate::volume::{Volume, VolumeError};
 use ndarray::{Array3, ShapeBuilder};

@@ -382,8 +382,22 @@ fn write_atomic(
             op,
             source,
         },
+        Durability::Synced,
         write,
     )
+}
+
+/// Whether [`write_atomic_with`] waits for the file to reach the disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Durability {
+    /// The file and the rename are synced before the call returns: a
+    /// crash afterwards cannot lose or tear it (the user's outputs).
+    Synced,
+    /// Left to the kernel's write-back: the rename is still atomic while
+    /// the system runs, and a file torn by a crash must be detectable by
+    /// its reader (the spectral cache's entries carry a checksum, and a
+    /// torn one is rebuilt), in exchange for not waiting on the disk.
+    WriteBack,
 }
 
 /// The temporary name [`write_atomic_with`] uses for `name` in `dir`:
@@ -395,13 +409,14 @@ fn temp_name(dir: &Path, name: &std::ffi::OsStr) -> PathBuf {
 }
 
 /// Runs `write` on a temporary file beside `path` (see [`temp_name`]), then
-/// syncs it and renames it over `path`; returns the file's size. On any
+/// syncs it (as `durability` says) and renames it over `path`; returns the file's size. On any
 /// error the temporary file is removed and `path` is left as it was. I/O
 /// failures become errors through `io_err(what was being done, error)`; a
 /// `path` without a file name is an `InvalidInput` error.
 pub(crate) fn write_atomic_with<E>(
     path: &Path,
     io_err: impl Fn(String, io::Error) -> E,
+    durability: Durability,
     write: impl FnOnce(&mut BufWriter<File>) -> Result<(), E>,
 ) -> Result<u64, E> {
     let dir = match path.parent() {
@@ -429,8 +444,10 @@ pub(crate) fn write_atomic_with<E>(
     let file = out
         .into_inner()
         .map_err(|e| io_err("cannot write".into(), e.into_error()))?;
-    file.sync_all()
-        .map_err(|e| io_err("cannot sync the written file".into(), e))?;
+    if durability == Durability::Synced {
+        file.sync_all()
+            .map_err(|e| io_err("cannot sync the written file".into(), e))?;
+    }
     let bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
     drop(file);
     std::fs::rename(&temp, path).map_err(|e| {
@@ -441,8 +458,10 @@ pub(crate) fn write_atomic_with<E>(
     })?;
     guard.armed = false;
     // Persist the rename itself; not every platform lets a directory be synced.
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
+    if durability == Durability::Synced {
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
     }
     Ok(bytes)
 }
