@@ -281,6 +281,15 @@ pub(crate) struct RenderArgs {
     #[arg(long, value_name = "G", value_parser = parse::positive, default_value = "1", help_heading = "Output")]
     pub(crate) gamma: f64,
 
+    /// Render a batch: one view per line of FILE (CSV `x,y,z[,ux,uy,uz]`:
+    /// the ray direction and an optional up; or an (N, 3) / (N, 6) .npy),
+    /// the spectrum prepared once, into one (N, H, W) f32 .npy (--out
+    /// stack.npy) or numbered PNGs (--out frame_%04d.png, one window for
+    /// all). Views without an up take --up, else +z (+y looking along z);
+    /// the default light follows each view.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["view", "repeat"], help_heading = "Output")]
+    pub(crate) views: Option<PathBuf>,
+
     // ---- reporting ----
     /// Print a per-stage timing table.
     #[arg(long, help_heading = "Report")]

@@ -77,6 +77,9 @@ struct Sizes {
     scaling: Vec<usize>,
     /// Volume sides of the image-band section (the image is half the side).
     band: Vec<usize>,
+    /// Volume side (and image side) and view count of the batch section.
+    batch: usize,
+    batch_views: usize,
 }
 
 impl Sizes {
@@ -90,6 +93,8 @@ impl Sizes {
                 exact: 20,
                 scaling: vec![64, 128, 256],
                 band: vec![128],
+                batch: 128,
+                batch_views: 64,
             }
         } else {
             Self {
@@ -100,6 +105,8 @@ impl Sizes {
                 exact: 32,
                 scaling: vec![64, 128, 256, 512],
                 band: vec![256, 512],
+                batch: 256,
+                batch_views: 256,
             }
         }
     }
@@ -914,6 +921,99 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
 
 /// Checks that `path` ends in `.ext` and its folder exists: the outputs
 /// are checked before minutes of measuring.
+/// One row of the batch section: views per second one by one on one
+/// thread, and as one batch on every thread.
+struct BatchRow {
+    kernel: KernelChoice,
+    n: usize,
+    views: usize,
+    one_thread: f64,
+    batch: f64,
+}
+
+/// `count` view directions spread over the sphere (a Fibonacci lattice).
+fn sphere_views(count: usize) -> Result<Vec<View>> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..count)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / count as f64;
+            let r = (1.0 - z * z).sqrt();
+            let a = golden * i as f64;
+            View::looking(DVec3::new(r * a.cos(), r * a.sin(), z)).context("a lattice direction")
+        })
+        .collect()
+}
+
+/// Batches of views (plain FVR, blobs n^3 -> n^2, sigma 2): the same views
+/// rendered one by one on a one-thread pool, then as one
+/// [`Prepared::render_many`] on every thread (the best of three runs each).
+fn batch_rows(sizes: &Sizes) -> Result<Vec<BatchRow>> {
+    let n = sizes.batch;
+    let (_, volume) = blobs(n);
+    let geom = ImageGeometry::covering(n, n, volume.bounding_radius()).context("the batch geometry")?;
+    let views = sphere_views(sizes.batch_views)?;
+    let per = geom.width * geom.height;
+    let mut rows = Vec::new();
+    for kernel in [KernelChoice::Trilinear, KernelChoice::ExpSemicircle(4)] {
+        let prepared = plain(&volume, kernel, 2.0)?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .map_err(|e| Error::Invalid(format!("cannot start a one-thread pool: {e}")))?;
+        let mut best_one = Duration::MAX;
+        let mut best_batch = Duration::MAX;
+        let mut stack = vec![0.0f32; views.len() * per];
+        for _ in 0..3 {
+            let t = Instant::now();
+            pool.install(|| -> Result<()> {
+                let mut renderer = prepared.renderer(geom).context("cannot build the renderer")?;
+                let mut image = renderer.new_image();
+                for view in &views {
+                    renderer.render_into(view, &mut image).context("rendering failed")?;
+                }
+                Ok(())
+            })?;
+            best_one = best_one.min(t.elapsed());
+            let t = Instant::now();
+            prepared
+                .render_many(geom, &views, Default::default(), &mut stack, |_| {})
+                .context("rendering the batch failed")?;
+            best_batch = best_batch.min(t.elapsed());
+        }
+        let rate = |d: Duration| views.len() as f64 / d.as_secs_f64().max(1e-12);
+        rows.push(BatchRow {
+            kernel,
+            n,
+            views: views.len(),
+            one_thread: rate(best_one),
+            batch: rate(best_batch),
+        });
+    }
+    Ok(rows)
+}
+
+fn batch_markdown(rows: &[BatchRow]) -> String {
+    let mut s = String::from(
+        "Plain FVR of the blobs phantom, sigma 2, f32, views spread over the sphere; the best of three runs. \
+         One by one: one renderer on a one-thread pool. Batch: `Prepared::render_many` on every thread.\n\n\
+         | kernel | volume -> image | views | one by one, 1 thread (views/s) | batch (views/s) | ratio |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {}^3 -> {}^2 | {} | {:.1} | {:.1} | {:.2}x |",
+            r.kernel,
+            r.n,
+            r.n,
+            r.views,
+            r.one_thread,
+            r.batch,
+            r.batch / r.one_thread.max(1e-12)
+        );
+    }
+    s
+}
+
 fn check_output(path: &Path, ext: &str) -> Result<()> {
     let bad = |what: String| {
         Err(Error::Path {
@@ -992,6 +1092,8 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
     log.line(&format!("## 4. Memory\n\n{}", memory_markdown(&memory_rows)));
     let band = band_rows(&sizes)?;
     log.line(&format!("## 5. The image band\n\n{}", band_markdown(&band)));
+    let batches = batch_rows(&sizes)?;
+    log.line(&format!("## 6. Batches of views\n\n{}", batch_markdown(&batches)));
 
     let peers = match &config.peers_case {
         Some(dir) => {
@@ -1069,6 +1171,11 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
                 "preprocess_s": r.preprocess.as_secs_f64(), "spectrum_bytes": r.spectrum_bytes,
                 "peak_rss_bytes": r.peak_rss, "frame_ms": ms(r.frame),
                 "relative_rmse_vs_closed_form": r.closed_form, "relative_rmse_vs_whole": r.vs_whole,
+            })).collect::<Vec<_>>(),
+            "batches": batches.iter().map(|r| json!({
+                "kernel": r.kernel.to_string(), "volume": [r.n, r.n, r.n], "image": [r.n, r.n], "views": r.views,
+                "one_by_one_one_thread_views_per_s": r.one_thread, "batch_views_per_s": r.batch,
+                "ratio": r.batch / r.one_thread.max(1e-12),
             })).collect::<Vec<_>>(),
             "peer_cases": peers,
             "elapsed_s": elapsed.as_secs_f64(),

@@ -32,6 +32,7 @@ mod plan;
 mod render;
 mod setup;
 mod view;
+mod views;
 
 /// Fourier volume rendering: X-ray-like projections of volumes, computed by
 /// slicing their 3D spectrum (the Fourier projection-slice theorem).

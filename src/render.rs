@@ -7,9 +7,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use fvr_core::gradient::smoothed_gradient;
-use fvr_core::io::{save_image, BitDepth, ImageFormat, SaveOptions, SavedImage};
+use fvr_core::io::{save_image, save_stack, BitDepth, ImageFormat, SaveOptions, SavedImage};
 use fvr_core::kernel::Kernel;
-use fvr_core::pipeline::{CacheOutcome, Fvr, PrepareReport, Prepared};
+use fvr_core::pipeline::{BatchLighting, CacheOutcome, Fvr, PrepareReport, Prepared};
 use fvr_core::plan::RenderPlan;
 use fvr_core::raycast::{RayCaster, RaycastError};
 use fvr_core::renderer::{FrameGrid, FrameTimings};
@@ -24,7 +24,8 @@ use fvr::source::fmt_spacing;
 
 use crate::args::{Band, GpuTextures, Method, RenderArgs};
 use crate::console::{note, say};
-use crate::setup::{FrameWork, Setup};
+use crate::setup::{FrameWork, LightSource, Setup};
+use crate::views::BatchOut;
 
 /// What a frame loop produced.
 struct Rendered {
@@ -69,6 +70,9 @@ const SHADING_STAGE: &str = "shading terms";
 const CACHE_STAGE: &str = "spectral cache read";
 
 pub fn run(args: &RenderArgs) -> Result<()> {
+    if let Some(path) = &args.views {
+        return run_batch(args, path);
+    }
     let t_start = Instant::now();
     // Everything that can be checked without loading is checked first.
     let format = ImageFormat::from_path(&args.out).ok_or_else(|| {
@@ -197,6 +201,172 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// `fvr render --views FILE`: the views of FILE rendered from one prepared
+/// spectrum (on every core for the CPU, one after another on a GPU) into
+/// one `(N, H, W)` stack or numbered PNGs.
+fn run_batch(args: &RenderArgs, path: &Path) -> Result<()> {
+    let t_start = Instant::now();
+    // Everything that can be checked without loading is checked first.
+    let out = BatchOut::parse(&args.out)?;
+    check_output_dir(&out.path(0))?;
+    if args.method != Method::Fvr {
+        bail!("--views renders with --method fvr (the ray caster renders one view per run)");
+    }
+    if matches!(out, BatchOut::Stack(_))
+        && (args.window.is_some()
+            || args.bit_depth != BitDepth::Eight
+            || args.gamma != 1.0
+            || args.colormap != Colormap::Grey)
+    {
+        note("--window, --bit-depth, --gamma and --colormap apply to PNG output only; the values are written exactly");
+    }
+    let entries = crate::views::read(path)?;
+    let views = crate::views::views(&entries, path, args.setup.view.up)?;
+    let setup = Setup::resolve(&args.setup)?;
+    // The default light follows each view, as in a single render of it.
+    let lighting = if setup.lights == LightSource::Default {
+        BatchLighting::FollowView
+    } else {
+        BatchLighting::Scene
+    };
+    let plan_args = &args.setup.plan;
+    let cache = crate::cache::resolve(plan_args)?;
+    let plan = setup.plan(plan_args)?;
+    check_device_flags(&plan, args)?;
+    let device = Device::open(args.backend)
+        .map_err(|e| anyhow!("--backend gpu: {e}"))?
+        .textures(texture_format(args));
+    let (volume, warnings) = setup.source.load()?;
+    for w in &warnings {
+        note(w);
+    }
+    let (mut prepared, device) = prepare_fvr(&volume, &setup, args, device, cache)?;
+    let t_prepared = t_start.elapsed();
+
+    let geom = setup.geom;
+    let per = geom.width * geom.height;
+    let mut stack = vec![0.0f32; views.len() * per];
+    let bar = progress_bar("rendering");
+    bar.set_message(format!("{} views", views.len()));
+    let t = Instant::now();
+    let mut renderer = device
+        .renderer(&prepared, geom)
+        .map_err(|e| gpu_error(e, &setup, args))?;
+    for n in &renderer.notes()[device.notes().len()..] {
+        note(n);
+    }
+    let backend = renderer.describe();
+    let fail = |e: anyhow::Error| e.context("rendering the views failed");
+    if renderer.is_gpu() {
+        let mut image = renderer.new_image();
+        let mut scene = setup.scene.clone();
+        for (i, (view, slot)) in views.iter().zip(stack.chunks_mut(per)).enumerate() {
+            if lighting == BatchLighting::FollowView && scene.model.is_shaded() {
+                scene.lights = vec![fvr_core::defaults::light(view)];
+                renderer.set_scene(scene.clone()).map_err(|e| fail(anyhow!(e)))?;
+            }
+            renderer.render_into(view, &mut image).map_err(|e| fail(anyhow!(e)))?;
+            slot.copy_from_slice(image.data());
+            set_fraction(&bar, (i + 1) as f64 / views.len() as f64);
+        }
+    } else {
+        drop(renderer);
+        let count = views.len() as f64;
+        prepared
+            .render_many(geom, &views, lighting, &mut stack, |n| {
+                set_fraction(&bar, n as f64 / count)
+            })
+            .map_err(|e| fail(anyhow!(e)))?;
+    }
+    bar.finish_and_clear();
+    let t_frames = t.elapsed();
+
+    let t = Instant::now();
+    let written = match &out {
+        BatchOut::Stack(p) => {
+            let bytes = save_stack(&stack, views.len(), geom.width, geom.height, p).context("cannot write --out")?;
+            format!(
+                "{} ({} views as one {}x{}x{} f32 array, {bytes} bytes)",
+                p.display(),
+                views.len(),
+                views.len(),
+                geom.height,
+                geom.width
+            )
+        }
+        BatchOut::Pngs { .. } => {
+            // One window for every frame, so that a sequence does not flicker.
+            let window = args
+                .window
+                .unwrap_or_else(|| fvr_core::io::percentile_window(&stack, 0.5, 99.5));
+            let opts = SaveOptions {
+                window: Some(window),
+                gamma: args.gamma,
+                bit_depth: args.bit_depth,
+                colormap: args.colormap,
+                ..SaveOptions::default()
+            };
+            for (i, slot) in stack.chunks(per).enumerate() {
+                let image = Image::from_vec(geom.width, geom.height, slot.to_vec());
+                save_image(&image, &out.path(i), &opts).context("cannot write --out")?;
+            }
+            format!(
+                "{} .. {} ({} PNGs, window {} .. {})",
+                out.path(0).display(),
+                out.path(views.len() - 1).display(),
+                views.len(),
+                window.0,
+                window.1
+            )
+        }
+    };
+    let t_save = t.elapsed();
+    let report = prepared.finish_cache();
+    cache_notes(&report.cache);
+
+    let p = prepared.plan();
+    say!("input       {}", setup.source.describe());
+    say!("views       {} from {}", views.len(), path.display());
+    say!(
+        "image       {}x{} pixels of {:.6} world units",
+        geom.width,
+        geom.height,
+        geom.pixel_size
+    );
+    say!(
+        "shading     {}",
+        setup.describe_scene(prepared.report().diffuse.as_ref())
+    );
+    if lighting == BatchLighting::FollowView && setup.scene.model.is_shaded() {
+        say!("light       the default light of each view (from its upper left)");
+    }
+    say!("plan        {}", plan_line(p));
+    say!("backend     {backend}");
+    say!(
+        "timings     prepared in {}, {} views in {} ({:.1} views/s), save {}, total {}",
+        ms(t_prepared),
+        views.len(),
+        ms(t_frames),
+        views.len() as f64 / t_frames.as_secs_f64().max(1e-9),
+        ms(t_save),
+        ms(t_start.elapsed())
+    );
+    say!("wrote       {written}");
+    Ok(())
+}
+
+/// The report's plan line: kernel, oversampling, precision, predicted error, memory.
+fn plan_line(p: &RenderPlan) -> String {
+    format!(
+        "kernel {}, oversampling {}, {}, predicted error {:.2e}, spectral memory {}",
+        p.kernel.describe(),
+        p.sigma,
+        p.precision,
+        p.predicted_error,
+        mib(p.spectrum_bytes())
+    )
+}
+
 /// Refuses an output whose directory does not exist, before any work is done.
 fn check_output_dir(out: &Path) -> Result<()> {
     if out.file_name().is_none() {
@@ -268,31 +438,11 @@ fn render_fvr(
     setup: &Setup,
     repeat: usize,
     args: &RenderArgs,
-    mut device: Device,
+    device: Device,
     cache: Option<fvr_core::cache::SpectralCache>,
 ) -> Result<(RenderPlan, Rendered)> {
-    let fvr = Fvr::new(volume)
-        .scene(setup.scene.clone())
-        .relightable(setup.relightable)
-        .auto_diffuse(setup.auto_diffuse)
-        .auto_noise_floor(setup.auto_noise_floor)
-        .request(setup.request(&args.setup.plan))
-        .cache(cache);
-    let fvr = device.fit(fvr).map_err(|e| gpu_error(e, setup, args))?;
-    for n in device.notes() {
-        note(n);
-    }
-    let bar = progress_bar("preprocessing");
-    // The cache entry is written while the frames render and the image is
-    // saved; `run` waits for it before it reports.
-    let prepared = fvr.store_in_background(true).prepare(prepare_progress(&bar));
-    bar.finish_and_clear();
-    let prepared = prepared.map_err(|e| setup.error(e, &args.setup.plan).context("preprocessing failed"))?;
+    let (prepared, device) = prepare_fvr(volume, setup, args, device, cache)?;
     let report = prepared.report();
-    for n in &report.notes {
-        note(n);
-    }
-    cache_notes(&report.cache);
 
     let t = Instant::now();
     let mut renderer = device
@@ -340,6 +490,42 @@ fn render_fvr(
             ..rendered
         },
     ))
+}
+
+/// The preprocessing of `fvr render` through the library's entry point,
+/// the plan fitted to the device; its notes are printed, and the cache
+/// entry is written in the background (the caller waits for it with
+/// [`Prepared::finish_cache`]).
+fn prepare_fvr(
+    volume: &Volume,
+    setup: &Setup,
+    args: &RenderArgs,
+    mut device: Device,
+    cache: Option<fvr_core::cache::SpectralCache>,
+) -> Result<(Prepared, Device)> {
+    let fvr = Fvr::new(volume)
+        .scene(setup.scene.clone())
+        .relightable(setup.relightable)
+        .auto_diffuse(setup.auto_diffuse)
+        .auto_noise_floor(setup.auto_noise_floor)
+        .request(setup.request(&args.setup.plan))
+        .cache(cache);
+    let fvr = device.fit(fvr).map_err(|e| gpu_error(e, setup, args))?;
+    for n in device.notes() {
+        note(n);
+    }
+    let bar = progress_bar("preprocessing");
+    // The cache entry is written while the frames render and the images
+    // are saved; the caller waits for it before it reports.
+    let prepared = fvr.store_in_background(true).prepare(prepare_progress(&bar));
+    bar.finish_and_clear();
+    let prepared = prepared.map_err(|e| setup.error(e, &args.setup.plan).context("preprocessing failed"))?;
+    let report = prepared.report();
+    for n in &report.notes {
+        note(n);
+    }
+    cache_notes(&report.cache);
+    Ok((prepared, device))
 }
 
 /// Notes on what the spectral cache did that the user should know (an
@@ -539,14 +725,7 @@ fn report(
                 names.join(", "),
                 mib(p.spectrum_bytes() / n as u64)
             );
-            say!(
-                "plan        kernel {}, oversampling {}, {}, predicted error {:.2e}, spectral memory {}",
-                p.kernel.describe(),
-                p.sigma,
-                p.precision,
-                p.predicted_error,
-                mib(p.spectrum_bytes())
-            );
+            say!("plan        {}", plan_line(p));
             say!("spectrum    padded grid {}x{}x{}", g[0], g[1], g[2]);
             say!("band        {}", crate::setup::band_text(p, volume.dims()));
             match &rendered.cache {

@@ -34,6 +34,7 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
         "## 2. Speed against error",
         "## 3. Scaling",
         "## 4. Memory",
+        "## 6. Batches of views",
         "Summary:",
     ] {
         assert!(out.contains(heading), "{heading} missing:\n{out}");
@@ -120,6 +121,17 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
             .unwrap()
     };
     assert_eq!(bytes("SH order 2"), 7 * bytes("none"));
+
+    // Batches: trilinear and es4, views per second one by one and batched.
+    let batches = doc["batches"].as_array().unwrap();
+    let kernels: Vec<&str> = batches.iter().map(|r| r["kernel"].as_str().unwrap()).collect();
+    assert_eq!(kernels, ["trilinear", "es4"]);
+    for r in batches {
+        for key in ["one_by_one_one_thread_views_per_s", "batch_views_per_s", "ratio"] {
+            let v = number(&r[key], key);
+            assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+        }
+    }
 
     let png = image::open(&plot).expect("the plot is a PNG");
     assert_eq!((png.width(), png.height()), (1000, 700));

@@ -762,3 +762,109 @@ fn bad_shading_options_are_reported_without_output() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&inputs);
 }
+
+#[test]
+fn a_batch_of_views_equals_single_renders_of_each() {
+    use ndarray::Array3;
+    let dir = temp_dir_cli("views");
+    let csv = dir.join("views.csv");
+    // A header, a comment, a view with its own up, two without.
+    std::fs::write(
+        &csv,
+        "x,y,z,ux,uy,uz\n# three views\n0.5,-1,-0.45\n1,0.2,0,0,0,1\n0,0,1\n",
+    )
+    .unwrap();
+    let stack_path = dir.join("stack.npy");
+    let singles: [&[&str]; 3] = [
+        &["--view", "0.5,-1,-0.45"],
+        &["--view", "1,0.2,0", "--up", "0,0,1"],
+        &["--view", "0,0,1"],
+    ];
+    // Shaded with the default light (it follows each view) and unshaded.
+    for shading in [&["--shading", "sh"][..], &["--shading", "none"][..]] {
+        let report = ok(&small_blobs(
+            stack_path.to_str().unwrap(),
+            &[&["--views", csv.to_str().unwrap()][..], shading].concat(),
+        ));
+        assert!(report.contains("views       3 from"), "{report}");
+        let file = std::fs::File::open(&stack_path).unwrap();
+        let stack = Array3::<f32>::read_npy(file).unwrap();
+        assert_eq!(stack.dim(), (3, 48, 48));
+        for (i, view) in singles.iter().enumerate() {
+            let single = dir.join(format!("single{i}.npy"));
+            ok(&small_blobs(single.to_str().unwrap(), &[*view, shading].concat()));
+            let one = read_npy(&single);
+            let slot = stack.index_axis(ndarray::Axis(0), i);
+            let e = relative_rmse(slot.as_slice().unwrap(), one.as_slice().unwrap());
+            println!("{shading:?} view {i}: batch against a single render, relative RMSE {e:e} (bound 1e-6)");
+            assert!(e <= 1e-6, "{shading:?} view {i}: {e:e}");
+        }
+    }
+    // The same views from an (N, 6) .npy, and as numbered PNGs.
+    let rows = ndarray::arr2(&[[0.5, -1.0, -0.45, 0.0, 0.0, 1.0], [1.0, 0.2, 0.0, 0.0, 0.0, 1.0]]);
+    let npy = dir.join("views.npy");
+    ndarray_npy::write_npy(&npy, &rows).unwrap();
+    let pattern = dir.join("frame_%03d.png");
+    let report = ok(&small_blobs(
+        pattern.to_str().unwrap(),
+        &["--views", npy.to_str().unwrap()],
+    ));
+    assert!(report.contains("2 PNGs"), "{report}");
+    assert!(dir.join("frame_000.png").exists() && dir.join("frame_001.png").exists());
+    assert!(!dir.join("frame_002.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_view_lists_are_reported_without_output() {
+    let dir = temp_dir_cli("views-errors");
+    let inputs = temp_dir_cli("views-inputs");
+    let out = dir.join("s.npy");
+    let out = out.to_str().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = inputs.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let short = write("short.csv", "1,0,0\n1,0\n");
+    fails(
+        &dir,
+        &phantom16(&["--views", &short, "--out", out]),
+        "line 2: 2 numbers",
+    );
+    let word = write("word.csv", "1,0,0\n0,one,0\n");
+    fails(
+        &dir,
+        &phantom16(&["--views", &word, "--out", out]),
+        "line 2: \"one\" is not a number",
+    );
+    let zero = write("zero.csv", "1,0,0\n0,0,0\n");
+    fails(&dir, &phantom16(&["--views", &zero, "--out", out]), "line 2");
+    let empty = write("empty.csv", "# nothing\n");
+    fails(&dir, &phantom16(&["--views", &empty, "--out", out]), "holds no views");
+    let missing = inputs.join("missing.csv");
+    fails(
+        &dir,
+        &phantom16(&["--views", missing.to_str().unwrap(), "--out", out]),
+        "missing.csv",
+    );
+    let good = write("good.csv", "1,0,0\n");
+    let png = dir.join("one.png");
+    fails(
+        &dir,
+        &phantom16(&["--views", &good, "--out", png.to_str().unwrap()]),
+        "%d",
+    );
+    fails(
+        &dir,
+        &phantom16(&["--views", &good, "--view", "1,0,0", "--out", out]),
+        "--view",
+    );
+    fails(
+        &dir,
+        &phantom16(&["--views", &good, "--method", "raycast", "--out", out]),
+        "--method fvr",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&inputs);
+}

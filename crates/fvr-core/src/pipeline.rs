@@ -23,9 +23,12 @@
 
 use std::fmt;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
 
 use crate::cache::{CacheError, CacheKey, Evicted, Expected, Lookup, SpectralCache, Stored};
 use crate::error::Result;
@@ -35,8 +38,8 @@ use crate::image::Image;
 use crate::kernel::KernelChoice;
 use crate::plan::{Crop, PlanRequest, Precision, RenderPlan};
 use crate::real::Real;
-use crate::renderer::{FrameGrid, FrameTimings, Renderer, TermWeight};
-use crate::shading::{AutoDiffuse, AutoNoiseFloor, Scene, Term, TermSet};
+use crate::renderer::{FrameGrid, FrameTimings, RenderError, Renderer, TermWeight};
+use crate::shading::{AutoDiffuse, AutoNoiseFloor, Light, Scene, Term, TermSet};
 use crate::simd::SimdLevel;
 use crate::spectrum::{self, SpectralVolume};
 use crate::volume::{PlaneSource, Volume};
@@ -649,6 +652,7 @@ impl Prepared {
             terms: self.terms.clone(),
             scene: self.scene.clone(),
             weights,
+            spare_lights: Vec::new(),
         })
     }
 
@@ -678,6 +682,62 @@ impl Prepared {
         &self.report
     }
 
+    /// Renders `views` at `geometry` into `out`, a stack of one
+    /// `height x width` image per view (row-major, view after view: an
+    /// `(N, H, W)` array), on every core. The views are split into one run
+    /// per thread; each run makes one [`FrameRenderer`] (one set of frame
+    /// buffers) and renders its views one after another, so the batch
+    /// allocates per thread, not per view, and shares the one spectrum.
+    /// `progress` gets the number of views done, from any thread. Each
+    /// image equals [`FrameRenderer::render`] of its view (lit as
+    /// `lighting` says).
+    pub fn render_many(
+        &self,
+        geometry: ImageGeometry,
+        views: &[View],
+        lighting: BatchLighting,
+        out: &mut [f32],
+        progress: impl Fn(usize) + Sync,
+    ) -> Result<()> {
+        let per_image = geometry.width * geometry.height;
+        if out.len() != views.len() * per_image {
+            return Err(RenderError::BatchSize {
+                got: out.len(),
+                views: views.len(),
+                width: geometry.width,
+                height: geometry.height,
+            }
+            .into());
+        }
+        let Some(first) = views.first() else {
+            return Ok(());
+        };
+        let follow = lighting == BatchLighting::FollowView && self.scene.model.is_shaded();
+        if follow {
+            // Refused before any work when the term volumes serve one light only.
+            self.renderer(geometry)?.set_lights(&[crate::defaults::light(first)])?;
+        }
+        let runs = rayon::current_num_threads().clamp(1, views.len());
+        let per_run = views.len().div_ceil(runs);
+        let done = AtomicUsize::new(0);
+        views
+            .par_chunks(per_run)
+            .zip(out.par_chunks_mut(per_run * per_image))
+            .try_for_each(|(views, out)| -> Result<()> {
+                let mut renderer = self.renderer(geometry)?;
+                let mut image = renderer.new_image();
+                for (view, slot) in views.iter().zip(out.chunks_mut(per_image)) {
+                    if follow {
+                        renderer.set_lights(&[crate::defaults::light(view)])?;
+                    }
+                    renderer.render_into(view, &mut image)?;
+                    slot.copy_from_slice(image.data());
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+                }
+                Ok(())
+            })
+    }
+
     /// Waits for the cache entry written in the background, if any, and
     /// returns the report with its outcome and time.
     pub fn finish_cache(&mut self) -> &PrepareReport {
@@ -688,6 +748,20 @@ impl Prepared {
         }
         &self.report
     }
+}
+
+/// How the views of a batch ([`Prepared::render_many`]) are lit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BatchLighting {
+    /// Every view with the prepared scene's lights.
+    #[default]
+    Scene,
+    /// Each view with its own default light ([`crate::defaults::light`]:
+    /// from the view's upper left, towards the viewer) in place of the
+    /// scene's lights, as a single render with the default light gives
+    /// it. The term volumes must serve any light (baked GCHS and exact
+    /// diffuse do not); unshaded scenes ignore it.
+    FollowView,
 }
 
 /// The renderer of one precision.
@@ -702,6 +776,8 @@ pub struct FrameRenderer {
     terms: TermSet,
     scene: Scene,
     weights: Vec<TermWeight>,
+    /// The lights [`FrameRenderer::set_lights`] swaps out (kept for the next call).
+    spare_lights: Vec<Light>,
 }
 
 impl fmt::Debug for FrameRenderer {
@@ -739,6 +815,23 @@ impl FrameRenderer {
     pub fn set_scene(&mut self, scene: Scene) -> Result<()> {
         self.terms.weights(&scene, &mut self.weights)?;
         self.scene = scene;
+        Ok(())
+    }
+
+    /// Shades the next frames with `lights` in place of the scene's, the
+    /// rest of the scene kept ([`FrameRenderer::set_scene`]'s checks).
+    /// Allocates nothing once the scene has held as many lights, so a batch
+    /// can give every view its own light.
+    pub fn set_lights(&mut self, lights: &[Light]) -> Result<()> {
+        self.spare_lights.clear();
+        self.spare_lights.extend_from_slice(lights);
+        std::mem::swap(&mut self.scene.lights, &mut self.spare_lights);
+        if let Err(e) = self.terms.weights(&self.scene, &mut self.weights) {
+            // Refused: the scene and its weights stay as they were.
+            std::mem::swap(&mut self.scene.lights, &mut self.spare_lights);
+            let _ = self.terms.weights(&self.scene, &mut self.weights);
+            return Err(e.into());
+        }
         Ok(())
     }
 

@@ -61,6 +61,18 @@ pub enum RenderError {
         /// The level asked for.
         level: SimdLevel,
     },
+    /// A batch's output does not hold one image per view.
+    #[error("the output holds {got} values; {views} views of {width}x{height} need {}", views * width * height)]
+    BatchSize {
+        /// Values in the output.
+        got: usize,
+        /// Views in the batch.
+        views: usize,
+        /// Image width.
+        width: usize,
+        /// Image height.
+        height: usize,
+    },
     /// The number of term weights does not match the spectrum's terms.
     #[error("{got} term weights given, the spectrum has {want} terms")]
     TermCount {

@@ -7,7 +7,7 @@ mod common;
 use fvr_core::cache::SpectralCache;
 use fvr_core::image::relative_rmse;
 use fvr_core::phantom::Phantom;
-use fvr_core::pipeline::{CacheOutcome, Fvr, Spectrum};
+use fvr_core::pipeline::{BatchLighting, CacheOutcome, Fvr, Spectrum};
 use fvr_core::renderer::{Renderer, TermWeight};
 use fvr_core::shading::{Light, Scene};
 use fvr_core::spectrum::SpectralVolume;
@@ -183,6 +183,70 @@ fn a_cache_entry_written_in_the_background_is_complete_when_waited_for_or_droppe
     drop(clone);
     read_back_renders(&image);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_batch_renders_what_one_renderer_renders_view_by_view() {
+    let (_, vol) = wide_blobs();
+    let geom = ImageGeometry::new(24, 20, 1.9).unwrap();
+    let views: Vec<View> = (0..7)
+        .map(|i| {
+            let a = 0.9 * i as f64;
+            View::looking(DVec3::new(a.cos(), a.sin(), 0.3 - 0.1 * i as f64)).unwrap()
+        })
+        .collect();
+    let per = 24 * 20;
+    let scene = Scene::sh(2).light(Light::towards(0.3, 0.4, 1.0)).depth_cue(0.2);
+    let prepared = Fvr::new(&vol).scene(scene.clone()).prepare(|_| {}).unwrap();
+    for lighting in [BatchLighting::Scene, BatchLighting::FollowView] {
+        let mut stack = vec![f32::NAN; views.len() * per];
+        let counted = std::sync::atomic::AtomicUsize::new(0);
+        prepared
+            .render_many(geom, &views, lighting, &mut stack, |n| {
+                counted.fetch_max(n, std::sync::atomic::Ordering::Relaxed);
+            })
+            .unwrap();
+        assert_eq!(counted.into_inner(), views.len());
+        // One renderer, view after view, lit as the batch says.
+        let mut one = prepared.renderer(geom).unwrap();
+        let mut worst = 0.0f64;
+        for (view, slot) in views.iter().zip(stack.chunks(per)) {
+            if lighting == BatchLighting::FollowView {
+                let lit = Scene {
+                    lights: vec![fvr_core::defaults::light(view)],
+                    ..scene.clone()
+                };
+                one.set_scene(lit).unwrap();
+            }
+            let image = one.render(view).unwrap();
+            worst = worst.max(relative_rmse(slot, image.data()));
+        }
+        println!("{lighting:?}: batch against one renderer, worst relative RMSE {worst:e} (bound 1e-6)");
+        assert!(worst <= 1e-6, "{worst:e}");
+    }
+    // The images differ by view (the stack is not one image repeated).
+    let mut stack = vec![0.0f32; views.len() * per];
+    prepared
+        .render_many(geom, &views, BatchLighting::Scene, &mut stack, |_| {})
+        .unwrap();
+    assert!(relative_rmse(&stack[..per], &stack[per..2 * per]) > 1e-2);
+    // A wrong-sized output and a light the term volumes cannot follow are refused.
+    let err = prepared
+        .render_many(geom, &views, BatchLighting::Scene, &mut stack[1..], |_| {})
+        .unwrap_err();
+    assert!(err.to_string().contains("7 views of 24x20"), "{err}");
+    let baked = Fvr::new(&vol)
+        .scene(Scene::gchs().light(Light::towards(0.3, 0.4, 1.0)))
+        .prepare(|_| {})
+        .unwrap();
+    let err = baked
+        .render_many(geom, &views, BatchLighting::FollowView, &mut stack, |_| {})
+        .unwrap_err();
+    assert!(matches!(err, Error::Shading(_)), "{err}");
+    // No views: nothing to do.
+    prepared
+        .render_many(geom, &[], BatchLighting::Scene, &mut [], |_| {})
+        .unwrap();
 }
 
 #[test]

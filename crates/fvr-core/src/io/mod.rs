@@ -18,7 +18,7 @@ mod raw;
 mod save;
 
 pub use envmap::{load_env_map, EnvMap, EnvMapError, MAX_ENV_PIXELS};
-pub use save::{percentile_window, save_image, BitDepth, ImageFormat, SaveError, SaveOptions, SavedImage};
+pub use save::{percentile_window, save_image, save_stack, BitDepth, ImageFormat, SaveError, SaveOptions, SavedImage};
 /// Atomic file writing, shared with the spectral cache.
 pub(crate) use save::{write_atomic_with, Durability};
 

@@ -293,6 +293,34 @@ pub fn save_image(image: &Image, path: &Path, opts: &SaveOptions) -> Result<Save
     })
 }
 
+/// Writes a stack of `count` images of `height x width` values (`values`,
+/// image after image, row-major) as one `(count, height, width)` f32
+/// `.npy` array, atomically (complete or not at all); returns its size in
+/// bytes.
+pub fn save_stack(values: &[f32], count: usize, width: usize, height: usize, path: &Path) -> Result<u64, SaveError> {
+    if ImageFormat::from_path(path) != Some(ImageFormat::Npy) {
+        return Err(SaveError::BadOptions {
+            path: path.to_path_buf(),
+            reason: "a stack of images is written as .npy".into(),
+        });
+    }
+    if count == 0 || width == 0 || height == 0 {
+        return Err(SaveError::EmptyImage {
+            path: path.to_path_buf(),
+            width,
+            height,
+        });
+    }
+    let encode = |reason: String| SaveError::Encode {
+        path: path.to_path_buf(),
+        reason,
+    };
+    use ndarray_npy::WriteNpyExt;
+    let arr = ndarray::ArrayView3::from_shape((count, height, width), values)
+        .map_err(|e| encode(format!("stack shape: {e}")))?;
+    write_atomic(path, |out| arr.write_npy(out).map_err(|e| encode(e.to_string())))
+}
+
 /// Grey levels as PNG encoder bytes (native-endian for 16 bits, which the
 /// encoder swaps). NaN is black; values outside the window clamp.
 fn map_to_grey(data: &[f32], (lo, hi): (f32, f32), gamma: f64, depth: BitDepth) -> Vec<u8> {
