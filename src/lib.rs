@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 pub mod bench;
 pub mod common;
 pub mod paper;
+pub mod report;
 pub mod source;
 
 /// Any error of this library. Each message names what failed with its
@@ -144,4 +145,23 @@ pub enum Diffuse {
     Auto,
     /// This weight.
     Fixed(f64),
+}
+
+/// Whether the term volumes must be the relightable set so that the light
+/// can move from view to view (a batch whose default light follows each
+/// view, a renderer that relights per frame): GCHS bakes its fixed lights
+/// into one volume unless asked for the relightable set, so it needs it;
+/// exact diffuse shading has no relightable set and is refused; the other
+/// models keep `relightable` as it is.
+pub fn relightable_for_moving_lights(model: fvr_core::shading::ShadingModel, relightable: bool) -> Result<bool> {
+    use fvr_core::shading::ShadingModel;
+    match model {
+        ShadingModel::Gchs => Ok(true),
+        ShadingModel::Diffuse => Err(Error::Invalid(
+            "exact diffuse shading bakes its light into the term volumes, so the light cannot follow each view: \
+             give a light fixed in the world"
+                .into(),
+        )),
+        _ => Ok(relightable),
+    }
 }

@@ -2,14 +2,14 @@
 //! volume (only its header), preprocessing or rendering.
 
 use anyhow::Result;
-use serde_json::json;
 
 use fvr::common::mib;
 use fvr::source::fmt_spacing;
 
 use crate::args::PlanCmdArgs;
 use crate::console::say;
-use crate::setup::{FrameWork, Setup};
+use crate::setup::Setup;
+use fvr::report::{FrameWork, PlanFacts};
 
 pub fn run(args: &PlanCmdArgs) -> Result<()> {
     let setup = Setup::resolve(&args.setup)?;
@@ -31,60 +31,21 @@ pub fn run(args: &PlanCmdArgs) -> Result<()> {
     let d = setup.view.direction();
 
     if args.json {
-        let term_list: Vec<_> = terms
-            .iter()
-            .map(|t| json!({ "name": t.to_string(), "precision": plan.precision.to_string(), "bytes": per_term }))
-            .collect();
-        let lights: Vec<_> = scene
-            .lights
-            .iter()
-            .map(|l| json!({ "direction": l.direction.to_array(), "intensity": l.intensity }))
-            .collect();
-        let out = json!({
-            "input": setup.source.describe(),
-            "dims": dims,
-            "spacing": spacing,
-            "view": d.to_array(),
-            "image": { "width": setup.geom.width, "height": setup.geom.height, "pixel_size": setup.geom.pixel_size },
-            "shading": {
-                "model": scene.model.to_string(),
-                "term_set": setup.terms.describe(),
-                "ambient": scene.ambient,
-                "diffuse": if setup.auto_diffuse { json!("auto") } else { json!(scene.diffuse) },
-                "noise_floor": if setup.auto_noise_floor { json!("auto") } else { json!(scene.noise_floor) },
-                "smoothing": scene.smoothing,
-                "depth_cue": scene.depth_cue,
-                "lights": lights,
-                "environment": setup.env_map.as_ref().map(|p| p.display().to_string()),
-            },
-            "terms": term_list,
-            "term_count": n,
-            "kernel": plan.kernel.describe(),
-            "kernel_width": plan.kernel.width(),
-            "sigma": plan.sigma,
-            "precision": plan.precision.to_string(),
-            "predicted_error": plan.predicted_error,
-            "error_terms": {
-                "kernel": plan.errors.kernel,
-                "band_edge": plan.errors.band,
-                "float": plan.errors.float,
-                "table": plan.errors.table,
-            },
-            "spectrum_grid": g,
-            "spectral_bytes": plan.spectrum_bytes(),
-            "band": plan.shape.band,
-            "band_cropped": plan.is_cropped(),
-            "working_bytes": plan.working_bytes(setup.source.dims()),
-            "memory_limit_bytes": limit,
-            "frame_grid": [mu, mv],
-            "per_frame": {
-                "slice_samples": work.samples,
-                "kernel_taps": work.taps,
-                "terms": work.terms,
-                "depth_cue_derivative": work.derivative,
-                "complex_multiply_adds": work.multiply_adds(),
-                "inverse_fft": [mu, mv],
-            },
+        let environment = setup.env_map.as_ref().map(|p| p.display().to_string());
+        let input = setup.source.describe();
+        let out = fvr::report::plan_json(&PlanFacts {
+            input: &input,
+            dims,
+            spacing,
+            view: &setup.view,
+            geom: setup.geom,
+            scene,
+            terms: &setup.terms,
+            auto_diffuse: setup.auto_diffuse,
+            auto_noise_floor: setup.auto_noise_floor,
+            environment: environment.as_deref(),
+            plan: &plan,
+            memory_limit: limit,
         });
         say!("{out}");
         return Ok(());

@@ -24,8 +24,9 @@ use fvr::source::fmt_spacing;
 
 use crate::args::{Band, GpuTextures, Method, RenderArgs};
 use crate::console::{note, say};
-use crate::setup::{FrameWork, LightSource, Setup};
+use crate::setup::{LightSource, Setup};
 use crate::views::BatchOut;
+use fvr::report::FrameWork;
 
 /// What a frame loop produced.
 struct Rendered {
@@ -222,13 +223,25 @@ fn run_batch(args: &RenderArgs, path: &Path) -> Result<()> {
     }
     let entries = crate::views::read(path)?;
     let views = crate::views::views(&entries, path, args.setup.view.up)?;
-    let setup = Setup::resolve(&args.setup)?;
+    let mut setup = Setup::resolve(&args.setup)?;
     // The default light follows each view, as in a single render of it.
     let lighting = if setup.lights == LightSource::Default {
         BatchLighting::FollowView
     } else {
         BatchLighting::Scene
     };
+    if lighting == BatchLighting::FollowView && setup.scene.model.is_shaded() {
+        let relightable = fvr::relightable_for_moving_lights(setup.scene.model, setup.relightable)
+            .map_err(|e| anyhow!("--views with --shading {}: {e} (--light)", setup.scene.model))?;
+        if relightable != setup.relightable {
+            note(
+                "--views: the default light follows each view, so GCHS plans its relightable term volumes \
+                 (--light bakes one fixed light into fewer)",
+            );
+            setup.relightable = relightable;
+            setup.terms = TermSet::plan(&setup.scene, relightable)?;
+        }
+    }
     let plan_args = &args.setup.plan;
     let cache = crate::cache::resolve(plan_args)?;
     let plan = setup.plan(plan_args)?;
@@ -259,11 +272,11 @@ fn run_batch(args: &RenderArgs, path: &Path) -> Result<()> {
     let fail = |e: anyhow::Error| e.context("rendering the views failed");
     if renderer.is_gpu() {
         let mut image = renderer.new_image();
-        let mut scene = setup.scene.clone();
+        let follow = lighting == BatchLighting::FollowView && setup.scene.model.is_shaded();
         for (i, (view, slot)) in views.iter().zip(stack.chunks_mut(per)).enumerate() {
-            if lighting == BatchLighting::FollowView && scene.model.is_shaded() {
-                scene.lights = vec![fvr_core::defaults::light(view)];
-                renderer.set_scene(scene.clone()).map_err(|e| fail(anyhow!(e)))?;
+            if follow {
+                let light = fvr_core::defaults::light(view);
+                renderer.set_lights(&[light]).map_err(|e| fail(anyhow!(e)))?;
             }
             renderer.render_into(view, &mut image).map_err(|e| fail(anyhow!(e)))?;
             slot.copy_from_slice(image.data());

@@ -12,7 +12,6 @@ use fvr_core::geometry::GeometryError;
 use fvr_core::io::{LoadOptions, RawLayout, DEFAULT_MAX_VOXELS};
 use fvr_core::pipeline;
 use fvr_core::plan::{Crop, PlanError, PlanRequest, RenderPlan};
-use fvr_core::renderer::FrameGrid;
 use fvr_core::shading::{AutoDiffuse, AutoNoiseFloor, Light, Scene, ShadingError, ShadingModel, TermSet};
 use fvr_core::{DVec3, ImageGeometry, View};
 
@@ -455,74 +454,4 @@ pub fn band_text(plan: &RenderPlan, dims: [usize; 3]) -> String {
         fvr::common::mib(whole.bytes(plan.precision.bytes())),
         fvr::common::mib(plan.peak_bytes(dims)),
     )
-}
-
-/// What one FVR frame computes, predicted from the plan.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameWork {
-    /// The image FFT grid.
-    pub grid: FrameGrid,
-    /// Slice samples inside the volume's Nyquist box (each one stencil).
-    pub samples: u64,
-    /// Kernel taps per sample, `W^3`.
-    pub taps: u64,
-    /// Term volumes per tap.
-    pub terms: u64,
-    /// Whether the depth cue adds the kernel derivative on the same stencil
-    /// (as many multiply-adds again).
-    pub derivative: bool,
-}
-
-impl FrameWork {
-    /// Predicts the work of a frame of `view` at `geom` for a volume of
-    /// `dims` x `spacing` with `plan` and `terms` term volumes.
-    pub fn predict(
-        view: &View,
-        geom: ImageGeometry,
-        dims: [usize; 3],
-        spacing: [f64; 3],
-        plan: &RenderPlan,
-        terms: usize,
-        depth_cue: f64,
-    ) -> Self {
-        let radius = fvr::source::bounding_radius(dims, spacing);
-        let grid = FrameGrid::for_tolerance(geom, radius, spacing, plan.band_error());
-        let w = plan.kernel.width() as u64;
-        Self {
-            grid,
-            samples: grid.slice_samples(view, spacing),
-            taps: w * w * w,
-            terms: terms as u64,
-            derivative: depth_cue > 0.0,
-        }
-    }
-
-    /// Complex multiply-adds of the slice: samples x taps x terms (twice
-    /// that with the depth cue's derivative).
-    pub fn multiply_adds(&self) -> u64 {
-        self.samples * self.taps * self.terms * if self.derivative { 2 } else { 1 }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn slice_samples_fill_the_nyquist_box_along_an_axis() {
-        // Looking along z at a cube of spacing 1 with pixels of 1: the slice
-        // plane is the (x, y) plane, the box |w| <= 1/2, the image band too.
-        let view = View::new(DVec3::Z, DVec3::Y).unwrap();
-        let geom = ImageGeometry::new(64, 64, 1.0).unwrap();
-        let grid = FrameGrid::new(geom, 40.0, 0.0);
-        let n = grid.slice_samples(&view, [1.0; 3]);
-        // Every bin of the half plane: (mu/2 + 1) columns x (mv + 1) rows.
-        assert_eq!(n, (grid.mu as u64 / 2 + 1) * (grid.mv as u64 + 1));
-        // Spacing 2 halves the box: about a quarter of the bins.
-        let m = grid.slice_samples(&view, [2.0; 3]);
-        assert!(
-            m * 4 < n + 2 * grid.mv as u64 && m * 4 > n - 4 * grid.mv as u64,
-            "{m} vs {n}"
-        );
-    }
 }

@@ -800,6 +800,43 @@ fn a_batch_of_views_equals_single_renders_of_each() {
             assert!(e <= 1e-6, "{shading:?} view {i}: {e:e}");
         }
     }
+    // GCHS bakes one light unless its relightable term volumes are planned:
+    // a batch whose default light follows the views plans them (and says
+    // so), where each single render bakes its own view's light. Both are
+    // the same cubic in N.L, each within the plan's tolerance (2e-3) of
+    // the exact image, so they agree within that.
+    let gchs = ["--shading", "gchs"];
+    let out = fvr(&small_blobs(
+        stack_path.to_str().unwrap(),
+        &[&["--views", csv.to_str().unwrap()][..], &gchs].concat(),
+    ));
+    let (report, notes) = (text(&out.stdout), text(&out.stderr));
+    assert!(out.status.success(), "{report}\n{notes}");
+    assert!(notes.contains("relightable term volumes"), "{notes}");
+    assert!(report.contains("views       3 from"), "{report}");
+    let stack = Array3::<f32>::read_npy(std::fs::File::open(&stack_path).unwrap()).unwrap();
+    for (i, view) in singles.iter().enumerate() {
+        let single = dir.join(format!("gchs{i}.npy"));
+        ok(&small_blobs(single.to_str().unwrap(), &[*view, &gchs].concat()));
+        let one = read_npy(&single);
+        let slot = stack.index_axis(ndarray::Axis(0), i);
+        let e = relative_rmse(slot.as_slice().unwrap(), one.as_slice().unwrap());
+        println!("gchs view {i}: relightable batch against a baked single render, relative RMSE {e:e} (bound 2e-3)");
+        assert!(e <= 2e-3, "gchs view {i}: {e:e}");
+    }
+    // Exact diffuse shading has no relightable set: refused before the load.
+    let refused = dir.join("diffuse.npy");
+    let out = fvr(&small_blobs(
+        refused.to_str().unwrap(),
+        &["--views", csv.to_str().unwrap(), "--shading", "diffuse"],
+    ));
+    let e = text(&out.stderr);
+    assert!(!out.status.success() && !e.contains("panicked"), "{e}");
+    assert!(
+        e.contains("--views with --shading diffuse") && e.contains("--light"),
+        "{e}"
+    );
+    assert!(!refused.exists());
     // The same views from an (N, 6) .npy, and as numbered PNGs.
     let rows = ndarray::arr2(&[[0.5, -1.0, -0.45, 0.0, 0.0, 1.0], [1.0, 0.2, 0.0, 0.0, 0.0, 1.0]]);
     let npy = dir.join("views.npy");

@@ -715,7 +715,10 @@ impl Prepared {
         let follow = lighting == BatchLighting::FollowView && self.scene.model.is_shaded();
         if follow {
             // Refused before any work when the term volumes serve one light only.
-            self.renderer(geometry)?.set_lights(&[crate::defaults::light(first)])?;
+            let mut scene = self.scene.clone();
+            scene.lights = vec![crate::defaults::light(first)];
+            let mut weights = vec![TermWeight::constant(0.0); self.terms.terms().len()];
+            self.terms.weights(&scene, &mut weights)?;
         }
         let runs = rayon::current_num_threads().clamp(1, views.len());
         let per_run = views.len().div_ceil(runs);
@@ -823,16 +826,9 @@ impl FrameRenderer {
     /// Allocates nothing once the scene has held as many lights, so a batch
     /// can give every view its own light.
     pub fn set_lights(&mut self, lights: &[Light]) -> Result<()> {
-        self.spare_lights.clear();
-        self.spare_lights.extend_from_slice(lights);
-        std::mem::swap(&mut self.scene.lights, &mut self.spare_lights);
-        if let Err(e) = self.terms.weights(&self.scene, &mut self.weights) {
-            // Refused: the scene and its weights stay as they were.
-            std::mem::swap(&mut self.scene.lights, &mut self.spare_lights);
-            let _ = self.terms.weights(&self.scene, &mut self.weights);
-            return Err(e.into());
-        }
-        Ok(())
+        Ok(self
+            .terms
+            .relight(&mut self.scene, lights, &mut self.spare_lights, &mut self.weights)?)
     }
 
     /// The scene the frames are shaded with.

@@ -727,6 +727,29 @@ impl TermSet {
         Ok(out)
     }
 
+    /// Puts `lights` in place of `scene`'s lights and their weights into
+    /// `weights` ([`TermSet::weights`]); the old lights go to `spare`, so
+    /// relighting allocates nothing once the vectors have held as many
+    /// lights. Refused (the volumes serve fixed lights only, a light is
+    /// bad): `scene` and `weights` stay as they were.
+    pub fn relight(
+        &self,
+        scene: &mut Scene,
+        lights: &[Light],
+        spare: &mut Vec<Light>,
+        weights: &mut [TermWeight],
+    ) -> Result<(), ShadingError> {
+        spare.clear();
+        spare.extend_from_slice(lights);
+        std::mem::swap(&mut scene.lights, spare);
+        if let Err(e) = self.weights(scene, weights) {
+            std::mem::swap(&mut scene.lights, spare);
+            let _ = self.weights(scene, weights);
+            return Err(e);
+        }
+        Ok(())
+    }
+
     /// The per-frame weights of the terms for `scene` into `out` (one per
     /// term). Allocates nothing, so a viewer can relight every frame.
     pub fn weights(&self, scene: &Scene, out: &mut [TermWeight]) -> Result<(), ShadingError> {

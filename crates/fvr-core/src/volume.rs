@@ -304,16 +304,6 @@ impl Volume {
         self.summary().background
     }
 
-    /// The values of the voxels on the six faces of the grid (each once).
-    pub fn border_voxels(&self) -> Vec<f32> {
-        let [nx, ny, nz] = self.dims();
-        let mut border = Vec::with_capacity(border_count([nx, ny, nz]));
-        for (r, row) in self.as_slice().chunks_exact(nx).enumerate() {
-            push_border_of_row(row, r % ny, r / ny, ny, nz, &mut border);
-        }
-        border
-    }
-
     /// Smallest and largest value.
     pub fn value_range(&self) -> (f32, f32) {
         let s = self.summary();
@@ -583,7 +573,7 @@ mod tests {
             assert!((s.sum - sum).abs() <= 1e-12 * sum.abs(), "{dims:?}: {} vs {sum}", s.sum);
             assert_eq!(s.background, background, "{dims:?}");
             assert!((s.border_mad - mad).abs() < 1e-6, "{dims:?}: {} vs {mad}", s.border_mad);
-            assert_eq!(vol.border_voxels().len(), border.len());
+            assert_eq!(border_count(dims), border.len());
             // The hash follows the content: one changed sample changes it,
             // an equal volume (and a clone, which keeps the summary) agrees.
             let same = Volume::from_vec(dims, [1.0, 2.0, 0.5], values.clone()).unwrap();

@@ -30,7 +30,7 @@ use std::time::Instant;
 use fvr_core::pipeline::{FrameRenderer, Fvr, Prepared, Spectrum};
 use fvr_core::plan::{Precision, RenderPlan};
 use fvr_core::renderer::{FrameGrid, FrameTimings, TermWeight};
-use fvr_core::shading::{Scene, TermSet};
+use fvr_core::shading::{Light, Scene, TermSet};
 use fvr_core::{Image, ImageGeometry, View};
 
 use crate::context::{GpuContext, GpuOptions};
@@ -301,6 +301,16 @@ impl Renderer {
         }
     }
 
+    /// Shades the next frames with `lights` in place of the scene's (see
+    /// [`FrameRenderer::set_lights`]); allocates nothing once the scene has
+    /// held as many lights.
+    pub fn set_lights(&mut self, lights: &[Light]) -> Result<(), GpuError> {
+        match &mut self.inner {
+            Inner::Cpu(r) => Ok(r.set_lights(lights)?),
+            Inner::Gpu(g) => g.set_lights(lights),
+        }
+    }
+
     /// The scene the frames are shaded with.
     pub fn scene(&self) -> &Scene {
         match &self.inner {
@@ -379,6 +389,8 @@ struct GpuFrames {
     terms: TermSet,
     scene: Scene,
     weights: Vec<TermWeight>,
+    /// The lights [`GpuFrames::set_lights`] swaps out, kept for reuse.
+    spare_lights: Vec<Light>,
 }
 
 impl fmt::Debug for GpuFrames {
@@ -416,6 +428,7 @@ impl GpuFrames {
             terms,
             scene,
             weights,
+            spare_lights: Vec::new(),
         })
     }
 
@@ -446,5 +459,11 @@ impl GpuFrames {
             .map_err(fvr_core::Error::from)?;
         self.scene = scene;
         Ok(())
+    }
+
+    fn set_lights(&mut self, lights: &[Light]) -> Result<(), GpuError> {
+        self.terms
+            .relight(&mut self.scene, lights, &mut self.spare_lights, &mut self.weights)
+            .map_err(|e| fvr_core::Error::from(e).into())
     }
 }
