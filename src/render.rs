@@ -272,16 +272,12 @@ fn run_batch(args: &RenderArgs, path: &Path) -> Result<()> {
     let fail = |e: anyhow::Error| e.context("rendering the views failed");
     if renderer.is_gpu() {
         let mut image = renderer.new_image();
-        let follow = lighting == BatchLighting::FollowView && setup.scene.model.is_shaded();
-        for (i, (view, slot)) in views.iter().zip(stack.chunks_mut(per)).enumerate() {
-            if follow {
-                let light = fvr_core::defaults::light(view);
-                renderer.set_lights(&[light]).map_err(|e| fail(anyhow!(e)))?;
-            }
-            renderer.render_into(view, &mut image).map_err(|e| fail(anyhow!(e)))?;
-            slot.copy_from_slice(image.data());
-            set_fraction(&bar, (i + 1) as f64 / views.len() as f64);
-        }
+        let count = views.len() as f64;
+        renderer
+            .render_views(&views, lighting, &mut image, &mut stack, |n| {
+                set_fraction(&bar, n as f64 / count)
+            })
+            .map_err(|e| fail(anyhow!(e)))?;
     } else {
         drop(renderer);
         let count = views.len() as f64;

@@ -465,13 +465,12 @@ impl PyRenderer {
         };
         let input = volume.input.clone();
         let memory = request.memory_limit;
-        let env_scene = scene.clone();
         let prepared = py.detach(move || -> PyResult<_> {
             let mut device = Device::open(backend_choice)
                 .map_err(|e| runtime_error(format!("backend {backend:?}: {e}")))?
                 .textures(SpectrumFormat::Complex32);
             let fvr = Fvr::new(&vol)
-                .scene(env_scene)
+                .scene(scene)
                 .relightable(relightable)
                 .auto_diffuse(model.is_shaded() && diffuse.is_none())
                 .auto_noise_floor(model.is_shaded() && noise_floor.is_none())
@@ -605,22 +604,16 @@ impl PyRenderer {
                 renderer,
                 image,
             } = &mut *frames;
-            if renderer.is_gpu() {
-                for (v, slot) in views.iter().zip(stack.chunks_mut(w * h)) {
-                    if follow {
-                        renderer
-                            .set_lights(&[fvr_core::defaults::light(v)])
-                            .map_err(gpu_error)?;
-                    }
-                    renderer.render_into(v, image).map_err(gpu_error)?;
-                    slot.copy_from_slice(image.data());
-                }
+            let lighting = if follow {
+                BatchLighting::FollowView
             } else {
-                let lighting = if follow {
-                    BatchLighting::FollowView
-                } else {
-                    BatchLighting::Scene
-                };
+                BatchLighting::Scene
+            };
+            if renderer.is_gpu() {
+                renderer
+                    .render_views(&views, lighting, image, &mut stack, |_| {})
+                    .map_err(gpu_error)?;
+            } else {
                 prepared
                     .render_many(self.geom, &views, lighting, &mut stack, |_| {})
                     .map_err(core_error)?;

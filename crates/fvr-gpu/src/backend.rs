@@ -27,7 +27,7 @@ use std::str::FromStr;
 use std::sync::Arc;
 use std::time::Instant;
 
-use fvr_core::pipeline::{FrameRenderer, Fvr, Prepared, Spectrum};
+use fvr_core::pipeline::{BatchLighting, FrameRenderer, Fvr, Prepared, Spectrum};
 use fvr_core::plan::{Precision, RenderPlan};
 use fvr_core::renderer::{FrameGrid, FrameTimings, TermWeight};
 use fvr_core::shading::{Light, Scene, TermSet};
@@ -336,6 +336,33 @@ impl Renderer {
             Inner::Cpu(r) => r.frame_grid(),
             Inner::Gpu(g) => g.renderer.frame_grid(),
         }
+    }
+
+    /// Renders `views` one after another into `out` (`views.len()` images
+    /// of the renderer's geometry, in order), each with its own default
+    /// light under [`BatchLighting::FollowView`] (shaded scenes), through
+    /// `image` (of the renderer's geometry); `progress` gets the count
+    /// done. The GPU's batch path: the CPU's is
+    /// [`Prepared::render_many`], on every core.
+    pub fn render_views(
+        &mut self,
+        views: &[View],
+        lighting: BatchLighting,
+        image: &mut Image,
+        out: &mut [f32],
+        mut progress: impl FnMut(usize),
+    ) -> Result<(), GpuError> {
+        let per = image.data().len();
+        let follow = lighting == BatchLighting::FollowView && self.scene().model.is_shaded();
+        for (i, (view, slot)) in views.iter().zip(out.chunks_mut(per)).enumerate() {
+            if follow {
+                self.set_lights(&[fvr_core::defaults::light(view)])?;
+            }
+            self.render_into(view, image)?;
+            slot.copy_from_slice(image.data());
+            progress(i + 1);
+        }
+        Ok(())
     }
 
     /// Whether frames run on the GPU.
