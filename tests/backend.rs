@@ -10,7 +10,7 @@ use std::path::Path;
 use ndarray::Array2;
 use ndarray_npy::ReadNpyExt;
 
-mod common;
+use crate::common;
 use common::{fvr, ok, text};
 
 fn temp_dir(name: &str) -> std::path::PathBuf {

@@ -6,7 +6,7 @@ use fvr_core::image::relative_rmse;
 use ndarray::Array2;
 use ndarray_npy::ReadNpyExt;
 
-mod common;
+use crate::common;
 
 use common::{fvr, ok, text};
 

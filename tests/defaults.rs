@@ -1,7 +1,7 @@
 //! The first run as a new user meets it: `fvr render` with no arguments
 //! renders the bundled head with the paper's shading visible.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

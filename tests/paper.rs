@@ -6,7 +6,7 @@ use fvr::paper::PAPER_FPS;
 use ndarray::Array3;
 use ndarray_npy::WriteNpyExt;
 
-mod common;
+use crate::common;
 
 use common::{fvr, ok, text};
 

@@ -1,7 +1,7 @@
 //! The spectral cache: round trips, misses, every kind of damage and
 //! staleness refused, atomic and concurrent stores, eviction.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -11,7 +11,7 @@ use dicom_object::meta::FileMetaTableBuilder;
 use dicom_object::InMemDicomObject;
 use fvr_core::io::{load_volume, load_volume_with_info, probe, DType, LoadOptions, VolumeFormat};
 
-mod common;
+use crate::common;
 
 fn tmpdir(test: &str) -> PathBuf {
     common::temp_dir("dicom", test)

@@ -7,7 +7,7 @@ use fvr_core::io::{
 };
 use fvr_core::Image;
 
-mod common;
+use crate::common;
 use common::{encode, gzip};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

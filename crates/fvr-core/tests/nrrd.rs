@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use fvr_core::io::{load_volume, load_volume_with_info, probe, DType, LoadError, LoadOptions, VolumeFormat};
 
-mod common;
+use crate::common;
 use common::{encode, gzip};
 
 fn tmpdir(test: &str) -> PathBuf {

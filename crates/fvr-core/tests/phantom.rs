@@ -2,7 +2,7 @@
 //!
 //! Run with `--nocapture` to see the measured errors.
 
-mod common;
+use crate::common;
 
 use common::{gauss_legendre, Rng};
 use fvr_core::phantom::{build, Blob, Ellipsoid, Phantom, PhantomKind};

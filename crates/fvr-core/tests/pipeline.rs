@@ -2,7 +2,7 @@
 //! against the closed form, the precision the plan picks, relighting, the
 //! cache, and the errors a caller meets.
 
-mod common;
+use crate::common;
 
 use fvr_core::cache::SpectralCache;
 use fvr_core::image::relative_rmse;

@@ -7,7 +7,7 @@
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
-mod common;
+use crate::common;
 
 use common::{gauss_legendre, Rng};
 use fvr_core::image::relative_rmse;

@@ -8,7 +8,7 @@
 //!
 //! Every check prints its measured value beside its bound.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 

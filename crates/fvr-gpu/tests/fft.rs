@@ -26,7 +26,7 @@ use fvr_gpu::{test_context, GpuContext, GpuError, GpuFft, GpuFrameFft, Lines};
 use num_complex::Complex;
 use rustfft::FftPlanner;
 
-mod common;
+use crate::common;
 
 const FFT_BOUND: f64 = 2e-6;
 const LONG_RMSE_BOUND: f64 = 5e-7;

@@ -52,7 +52,7 @@ use fvr_core::{DVec3, ImageGeometry, View, Volume};
 use fvr_gpu::{test_context, GpuContext, GpuError, GpuSlicer, GpuSpectrum, SpectrumFormat};
 use num_complex::Complex;
 
-mod common;
+use crate::common;
 use common::image_from_slice;
 
 /// Relative RMSE of the packed slice (and image) against the f32 ones,

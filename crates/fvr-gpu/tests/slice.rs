@@ -18,7 +18,7 @@ use fvr_core::{DVec3, ImageGeometry, View, Volume};
 use fvr_gpu::{test_context, GpuContext, GpuError, GpuFrameFft, GpuOptions, GpuSlicer, GpuSpectrum};
 use num_complex::Complex;
 
-mod common;
+use crate::common;
 use common::{crop, image_from_slice};
 
 /// The f32 bound on the GPU slice's relative RMSE against the CPU's.
