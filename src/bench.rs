@@ -818,9 +818,15 @@ fn band_markdown(rows: &[BandRow]) -> String {
 // ---------------------------------------------------------------------------
 // Peer cases
 
+/// Views in a peer case's batch: the batch size DiffDRR's users report
+/// needing a large GPU for.
+const PEER_BATCH: usize = 8;
+
 /// Writes the cases `benches/peers/peers.py` reads: a 256^3 volume (blobs,
 /// Shepp-Logan) -> 256^2 at the oblique view, its closed-form projection,
-/// and fvr's frame time and error for a few configurations.
+/// and fvr's frame time and error for a few configurations; and a batch of
+/// [`PEER_BATCH`] views over the sphere with their closed-form projections
+/// and fvr's `render_many` figures.
 fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
     let n = 256;
     let view = bench_view();
@@ -894,7 +900,45 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
                 "relative_rmse": rel,
             }));
         }
+        // The batch rows: PEER_BATCH poses spread over the sphere, their
+        // closed-form projections, and fvr's batch of them on every thread.
+        bar.set_message("batch references");
+        let batch_views = sphere_views(PEER_BATCH)?;
+        let per = geom.width * geom.height;
+        let mut batch_reference = Vec::with_capacity(PEER_BATCH * per);
+        for v in &batch_views {
+            batch_reference.extend_from_slice(phantom.project(v, &geom).data());
+        }
+        let mut stack = vec![0.0f32; batch_reference.len()];
+        let mut fvr_batch = Vec::new();
+        for (choice, sigma) in [
+            (KernelChoice::Trilinear, 2.0),
+            (KernelChoice::ExpSemicircle(4), 1.25),
+            (KernelChoice::ExpSemicircle(4), 2.0),
+        ] {
+            let kernel = choice.at(sigma);
+            bar.set_message(format!("{} batch", kernel.describe()));
+            let prepared = plain(&volume, choice, sigma)?;
+            let batch = time_median(frames, || {
+                prepared
+                    .render_many(geom, &batch_views, Default::default(), &mut stack, |_| {})
+                    .context("rendering the batch failed")
+            })?;
+            let (rel, over_peak) = errors(&stack, &batch_reference);
+            fvr_batch.push(json!({
+                "name": format!("fvr {} sigma {sigma}, render_many", kernel.describe()),
+                "batch_ms": ms(batch),
+                "views_per_s": PEER_BATCH as f64 / batch.as_secs_f64().max(1e-12),
+                "rmse_over_peak": over_peak,
+                "relative_rmse": rel,
+            }));
+        }
         bar.finish_and_clear();
+        let batch_npy = case.join("batch_reference.npy");
+        let batch_array = ndarray::Array3::from_shape_vec((PEER_BATCH, geom.height, geom.width), batch_reference)
+            .expect("one reference image per view");
+        ndarray_npy::write_npy(&batch_npy, &batch_array)
+            .map_err(|e| Error::io(&batch_npy, "cannot write", std::io::Error::other(e)))?;
         let npy = case.join("volume.npy");
         ndarray_npy::write_npy(&npy, volume.data())
             .map_err(|e| Error::io(&npy, "cannot write", std::io::Error::other(e)))?;
@@ -910,6 +954,14 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
             "reference": "reference.npy",
             "threads": rayon::current_num_threads(),
             "fvr": fvr,
+            "batch": {
+                "views": batch_views
+                    .iter()
+                    .map(|v| json!({"direction": v3(v.direction()), "right": v3(v.right()), "up": v3(v.up())}))
+                    .collect::<Vec<_>>(),
+                "reference": "batch_reference.npy",
+                "fvr": fvr_batch,
+            },
         });
         write_atomic(&case.join("case.json"), format!("{doc:#}").as_bytes())?;
         out.push(doc);

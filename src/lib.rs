@@ -2,7 +2,10 @@
 //! and frame rates ([`paper`], behind `fvr paper`) and the speed-against-error
 //! benchmark ([`bench`](mod@bench), behind `fvr bench`), each run from a plain
 //! configuration struct, and the helpers the `fvr` binary shares with them
-//! ([`common`], [`source`]).
+//! ([`common`], [`source`]), and what every front end (the binary, the
+//! Python package) builds the same way: the shading scene ([`scene`]), the
+//! spectral cache's directory ([`spectral_cache`]), the plan report
+//! ([`report`]).
 //!
 //! The binary maps its command-line flags to [`paper::PaperConfig`] and
 //! [`bench::BenchConfig`] and prints through a [`Log`]; the rendering itself
@@ -14,7 +17,9 @@ pub mod bench;
 pub mod common;
 pub mod paper;
 pub mod report;
+pub mod scene;
 pub mod source;
+pub mod spectral_cache;
 
 /// Any error of this library. Each message names what failed with its
 /// value or path, never a command-line flag (the binary adds those).

@@ -187,17 +187,7 @@ pub fn backend() -> impl clap::builder::TypedValueParser<Value = fvr_gpu::Backen
         .map(|s| s.parse().unwrap_or_default())
 }
 
-/// A gradient noise floor (`--noise-floor`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum NoiseFloor {
-    /// Measured on the volume's background
-    /// (`fvr_core::shading::AutoNoiseFloor`).
-    Auto,
-    /// None.
-    Off,
-    /// This floor, value units per world unit.
-    Fixed(f64),
-}
+pub use fvr::scene::NoiseFloor;
 
 /// `--noise-floor`: `auto`, `off` or a finite number >= 0.
 pub fn noise_floor(s: &str) -> Result<NoiseFloor, String> {

@@ -6,8 +6,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
+use fvr::scene::SceneOptions;
 use fvr::source::Source;
-use fvr::Diffuse;
 use fvr_core::geometry::GeometryError;
 use fvr_core::io::{LoadOptions, RawLayout, DEFAULT_MAX_VOXELS};
 use fvr_core::pipeline;
@@ -17,16 +17,9 @@ use fvr_core::{DVec3, ImageGeometry, View};
 
 use crate::args::{Band, InputArgs, PlanArgs, RawArgs, SceneArgs, SetupArgs, ViewArgs};
 use crate::console::note;
-use crate::parse::NoiseFloor;
 
 /// Rays travel this way by default (`fvr_core::defaults`, shared with the viewer).
 pub const DEFAULT_VIEW: [f64; 3] = fvr_core::defaults::VIEW_DIRECTION;
-
-/// Default ambient weight `ka` (the paper's).
-pub const DEFAULT_AMBIENT: f64 = fvr_core::defaults::AMBIENT;
-
-/// Default diffuse weight `kd`.
-pub const DEFAULT_DIFFUSE: f64 = fvr_core::defaults::DIFFUSE;
 
 /// Where the scene's lights came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,9 +66,8 @@ impl Setup {
         let source = resolve_source(&args.input)?;
         let geom = make_geometry(&args.view, source.bounding_radius())?;
         let (scene, lights) = make_scene(&args.scene, &view, source.spacing())?;
-        let auto_diffuse = scene.model.is_shaded() && !matches!(args.scene.diffuse, Some(Diffuse::Fixed(_)));
-        let auto_noise_floor =
-            scene.model.is_shaded() && matches!(args.scene.noise_floor, None | Some(NoiseFloor::Auto));
+        let options = scene_options(&args.scene, scene.model, None);
+        let (auto_diffuse, auto_noise_floor) = (options.auto_diffuse(), options.auto_noise_floor());
         let terms = TermSet::plan(&scene, args.scene.relightable).map_err(|e| scene_error(e, &args.scene))?;
         Ok(Self {
             source,
@@ -291,12 +283,6 @@ pub fn make_geometry(args: &ViewArgs, radius: f64) -> Result<ImageGeometry> {
     })
 }
 
-/// The default light (`fvr_core::defaults::light`): from the upper left
-/// of the view, towards the viewer, intensity 1.
-pub fn default_light(view: &View) -> Light {
-    fvr_core::defaults::light(view)
-}
-
 /// The scene from the shading flags; `spacing` gives the default smoothing.
 /// Refuses bad numbers and combinations naming the flag, and reads and
 /// projects `--env-map`.
@@ -321,31 +307,14 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
         note("--relightable applies to --shading gchs only");
     }
     let (lights, source) = if !args.lights.is_empty() {
-        (args.lights.clone(), LightSource::Given)
+        (Some(args.lights.clone()), LightSource::Given)
     } else if args.env_map.is_some() {
-        (Vec::new(), LightSource::Environment)
+        (Some(Vec::new()), LightSource::Environment)
     } else {
-        (vec![default_light(view)], LightSource::Default)
+        (None, LightSource::Default)
     };
-    let mut scene = Scene {
-        model,
-        ambient: args.ambient.unwrap_or(DEFAULT_AMBIENT),
-        // auto: replaced once the volume is loaded.
-        diffuse: match args.diffuse {
-            Some(Diffuse::Fixed(kd)) => kd,
-            _ => DEFAULT_DIFFUSE,
-        },
-        smoothing: args.smooth.unwrap_or(spacing[0].min(spacing[1]).min(spacing[2])),
-        lights,
-        environment: None,
-        depth_cue: args.depth_cue,
-        // auto: measured once the volume is loaded.
-        noise_floor: match args.noise_floor {
-            Some(NoiseFloor::Fixed(t)) if model.is_shaded() => t,
-            _ => 0.0,
-        },
-    };
-    scene.validate().map_err(|e| scene_error(e, args))?;
+    let options = scene_options(args, model, lights);
+    let mut scene = options.scene(spacing, view).map_err(|e| scene_error(e, args))?;
     if let Some(path) = &args.env_map {
         let ShadingModel::Sh { order } = model else {
             bail!(
@@ -362,6 +331,21 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
         scene.validate().map_err(|e| scene_error(e, args))?;
     }
     Ok((scene, source))
+}
+
+/// The library's scene options from the shading flags, for `model` (with
+/// `--sh-order` applied) and the lights resolved above.
+fn scene_options(args: &SceneArgs, model: ShadingModel, lights: Option<Vec<Light>>) -> SceneOptions {
+    SceneOptions {
+        model,
+        lights,
+        environment: None,
+        ambient: args.ambient,
+        diffuse: args.diffuse.unwrap_or_default(),
+        smoothing: args.smooth,
+        noise_floor: args.noise_floor.unwrap_or_default(),
+        depth_cue: args.depth_cue,
+    }
 }
 
 /// A scene error, prefixed with the flag it comes from.

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import dataclasses
 from dataclasses import dataclass, field
 from importlib import metadata
 
@@ -58,6 +59,11 @@ class Case:
     ref: np.ndarray | None  # float32 (H, W)
     threads: int
     fvr: list = field(default_factory=list)
+    # The batch rows: views as (direction, right, up), their closed-form
+    # projections (B, H, W) and fvr's batch figures.
+    batch_views: list = field(default_factory=list)
+    batch_ref: np.ndarray | None = None
+    fvr_batch: list = field(default_factory=list)
 
     @property
     def shape_xyz(self) -> np.ndarray:
@@ -85,12 +91,7 @@ class Case:
         return c[None, :, None] * self.right + r[:, None, None] * self.up
 
 
-def load_case(path: str) -> Case:
-    with open(os.path.join(path, "case.json")) as f:
-        c = json.load(f)
-    vol = np.load(os.path.join(path, c["volume"])).astype(np.float32, copy=False)
-    vol = np.ascontiguousarray(vol)
-    view = c["view"]
+def _frame(view: dict, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     d = np.asarray(view["direction"], float)
     right = np.asarray(view["right"], float)
     up = np.asarray(view["up"], float)
@@ -98,7 +99,16 @@ def load_case(path: str) -> Case:
         v /= np.linalg.norm(v)
     gram = np.array([[a @ b for b in (d, right, up)] for a in (d, right, up)])
     if np.abs(gram - np.eye(3)).max() > 1e-5:
-        raise ValueError(f"{path}: view vectors are not orthonormal")
+        raise ValueError(f"{where}: view vectors are not orthonormal")
+    return d, right, up
+
+
+def load_case(path: str) -> Case:
+    with open(os.path.join(path, "case.json")) as f:
+        c = json.load(f)
+    vol = np.load(os.path.join(path, c["volume"])).astype(np.float32, copy=False)
+    vol = np.ascontiguousarray(vol)
+    d, right, up = _frame(c["view"], path)
     ref = None
     if c.get("reference"):
         ref = np.load(os.path.join(path, c["reference"])).astype(np.float32)
@@ -120,7 +130,21 @@ def load_case(path: str) -> Case:
     )
     if ref is not None and ref.shape != (case.H, case.W):
         raise ValueError(f"{path}: reference shape {ref.shape} != (H, W) = {(case.H, case.W)}")
+    batch = c.get("batch")
+    if batch:
+        case.batch_views = [_frame(v, f"{path} batch view {i}") for i, v in enumerate(batch["views"])]
+        case.batch_ref = np.load(os.path.join(path, batch["reference"])).astype(np.float32)
+        case.fvr_batch = list(batch.get("fvr", []))
+        want = (len(case.batch_views), case.H, case.W)
+        if case.batch_ref.shape != want:
+            raise ValueError(f"{path}: batch reference shape {case.batch_ref.shape} != (B, H, W) = {want}")
     return case
+
+
+def view_case(case: Case, i: int) -> Case:
+    """The case seen along batch view i (its reference that view's)."""
+    d, right, up = case.batch_views[i]
+    return dataclasses.replace(case, d=d, right=right, up=up, ref=case.batch_ref[i])
 
 
 # --------------------------------------------------------------------------
@@ -558,12 +582,45 @@ def peer_astra(case: Case, threads: int, repeats: int) -> list[Result]:
 # --------------------------------------------------------------------------
 
 
+def _diffdrr_drr(case: Case, renderer: str):
+    """DiffDRR's renderer on the case's raw volume, and the render keywords."""
+    import torch
+    import torchio
+    from diffdrr.data import read
+    from diffdrr.drr import DRR
+
+    vt = torch.from_numpy(np.ascontiguousarray(case.vol.transpose(2, 1, 0)))[None]  # (1, nx, ny, nz)
+    affine = np.diag(np.r_[case.spacing, 1.0])
+    affine[:3, 3] = case.origin
+    subject = read(torchio.ScalarImage(tensor=vt, affine=affine), orientation=None, center_volume=False)
+    # DiffDRR maps CT numbers to a normalised density; keep the raw values instead.
+    subject["density"] = torchio.ScalarImage(tensor=vt, affine=affine)
+    kwargs = {}
+    if renderer == "trilinear":
+        # samples along each ray: about two per voxel across the volume
+        kwargs["n_points"] = int(2 * max(case.shape_xyz) * math.sqrt(3))
+    drr = DRR(subject, sdd=1000.0, height=case.H, width=case.W, delx=case.p, renderer=renderer)
+    # torchio's Subject keeps its own attributes: make sure the buffer
+    # DiffDRR renders is the raw volume, not the normalised density.
+    drr.density = vt[0].clone()
+    if not torch.equal(drr.density, vt[0]):
+        raise RuntimeError("could not give DiffDRR the raw volume")
+    return drr, kwargs
+
+
+def _diffdrr_rays(case: Case) -> tuple[np.ndarray, np.ndarray]:
+    """Exact parallel rays as DRR.render takes them: world-space source and
+    target points, (H*W, 3) each, one pair per pixel."""
+    L = case.half_diagonal + 10.0
+    P = case.pixel_points().reshape(-1, 3)
+    return P - L * case.d, P + L * case.d
+
+
 def peer_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
     try:
         import torch
-        import torchio
-        from diffdrr.data import read
-        from diffdrr.drr import DRR
+        import torchio  # noqa: F401
+        from diffdrr.drr import DRR  # noqa: F401
     except Exception as e:  # noqa: BLE001
         return [skipped("DiffDRR", f"diffdrr not importable: {e}")]
     torch.set_num_threads(threads)
@@ -573,28 +630,8 @@ def peer_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
         tool = f"DiffDRR renderer='{renderer}'"
         try:
             t0 = time.perf_counter()
-            vt = torch.from_numpy(np.ascontiguousarray(case.vol.transpose(2, 1, 0)))[None]  # (1, nx, ny, nz)
-            affine = np.diag(np.r_[case.spacing, 1.0])
-            affine[:3, 3] = case.origin
-            subject = read(torchio.ScalarImage(tensor=vt, affine=affine), orientation=None, center_volume=False)
-            # DiffDRR maps CT numbers to a normalised density; keep the raw values instead.
-            subject["density"] = torchio.ScalarImage(tensor=vt, affine=affine)
-            kwargs = {}
-            if renderer == "trilinear":
-                # samples along each ray: about two per voxel across the volume
-                kwargs["n_points"] = int(2 * max(case.shape_xyz) * math.sqrt(3))
-            drr = DRR(subject, sdd=1000.0, height=case.H, width=case.W, delx=case.p, renderer=renderer)
-            # torchio's Subject keeps its own attributes: make sure the buffer
-            # DiffDRR renders is the raw volume, not the normalised density.
-            drr.density = vt[0].clone()
-            if not torch.equal(drr.density, vt[0]):
-                raise RuntimeError("could not give DiffDRR the raw volume")
-            # Exact parallel rays: hand DiffDRR's renderer explicit ray end points
-            # (DRR.render takes world-space source/target points per ray).
-            L = case.half_diagonal + 10.0
-            P = case.pixel_points().reshape(1, -1, 3)
-            source = torch.as_tensor(P - L * case.d, dtype=torch.float32)
-            target = torch.as_tensor(P + L * case.d, dtype=torch.float32)
+            drr, kwargs = _diffdrr_drr(case, renderer)
+            source, target = (torch.as_tensor(a[None], dtype=torch.float32) for a in _diffdrr_rays(case))
             setup_ms = (time.perf_counter() - t0) * 1e3
 
             def run():
@@ -636,14 +673,65 @@ def _fourier_shift_crop(img: np.ndarray, centre_rc, shift_rc, H: int, W: int) ->
     return big[r0 : r0 + H, c0 : c0 + W].astype(np.float32)
 
 
+def _tfs_cube(case: Case) -> tuple[np.ndarray, int, np.ndarray, list]:
+    """The volume as the cube torch-fourier-slice needs: (cube, n, padding
+    before per world axis (x, y, z), notes)."""
+    n = int(case.shape_xyz.max())
+    vol = case.vol
+    pre = np.zeros(3, int)
+    notes = []
+    if len(set(vol.shape)) != 1:
+        # not cubic: zero-pad to a cube (exact: the added voxels are empty)
+        padw = []
+        for ax_np, m in enumerate(vol.shape):
+            before = (n - m) // 2
+            padw.append((before, n - m - before))
+            pre[2 - ax_np] = before
+        vol = np.pad(vol, padw)
+        notes.append(f"volume {case.vol.shape[::-1]} zero-padded to a {n}^3 cube")
+    return vol, n, pre, notes
+
+
+def _tfs_view(case: Case, s: float, n: int, pre: np.ndarray):
+    """(o, rotation, dr, dc) of the case's view for torch-fourier-slice."""
+    # torch-fourier-slice's rotation centre is voxel n//2 (FFT convention); ours
+    # is the box centre.  o = world position of its centre.
+    o = s * (n // 2 - (case.shape_xyz - 1) / 2.0 - pre)
+    # Rotation: columns are the image x axis, the image y axis (rows go down,
+    # so -up) and the projection direction, in the volume's xyz frame.
+    Rm = np.stack([case.right, -case.up, -case.handedness * case.d], axis=1)
+    assert abs(np.linalg.det(Rm) - 1) < 1e-6
+    # sub-pixel shift of our pixel grid relative to its image grid
+    dr = float(o @ case.up) / s + (case.H // 2 - (case.H - 1) / 2.0)
+    dc = float(-(o @ case.right)) / s + (case.W // 2 - (case.W - 1) / 2.0)
+    return o, Rm, dr, dc
+
+
+def _tfs_volume_dft(vt, padn: int):
+    """The steps of project_3d_to_2d before the slice: the edge mean taken
+    off, padding, the sinc^2 correction, the centred 3D DFT (the per-view
+    rows' set-up). Returns (dft, edge)."""
+    import torch
+    import torch.nn.functional as F
+    from torch_fourier_slice.volume_utils import compute_cube_face_averages, separable_sinc2_correction
+
+    edge = compute_cube_face_averages(vt, n=4)
+    v = vt - edge
+    v = F.pad(v, pad=[padn] * 6, mode="constant", value=0.0)
+    v = v / separable_sinc2_correction(tuple(v.shape), device=v.device)
+    v = torch.fft.ifftshift(v, dim=(-3, -2, -1))
+    dft = torch.fft.rfftn(v, dim=(-3, -2, -1))
+    del v
+    return torch.fft.fftshift(dft, dim=(-3, -2)), edge
+
+
 def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Result]:
     tool = "torch-fourier-slice project_3d_to_2d"
     try:
         import torch
-        import torch.nn.functional as F
         import torch_fourier_slice as tfs
         from torch_fourier_slice.slice_extraction import extract_central_slices_rfft_3d
-        from torch_fourier_slice.volume_utils import compute_cube_face_averages, separable_sinc2_correction
+        from torch_fourier_slice.volume_utils import compute_cube_face_averages  # noqa: F401
     except Exception as e:  # noqa: BLE001
         return [skipped(tool, f"torch-fourier-slice not importable: {e}")]
     torch.set_num_threads(threads)
@@ -656,30 +744,9 @@ def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Res
     # per-view rows evaluate the band-limited projection (the inverse DFT of the
     # slice) at the case's pixel centres; the full call cannot.
     resample = FORCE_TFS_RESAMPLE or abs(case.p - s) > 1e-9 * s
-    n = int(case.shape_xyz.max())
-    vol = case.vol
-    pre = np.zeros(3, int)  # padding before, per world axis (x, y, z)
-    notes = []
-    if len(set(vol.shape)) != 1:
-        # not cubic: zero-pad to a cube (exact: the added voxels are empty)
-        padw = []
-        for ax_np, m in enumerate(vol.shape):
-            before = (n - m) // 2
-            padw.append((before, n - m - before))
-            pre[2 - ax_np] = before
-        vol = np.pad(vol, padw)
-        notes.append(f"volume {case.vol.shape[::-1]} zero-padded to a {n}^3 cube")
-    # torch-fourier-slice's rotation centre is voxel n//2 (FFT convention); ours
-    # is the box centre.  o = world position of its centre.
-    o = s * (n // 2 - (case.shape_xyz - 1) / 2.0 - pre)
-    # Rotation: columns are the image x axis, the image y axis (rows go down,
-    # so -up) and the projection direction, in the volume's xyz frame.
-    Rm = np.stack([case.right, -case.up, -case.handedness * case.d], axis=1)
-    assert abs(np.linalg.det(Rm) - 1) < 1e-6
+    vol, n, pre, notes = _tfs_cube(case)
+    o, Rm, dr, dc = _tfs_view(case, s, n, pre)
     R = torch.as_tensor(Rm, dtype=torch.float32)
-    # sub-pixel shift of our pixel grid relative to its image grid
-    dr = float(o @ case.up) / s + (case.H // 2 - (case.H - 1) / 2.0)
-    dc = float(-(o @ case.right)) / s + (case.W // 2 - (case.W - 1) / 2.0)
     vt = torch.from_numpy(np.ascontiguousarray(vol))
     results = []
 
@@ -727,14 +794,7 @@ def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Res
         dft = None
         try:
             t0 = time.perf_counter()
-            edge = compute_cube_face_averages(vt, n=4)
-            v = vt - edge
-            v = F.pad(v, pad=[padn] * 6, mode="constant", value=0.0)
-            v = v / separable_sinc2_correction(tuple(v.shape), device=v.device)
-            v = torch.fft.ifftshift(v, dim=(-3, -2, -1))
-            dft = torch.fft.rfftn(v, dim=(-3, -2, -1))
-            del v
-            dft = torch.fft.fftshift(dft, dim=(-3, -2))
+            dft, edge = _tfs_volume_dft(vt, padn)
             if not resample:
                 # phase ramp for our pixel grid (applied to the slice before the iFFT)
                 ky = torch.fft.fftshift(torch.fft.fftfreq(M))[:, None]
@@ -790,6 +850,171 @@ def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Res
         finally:
             dft = None  # free the volume DFT before the next pad factor
     return results
+
+
+# --------------------------------------------------------------------------
+# Batch rows: the case's batch of views in one call per tool
+# --------------------------------------------------------------------------
+
+
+def batch_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
+    """DiffDRR's batched render: the rays of every view in one DRR.render
+    call, batch dimension first (the way its users render a batch of poses)."""
+    try:
+        import torch
+    except Exception as e:  # noqa: BLE001
+        return [skipped("DiffDRR batch", f"diffdrr not importable: {e}")]
+    torch.set_num_threads(threads)
+    version = f"diffdrr {pkg_version('diffdrr')} (torch {torch.__version__})"
+    B = len(case.batch_views)
+    results = []
+    for renderer in ("siddon", "trilinear"):
+        tool = f"DiffDRR renderer='{renderer}', batch of {B}"
+        try:
+            t0 = time.perf_counter()
+            drr, kwargs = _diffdrr_drr(case, renderer)
+            rays = [_diffdrr_rays(view_case(case, i)) for i in range(B)]
+            source = torch.as_tensor(np.stack([a for a, _ in rays]), dtype=torch.float32)  # (B, H*W, 3)
+            target = torch.as_tensor(np.stack([b for _, b in rays]), dtype=torch.float32)
+            setup_ms = (time.perf_counter() - t0) * 1e3
+
+            def run():
+                with torch.no_grad():
+                    return drr.render(drr.density, source, target, **kwargs)
+
+            times, out = timed(run, repeats)
+            stack = out.reshape(B, case.H, case.W).numpy().astype(np.float32)
+        except Exception as e:  # noqa: BLE001
+            results.append(Result(tool=tool, version=version, status="failed", notes=[repr(e)]))
+            continue
+        r = Result(tool=tool, version=version, threads=threads, times_ms=times, image=stack, setup_ms=setup_ms,
+                   time_kind=f"one DRR.render of {B} views' rays (torch.no_grad)")  # fmt: skip
+        if renderer == "trilinear":
+            r.notes.append(f"n_points={kwargs['n_points']} per ray")
+        results.append(r)
+    return results
+
+
+def batch_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Result]:
+    """torch-fourier-slice's per-view path on the whole batch: the volume
+    DFT once (set-up), then one extract_central_slices_rfft_3d call with the
+    B rotations and one batched inverse transform."""
+    B = len(case.batch_views)
+    tool = f"torch-fourier-slice (volume DFT precomputed, pad_factor=2), batch of {B}"
+    try:
+        import torch
+        from torch_fourier_slice.slice_extraction import extract_central_slices_rfft_3d
+    except Exception as e:  # noqa: BLE001
+        return [skipped(tool, f"torch-fourier-slice not importable: {e}")]
+    torch.set_num_threads(threads)
+    version = f"torch-fourier-slice {pkg_version('torch-fourier-slice')} (torch {torch.__version__})"
+    s = case.spacing
+    if np.ptp(s) > 1e-9 * s.max():
+        return [skipped(tool, f"needs isotropic voxels; case spacing is {s.tolist()}", version)]
+    s = float(s[0])
+    resample = FORCE_TFS_RESAMPLE or abs(case.p - s) > 1e-9 * s
+    vol, n, pre, notes = _tfs_cube(case)
+    padn = n // 2
+    M = n + 2 * padn
+    try:
+        t0 = time.perf_counter()
+        vt = torch.from_numpy(np.ascontiguousarray(vol))
+        dft, edge = _tfs_volume_dft(vt, padn)
+        views = [_tfs_view(view_case(case, i), s, n, pre) for i in range(B)]
+        R = torch.as_tensor(np.stack([Rm for _, Rm, _, _ in views]), dtype=torch.float32)  # (B, 3, 3)
+        if not resample:
+            ky = torch.fft.fftshift(torch.fft.fftfreq(M))[:, None]
+            kx = torch.fft.rfftfreq(M)[None, :]
+            ramp = torch.stack([torch.exp(2j * math.pi * (ky * dr + kx * dc)) for _, _, dr, dc in views])
+            ramp = ramp.to(torch.complex64)
+            r0, c0 = M // 2 - case.H // 2, M // 2 - case.W // 2
+        else:
+            kyi = np.fft.fftfreq(M) * M
+            kxi = np.arange(M // 2 + 1)
+            wx = np.full(M // 2 + 1, 2.0)
+            wx[0] = 1.0
+            if M % 2 == 0:
+                wx[-1] = 1.0
+            Eys, Exs = [], []
+            for i, (o, _, _, _) in enumerate(views):
+                vc = view_case(case, i)
+                X = ((np.arange(case.W) - (case.W - 1) / 2.0) * case.p - o @ vc.right) / s
+                Y = -(((case.H - 1) / 2.0 - np.arange(case.H)) * case.p - o @ vc.up) / s
+                if max(np.abs(X).max(), np.abs(Y).max()) > M / 2:
+                    raise ValueError(f"image extends beyond the padded box ({M} voxels)")
+                Eys.append(np.exp(2j * np.pi * np.outer(Y, kyi) / M) / M)
+                Exs.append(np.exp(2j * np.pi * np.outer(kxi, X) / M) * wx[:, None] / M)
+            Ey = torch.as_tensor(np.stack(Eys), dtype=torch.complex64)  # (B, H, M)
+            Ex = torch.as_tensor(np.stack(Exs), dtype=torch.complex64)  # (B, M//2+1, W)
+        setup_ms = (time.perf_counter() - t0) * 1e3
+
+        def run_batch():
+            sl = extract_central_slices_rfft_3d(volume_rfft=dft, rotation_matrices=R)  # (B, M, M//2+1)
+            if resample:
+                sl = torch.fft.ifftshift(sl, dim=(-2,))
+                return (Ey @ sl @ Ex).real + edge * n
+            sl = sl * ramp
+            im = torch.fft.irfftn(torch.fft.ifftshift(sl, dim=(-2,)), dim=(-2, -1), s=(M, M))
+            im = torch.fft.fftshift(im, dim=(-2, -1))
+            return im[:, r0 : r0 + case.H, c0 : c0 + case.W] + edge * n
+
+        times, out = timed(run_batch, repeats)
+    except Exception as e:  # noqa: BLE001
+        return [Result(tool=tool, version=version, status="failed", notes=[repr(e)])]
+    inverse = "inverse DFT at the case's pixels (batched complex matrix products)" if resample else "batched 2D iFFT"
+    r = Result(tool=tool, version=version, threads=threads, times_ms=times, image=out.numpy() * s,
+               setup_ms=setup_ms, time_kind=f"one extract_central_slices_rfft_3d of {B} rotations + {inverse}")  # fmt: skip
+    r.notes += notes
+    return [r]
+
+
+BATCH_PEERS = {"diffdrr": batch_diffdrr, "tfs": batch_torch_fourier_slice}
+
+
+def fvr_batch_match(case: Case, r: Result) -> tuple[float | None, str | None, str]:
+    """(fvr views/s / peer views/s, fvr row name, text) against fvr's fastest
+    batch row whose rmse_over_peak is at most the peer's."""
+    rows = [f for f in case.fvr_batch if f.get("views_per_s")]
+    if r.median_ms is None or not rows:
+        return None, None, "—"
+    if r.rmse_over_peak is None:
+        return None, None, "— (no error figure to match)"
+    ok = [f for f in rows if f.get("rmse_over_peak") is not None and f["rmse_over_peak"] <= r.rmse_over_peak]
+    if not ok:
+        return None, None, "— (no fvr row this accurate)"
+    best = max(ok, key=lambda f: f["views_per_s"])
+    peer_rate = len(case.batch_views) / (r.median_ms / 1e3)
+    ratio = best["views_per_s"] / peer_rate
+    return ratio, best.get("name"), f"{ratio:.3g}x by {best.get('name')}"
+
+
+def print_batch_table(case: Case, results: list[Result], threads: int) -> None:
+    B = len(case.batch_views)
+    print(f"\n### {case.name}: a batch of {B} views\n")
+    print(f"{B} views spread over the sphere, image {case.W}x{case.H} px of {case.p}, {threads} threads; "
+          "errors over the whole stack (peak: the stack's)\n")  # fmt: skip
+    print("| tool | version | threads | batch time (ms) | views/s | rmse_over_peak | relative_rmse | fvr faster | notes |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for f in case.fvr_batch:
+        print(
+            f"| fvr: {f.get('name', '')} | (from case.json) | {case.threads} | {fmt(f.get('batch_ms'))} | "
+            f"{fmt(f.get('views_per_s'))} | {fmt(f.get('rmse_over_peak'))} | {fmt(f.get('relative_rmse'))} | — | "
+            "measured by fvr (Prepared::render_many) |"
+        )
+    for r in results:
+        notes = list(r.notes)
+        if r.status in ("skipped", "failed"):
+            notes = [f"{r.status.upper()}: " + "; ".join(notes)]
+        elif r.time_kind:
+            notes.append(f"time = {r.time_kind}")
+        if r.setup_ms is not None:
+            notes.append(f"setup {r.setup_ms:.0f} ms (not timed)")
+        rate = B / (r.median_ms / 1e3) if r.median_ms else None
+        print(
+            f"| {r.tool} | {r.version} | {fmt(r.threads, 'd') if r.threads else '—'} | {fmt(r.median_ms)} | "
+            f"{fmt(rate)} | {fmt(r.rmse_over_peak)} | {fmt(r.relative_rmse)} | {fvr_batch_match(case, r)[2]} | "
+            f"{'; '.join(notes).replace('|', '/')} |"
+        )
 
 
 def _mem_available() -> int | None:
@@ -906,6 +1131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="timed runs after one warm-up (default 5)")
     ap.add_argument("--json", default=None, help="write all figures to this JSON file")
     ap.add_argument("--only", default=None, help="comma-separated subset: rtk,plastimatch,astra,diffdrr,tfs")
+    ap.add_argument("--no-batch", action="store_true", help="skip the batch rows (DiffDRR, torch-fourier-slice)")
     args = ap.parse_args(argv)
 
     cases = [load_case(p) for p in args.cases]
@@ -915,6 +1141,11 @@ def main(argv=None) -> int:
         os.environ[var] = str(t_first)
 
     peers = PEERS
+    batch_peers = list(BATCH_PEERS.values())
+    if args.only:
+        batch_peers = [BATCH_PEERS[k.strip()] for k in args.only.split(",") if k.strip() in BATCH_PEERS]
+    if args.no_batch:
+        batch_peers = []
     if args.only:
         keys = {"rtk": peer_rtk, "plastimatch": peer_plastimatch, "astra": peer_astra, "diffdrr": peer_diffdrr,
                 "tfs": peer_torch_fourier_slice}  # fmt: skip
@@ -947,6 +1178,22 @@ def main(argv=None) -> int:
                         )
                 results.append(r)
         print_table(case, results, threads)
+        batch_results: list[Result] = []
+        if case.batch_views and batch_peers:
+            for peer in batch_peers:
+                print(f"[{case.name}] running {peer.__name__} ...", file=sys.stderr, flush=True)
+                try:
+                    res = peer(case, threads, args.repeats)
+                except Exception as e:  # noqa: BLE001
+                    res = [Result(tool=peer.__name__, status="failed", notes=[repr(e)])]
+                for r in res:
+                    if r.image is not None:
+                        r.rmse_over_peak, r.relative_rmse = errors(r.image, case.batch_ref)
+                        if r.relative_rmse > MISMATCH_RELATIVE_RMSE:
+                            r.notes.append(f"WARNING: relative_rmse {r.relative_rmse:.2g} > "
+                                           f"{MISMATCH_RELATIVE_RMSE:g}: the stack does not match the references")  # fmt: skip
+                    batch_results.append(r)
+            print_batch_table(case, batch_results, threads)
         load = os.getloadavg()
         print(f"\n(load average after this case: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
               f"{os.cpu_count()} logical CPUs)")  # fmt: skip
@@ -978,6 +1225,29 @@ def main(argv=None) -> int:
                 }
                 for r in results
             ],
+            "batch": {
+                "views": len(case.batch_views),
+                "fvr": case.fvr_batch,
+                "peers": [
+                    {
+                        "tool": r.tool,
+                        "version": r.version,
+                        "status": r.status,
+                        "threads": r.threads,
+                        "median_ms": r.median_ms,
+                        "views_per_s": len(case.batch_views) / (r.median_ms / 1e3) if r.median_ms else None,
+                        "times_ms": r.times_ms,
+                        "time_covers": r.time_kind if r.times_ms else None,
+                        "setup_ms": r.setup_ms,
+                        "rmse_over_peak": r.rmse_over_peak,
+                        "relative_rmse": r.relative_rmse,
+                        "fvr_over_peer_views_per_s": fvr_batch_match(case, r)[0],
+                        "fvr_row_compared": fvr_batch_match(case, r)[1],
+                        "notes": r.notes,
+                    }
+                    for r in batch_results
+                ],
+            },
         })  # fmt: skip
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)

@@ -23,12 +23,14 @@ use pyo3::exceptions::{PyOSError, PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use fvr::scene::{NoiseFloor, SceneOptions};
+use fvr::Diffuse;
 use fvr_core::cache::{SpectralCache, DEFAULT_MAX_BYTES};
 use fvr_core::io::{DType, Endian, LoadOptions, RawLayout};
 use fvr_core::kernel::KernelChoice;
 use fvr_core::pipeline::{BatchLighting, Fvr, Prepared};
 use fvr_core::plan::{Crop, PlanRequest, Precision};
-use fvr_core::shading::{Light, Scene, ShadingModel};
+use fvr_core::shading::{Light, ShadingModel};
 use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
 use fvr_gpu::{Backend, Device, SpectrumFormat};
 
@@ -68,6 +70,40 @@ fn make_view(direction: [f64; 3], up: Option<[f64; 3]>) -> PyResult<View> {
     .map_err(|e| value_error(format!("view {direction:?}: {e}")))
 }
 
+/// The samples of an aligned, native-byte-order array of a common real
+/// dtype as C-order float32, converted in one pass whatever its strides;
+/// `None` for any other array.
+fn samples_direct(a: &Bound<'_, PyAny>) -> PyResult<Option<Array3<f32>>> {
+    if !a.getattr("flags")?.getattr("aligned")?.extract::<bool>()? {
+        return Ok(None);
+    }
+    macro_rules! convert {
+        ($($t:ty),*) => {$(
+            if let Ok(array) = a.extract::<PyReadonlyArray3<'_, $t>>() {
+                let view = array.as_array();
+                let samples: Vec<f32> = view.iter().map(|&x| x as f32).collect();
+                let data = Array3::from_shape_vec(view.raw_dim(), samples)
+                    .expect("as many samples as the array's shape holds");
+                return Ok(Some(data));
+            }
+        )*};
+    }
+    if let Ok(array) = a.extract::<PyReadonlyArray3<'_, f32>>() {
+        return Ok(Some(array.as_array().as_standard_layout().into_owned()));
+    }
+    convert!(f64, i8, u8, i16, u16, i32, u32, i64, u64);
+    if let Ok(array) = a.extract::<PyReadonlyArray3<'_, bool>>() {
+        return Ok(Some(
+            array
+                .as_array()
+                .mapv(|x| f32::from(u8::from(x)))
+                .as_standard_layout()
+                .into_owned(),
+        ));
+    }
+    Ok(None)
+}
+
 /// A volume: samples on a grid of `spacing` world units per voxel.
 #[pyclass(name = "Volume", module = "fvr", frozen)]
 pub struct PyVolume {
@@ -105,15 +141,21 @@ impl PyVolume {
         if shape.contains(&0) {
             return Err(value_error(format!("volume array: shape {shape:?} is empty")));
         }
-        // Native float32, C order and aligned: an array unpickled from a
-        // buffer (dask, multiprocessing) may be contiguous but unaligned,
-        // which no slice may point at; `require` copies what is not.
-        let kwargs = PyDict::new(py);
-        kwargs.set_item("dtype", np.getattr("float32")?)?;
-        kwargs.set_item("requirements", ["C", "A"])?;
-        let converted = np.call_method("require", (a,), Some(&kwargs))?;
-        let array: PyReadonlyArray3<'_, f32> = converted.extract()?;
-        let data: Array3<f32> = array.as_array().to_owned();
+        let data = match samples_direct(&a)? {
+            Some(data) => data,
+            None => {
+                // Other dtypes and byte orders, or an unaligned buffer (an
+                // array unpickled by dask or multiprocessing may be
+                // contiguous but unaligned, which no slice may point at):
+                // numpy converts to aligned native float32 first.
+                let kwargs = PyDict::new(py);
+                kwargs.set_item("dtype", np.getattr("float32")?)?;
+                kwargs.set_item("requirements", ["C", "A"])?;
+                let converted = np.call_method("require", (a,), Some(&kwargs))?;
+                let array: PyReadonlyArray3<'_, f32> = converted.extract()?;
+                array.as_array().to_owned()
+            }
+        };
         let spacing = [spacing.0, spacing.1, spacing.2];
         let volume = Volume::new(data, spacing).map_err(|e| value_error(format!("volume: {e}")))?;
         volume
@@ -231,39 +273,6 @@ pub struct PyRenderer {
     backend: String,
 }
 
-/// The Python-facing options of [`PyRenderer::new`] that name no file.
-struct Options {
-    model: ShadingModel,
-    depth_cue: f64,
-    lights: Option<Vec<Light>>,
-    ambient: f64,
-    diffuse: Option<f64>,
-    smooth: Option<f64>,
-    noise_floor: Option<f64>,
-}
-
-impl Options {
-    /// The scene for `spacing` and the first view (for the default light).
-    fn scene(&self, spacing: [f64; 3], view: &View) -> PyResult<Scene> {
-        let shaded = self.model.is_shaded();
-        let scene = Scene {
-            model: self.model,
-            ambient: self.ambient,
-            diffuse: self.diffuse.unwrap_or(fvr_core::defaults::DIFFUSE),
-            smoothing: self.smooth.unwrap_or(spacing[0].min(spacing[1]).min(spacing[2])),
-            lights: self
-                .lights
-                .clone()
-                .unwrap_or_else(|| vec![fvr_core::defaults::light(view)]),
-            environment: None,
-            depth_cue: self.depth_cue,
-            noise_floor: if shaded { self.noise_floor.unwrap_or(0.0) } else { 0.0 },
-        };
-        scene.validate().map_err(value_error)?;
-        Ok(scene)
-    }
-}
-
 /// A light from `(x, y, z)` or `(x, y, z, intensity)`.
 fn light(v: &Bound<'_, PyAny>) -> PyResult<Light> {
     let values: Vec<f64> = v
@@ -294,34 +303,25 @@ fn number_or_auto(what: &str, v: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
         .map_err(|_| value_error(format!("{what}: expected a number or \"auto\"")))
 }
 
-/// The spectral cache `cache` asks for: `True` the CLI's default (the
-/// directory in `$FVR_CACHE_DIR`, else the user's cache directory;
-/// `$FVR_NO_CACHE=1` turns it off), `False` none, a path that directory.
+/// The spectral cache `cache` asks for: `True` the CLI's default
+/// ([`fvr::spectral_cache`]: `$FVR_CACHE_DIR`, else the user's cache
+/// directory; `$FVR_NO_CACHE=1` turns it off), `False` none, a path that
+/// directory.
 fn spectral_cache(cache: &Bound<'_, PyAny>) -> PyResult<Option<SpectralCache>> {
-    let dir = if let Ok(on) = cache.extract::<bool>() {
-        if !on {
-            return Ok(None);
-        }
-        let off = std::env::var_os("FVR_NO_CACHE").is_some_and(|v| !v.is_empty() && v != "0");
-        if off {
-            return Ok(None);
-        }
-        match std::env::var_os("FVR_CACHE_DIR").filter(|d| !d.is_empty()) {
-            Some(d) => PathBuf::from(d),
-            None => match SpectralCache::default_dir() {
-                Some(d) => d,
-                None => return Ok(None),
-            },
-        }
-    } else {
-        cache
-            .extract::<PathBuf>()
-            .map_err(|_| value_error("cache: expected True, False or a directory"))?
+    let dir = match cache.extract::<bool>() {
+        Ok(false) => return Ok(None),
+        Ok(true) => None,
+        Err(_) => Some(
+            cache
+                .extract::<PathBuf>()
+                .map_err(|_| value_error("cache: expected True, False or a directory"))?,
+        ),
     };
-    if dir.exists() && !dir.is_dir() {
-        return Err(PyOSError::new_err(format!("cache {}: not a directory", dir.display())));
-    }
-    Ok(Some(SpectralCache::new(dir, DEFAULT_MAX_BYTES)))
+    let location = fvr::spectral_cache::locate(dir.as_deref()).map_err(|e| match &dir {
+        Some(_) => PyOSError::new_err(format!("cache {e}")),
+        None => PyOSError::new_err(e.to_string()),
+    })?;
+    Ok(location.cache(DEFAULT_MAX_BYTES))
 }
 
 /// A library error of preparing or rendering as a Python exception:
@@ -423,14 +423,15 @@ impl PyRenderer {
             Some(c) => spectral_cache(c)?,
             None => spectral_cache(pyo3::types::PyBool::new(py, true).as_any())?,
         };
-        let options = Options {
+        let options = SceneOptions {
             model,
-            depth_cue,
             lights,
-            ambient,
-            diffuse,
-            smooth,
-            noise_floor,
+            environment: None,
+            ambient: Some(ambient),
+            diffuse: diffuse.map_or(Diffuse::Auto, Diffuse::Fixed),
+            smoothing: smooth,
+            noise_floor: noise_floor.map_or(NoiseFloor::Auto, NoiseFloor::Fixed),
+            depth_cue,
         };
         let follow = options.lights.is_none() && model.is_shaded();
         let relightable = if follow {
@@ -449,7 +450,8 @@ impl PyRenderer {
         }
         .map_err(|e| value_error(format!("size {size:?}, pixel_size {pixel_size:?}: {e}")))?;
         let view = fvr_core::defaults::view();
-        let scene = options.scene(spacing, &view)?;
+        let scene = options.scene(spacing, &view).map_err(value_error)?;
+        let (auto_diffuse, auto_noise_floor) = (options.auto_diffuse(), options.auto_noise_floor());
         let request = PlanRequest {
             kernel,
             oversampling,
@@ -472,8 +474,8 @@ impl PyRenderer {
             let fvr = Fvr::new(&vol)
                 .scene(scene)
                 .relightable(relightable)
-                .auto_diffuse(model.is_shaded() && diffuse.is_none())
-                .auto_noise_floor(model.is_shaded() && noise_floor.is_none())
+                .auto_diffuse(auto_diffuse)
+                .auto_noise_floor(auto_noise_floor)
                 .request(request)
                 .cache(cache);
             let fvr = device.fit(fvr).map_err(gpu_error)?;

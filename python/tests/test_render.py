@@ -116,6 +116,28 @@ def test_arrays_of_any_real_dtype_layout_and_byte_order_are_converted(blobs):
     assert fvr.Volume(ints.astype(">u2")).to_numpy().dtype == np.float32
 
 
+def test_samples_are_numpys_float32_cast_for_every_dtype_and_layout(rng):
+    # Values that float32 cannot all hold exactly (large ints, float64
+    # digits): the conversion must round as numpy's cast does.
+    base = rng.normal(size=(5, 6, 7)) * 3e4
+    for dtype in ["f4", "f8", "i1", "u1", "i2", "u2", "i4", "u4", "i8", "u8", "?", "f2", ">i2", ">f4", ">f8"]:
+        if np.dtype(dtype).kind in "iu":
+            info = np.iinfo(dtype)
+            a = np.clip(base * 1e5, info.min, info.max).astype(dtype)
+        else:
+            # float16 holds at most 65504.
+            a = (base > 0) if dtype == "?" else (base / 10 if dtype == "f2" else base).astype(dtype)
+        for name, arr in {
+            "C order": a,
+            "Fortran order": np.asfortranarray(a),
+            "negative strides": a[::-1, :, ::-2],
+            "transposed": a.transpose(2, 0, 1),
+        }.items():
+            got = fvr.Volume(arr).to_numpy()
+            want = np.asarray(arr, dtype=np.float32)
+            assert got.shape == want.shape and np.array_equal(got, want), (dtype, name)
+
+
 def test_the_plan_is_the_cli_plan_object(blobs):
     r = fvr.Renderer(fvr.Volume(blobs), size=(32, 32), shading="sh", tolerance=1e-3, cache=False)
     p = r.plan
