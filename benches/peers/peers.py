@@ -725,25 +725,54 @@ def _tfs_volume_dft(vt, padn: int):
     return torch.fft.fftshift(dft, dim=(-3, -2)), edge
 
 
-def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Result]:
-    tool = "torch-fourier-slice project_3d_to_2d"
+def _tfs_setup(case: Case, tool: str, threads: int):
+    """torch-fourier-slice's version, the voxel size and whether the case's
+    pixels need the inverse DFT evaluated at their centres; or the row that
+    says why the case cannot run."""
     try:
         import torch
-        import torch_fourier_slice as tfs
-        from torch_fourier_slice.slice_extraction import extract_central_slices_rfft_3d
-        from torch_fourier_slice.volume_utils import compute_cube_face_averages  # noqa: F401
+        import torch_fourier_slice  # noqa: F401
     except Exception as e:  # noqa: BLE001
-        return [skipped(tool, f"torch-fourier-slice not importable: {e}")]
+        return skipped(tool, f"torch-fourier-slice not importable: {e}")
     torch.set_num_threads(threads)
     version = f"torch-fourier-slice {pkg_version('torch-fourier-slice')} (torch {torch.__version__})"
     s = case.spacing
     if np.ptp(s) > 1e-9 * s.max():
-        return [skipped(tool, f"needs isotropic voxels; case spacing is {s.tolist()}", version)]
+        return skipped(tool, f"needs isotropic voxels; case spacing is {s.tolist()}", version)
     s = float(s[0])
     # Its images have the voxel size as pixel size.  For another pixel size the
     # per-view rows evaluate the band-limited projection (the inverse DFT of the
     # slice) at the case's pixel centres; the full call cannot.
-    resample = FORCE_TFS_RESAMPLE or abs(case.p - s) > 1e-9 * s
+    return version, s, FORCE_TFS_RESAMPLE or abs(case.p - s) > 1e-9 * s
+
+
+def _tfs_pixel_matrices(case: Case, o: np.ndarray, s: float, M: int) -> tuple[np.ndarray, np.ndarray]:
+    """(Ey (H, M), Ex (M//2+1, W)): Ey @ slice @ Ex is the inverse DFT of a
+    slice of the M-point padded grid at the case's pixel centres."""
+    X = ((np.arange(case.W) - (case.W - 1) / 2.0) * case.p - o @ case.right) / s
+    Y = -(((case.H - 1) / 2.0 - np.arange(case.H)) * case.p - o @ case.up) / s
+    if max(np.abs(X).max(), np.abs(Y).max()) > M / 2:
+        raise ValueError(f"image extends beyond the padded box ({M} voxels)")
+    kyi = np.fft.fftfreq(M) * M  # FFT order, integer frequencies
+    kxi = np.arange(M // 2 + 1)
+    wx = np.full(M // 2 + 1, 2.0)
+    wx[0] = 1.0
+    if M % 2 == 0:
+        wx[-1] = 1.0
+    Ey = np.exp(2j * np.pi * np.outer(Y, kyi) / M) / M
+    Ex = np.exp(2j * np.pi * np.outer(kxi, X) / M) * wx[:, None] / M
+    return Ey, Ex
+
+
+def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Result]:
+    tool = "torch-fourier-slice project_3d_to_2d"
+    setup = _tfs_setup(case, tool, threads)
+    if isinstance(setup, Result):
+        return [setup]
+    version, s, resample = setup
+    import torch
+    import torch_fourier_slice as tfs
+    from torch_fourier_slice.slice_extraction import extract_central_slices_rfft_3d
     vol, n, pre, notes = _tfs_cube(case)
     o, Rm, dr, dc = _tfs_view(case, s, n, pre)
     R = torch.as_tensor(Rm, dtype=torch.float32)
@@ -804,21 +833,8 @@ def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Res
                 if r0 < 0 or c0 < 0:
                     raise ValueError(f"image {case.W}x{case.H} larger than the padded box {M}")
             else:
-                # The slice's inverse DFT evaluated at the case's pixel centres:
-                # offsets (in voxels) from the image centre of its M x M grid.
-                X = ((np.arange(case.W) - (case.W - 1) / 2.0) * case.p - o @ case.right) / s
-                Y = -(((case.H - 1) / 2.0 - np.arange(case.H)) * case.p - o @ case.up) / s
-                if max(np.abs(X).max(), np.abs(Y).max()) > M / 2:
-                    raise ValueError(f"image extends beyond the padded box ({M} voxels)")
-                kyi = np.fft.fftfreq(M) * M  # FFT order, integer frequencies
-                kxi = np.arange(M // 2 + 1)
-                wx = np.full(M // 2 + 1, 2.0)
-                wx[0] = 1.0
-                if M % 2 == 0:
-                    wx[-1] = 1.0
-                Ey = torch.as_tensor(np.exp(2j * np.pi * np.outer(Y, kyi) / M) / M, dtype=torch.complex64)
-                Ex = torch.as_tensor(np.exp(2j * np.pi * np.outer(kxi, X) / M) * wx[:, None] / M,
-                                     dtype=torch.complex64)  # fmt: skip
+                # The slice's inverse DFT evaluated at the case's pixel centres.
+                Ey, Ex = (torch.as_tensor(a, dtype=torch.complex64) for a in _tfs_pixel_matrices(case, o, s, M))
             setup_ms = (time.perf_counter() - t0) * 1e3
 
             def run_view():
@@ -901,18 +917,13 @@ def batch_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Re
     B rotations and one batched inverse transform."""
     B = len(case.batch_views)
     tool = f"torch-fourier-slice (volume DFT precomputed, pad_factor=2), batch of {B}"
-    try:
-        import torch
-        from torch_fourier_slice.slice_extraction import extract_central_slices_rfft_3d
-    except Exception as e:  # noqa: BLE001
-        return [skipped(tool, f"torch-fourier-slice not importable: {e}")]
-    torch.set_num_threads(threads)
-    version = f"torch-fourier-slice {pkg_version('torch-fourier-slice')} (torch {torch.__version__})"
-    s = case.spacing
-    if np.ptp(s) > 1e-9 * s.max():
-        return [skipped(tool, f"needs isotropic voxels; case spacing is {s.tolist()}", version)]
-    s = float(s[0])
-    resample = FORCE_TFS_RESAMPLE or abs(case.p - s) > 1e-9 * s
+    setup = _tfs_setup(case, tool, threads)
+    if isinstance(setup, Result):
+        return [setup]
+    version, s, resample = setup
+    import torch
+    from torch_fourier_slice.slice_extraction import extract_central_slices_rfft_3d
+
     vol, n, pre, notes = _tfs_cube(case)
     padn = n // 2
     M = n + 2 * padn
@@ -929,21 +940,8 @@ def batch_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Re
             ramp = ramp.to(torch.complex64)
             r0, c0 = M // 2 - case.H // 2, M // 2 - case.W // 2
         else:
-            kyi = np.fft.fftfreq(M) * M
-            kxi = np.arange(M // 2 + 1)
-            wx = np.full(M // 2 + 1, 2.0)
-            wx[0] = 1.0
-            if M % 2 == 0:
-                wx[-1] = 1.0
-            Eys, Exs = [], []
-            for i, (o, _, _, _) in enumerate(views):
-                vc = view_case(case, i)
-                X = ((np.arange(case.W) - (case.W - 1) / 2.0) * case.p - o @ vc.right) / s
-                Y = -(((case.H - 1) / 2.0 - np.arange(case.H)) * case.p - o @ vc.up) / s
-                if max(np.abs(X).max(), np.abs(Y).max()) > M / 2:
-                    raise ValueError(f"image extends beyond the padded box ({M} voxels)")
-                Eys.append(np.exp(2j * np.pi * np.outer(Y, kyi) / M) / M)
-                Exs.append(np.exp(2j * np.pi * np.outer(kxi, X) / M) * wx[:, None] / M)
+            mats = [_tfs_pixel_matrices(view_case(case, i), o, s, M) for i, (o, _, _, _) in enumerate(views)]
+            Eys, Exs = zip(*mats)
             Ey = torch.as_tensor(np.stack(Eys), dtype=torch.complex64)  # (B, H, M)
             Ex = torch.as_tensor(np.stack(Exs), dtype=torch.complex64)  # (B, M//2+1, W)
         setup_ms = (time.perf_counter() - t0) * 1e3
