@@ -1122,6 +1122,23 @@ def machine_info() -> dict:
     }
 
 
+def result_json(r: Result) -> dict:
+    """A peer's row in the --json report (the comparison with fvr added by the caller)."""
+    return {
+        "tool": r.tool,
+        "version": r.version,
+        "status": r.status,
+        "threads": r.threads,
+        "median_ms": r.median_ms,
+        "times_ms": r.times_ms,
+        "time_covers": r.time_kind if r.times_ms else None,
+        "setup_ms": r.setup_ms,
+        "rmse_over_peak": r.rmse_over_peak,
+        "relative_rmse": r.relative_rmse,
+        "notes": r.notes,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("cases", nargs="+", help="case directories (each with a case.json)")
@@ -1206,21 +1223,7 @@ def main(argv=None) -> int:
             "threads": threads,
             "fvr": case.fvr,
             "peers": [
-                {
-                    "tool": r.tool,
-                    "version": r.version,
-                    "status": r.status,
-                    "threads": r.threads,
-                    "median_ms": r.median_ms,
-                    "times_ms": r.times_ms,
-                    "time_covers": r.time_kind if r.times_ms else None,
-                    "setup_ms": r.setup_ms,
-                    "rmse_over_peak": r.rmse_over_peak,
-                    "relative_rmse": r.relative_rmse,
-                    "time_over_fvr": fvr_match(case, r)[0],
-                    "fvr_row_compared": fvr_match(case, r)[1],
-                    "notes": r.notes,
-                }
+                {**result_json(r), "time_over_fvr": fvr_match(case, r)[0], "fvr_row_compared": fvr_match(case, r)[1]}
                 for r in results
             ],
             "batch": {
@@ -1228,20 +1231,10 @@ def main(argv=None) -> int:
                 "fvr": case.fvr_batch,
                 "peers": [
                     {
-                        "tool": r.tool,
-                        "version": r.version,
-                        "status": r.status,
-                        "threads": r.threads,
-                        "median_ms": r.median_ms,
+                        **result_json(r),
                         "views_per_s": len(case.batch_views) / (r.median_ms / 1e3) if r.median_ms else None,
-                        "times_ms": r.times_ms,
-                        "time_covers": r.time_kind if r.times_ms else None,
-                        "setup_ms": r.setup_ms,
-                        "rmse_over_peak": r.rmse_over_peak,
-                        "relative_rmse": r.relative_rmse,
                         "fvr_over_peer_views_per_s": fvr_batch_match(case, r)[0],
                         "fvr_row_compared": fvr_batch_match(case, r)[1],
-                        "notes": r.notes,
                     }
                     for r in batch_results
                 ],
