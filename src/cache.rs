@@ -13,7 +13,7 @@ use crate::args::PlanArgs;
 use crate::console::note;
 use crate::setup::flag_error;
 
-pub use fvr::spectral_cache::{CACHE_DIR_ENV as CACHE_ENV, NO_CACHE_ENV};
+pub use fvr::spectral_cache::NO_CACHE_ENV;
 
 /// The cache `--cache`, `--no-cache` and `--cache-size` ask for: `None`
 /// with `--no-cache`, with `$FVR_NO_CACHE` (unless `--cache` is given) or

@@ -13,7 +13,7 @@ use fvr_core::cache::{EntryInfo, EntryState, SpectralCache, DEFAULT_MAX_BYTES};
 use fvr::common::size;
 
 use crate::args::DEFAULT_CACHE_SIZE;
-use crate::cache::{resolve_flags, CACHE_ENV, NO_CACHE_ENV};
+use crate::cache::{resolve_flags, NO_CACHE_ENV};
 use crate::console::say;
 
 /// Options of `fvr cache`.
@@ -102,15 +102,10 @@ fn off(what: &str) -> Result<()> {
 
 /// Why no directory is used, and how to name one anyway.
 fn off_reason() -> String {
-    let by_env = std::env::var_os(NO_CACHE_ENV).is_some_and(|v| !v.is_empty() && v != "0");
-    if !by_env {
+    if !fvr::spectral_cache::off_by_env() {
         return "no spectral cache directory is known here (--cache DIR names one)".into();
     }
-    let usual = std::env::var_os(CACHE_ENV)
-        .filter(|d| !d.is_empty())
-        .map(PathBuf::from)
-        .or_else(SpectralCache::default_dir);
-    match usual {
+    match fvr::spectral_cache::usual_dir() {
         Some(d) => format!(
             "the spectral cache is off (${NO_CACHE_ENV} is set); without it the cache would be {} (--cache DIR names a directory anyway)",
             d.display()

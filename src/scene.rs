@@ -3,7 +3,6 @@
 //! maps its own spelling of the options (flags, keyword arguments) to
 //! [`SceneOptions`] and gets the same [`Scene`] back.
 
-use fvr_core::sh::ShLighting;
 use fvr_core::shading::{Light, Scene, ShadingError, ShadingModel};
 use fvr_core::View;
 
@@ -33,10 +32,9 @@ pub struct SceneOptions {
     pub model: ShadingModel,
     /// Directional lights; `None` is one default light for the view
     /// (`fvr_core::defaults::light`), `Some(vec![])` none (an environment
-    /// map lights the scene).
+    /// map, which the front end projects into `Scene::environment`, lights
+    /// the scene).
     pub lights: Option<Vec<Light>>,
-    /// Environment lighting, projected onto the SH bands (SH only).
-    pub environment: Option<ShLighting>,
     /// `ka` [default: `fvr_core::defaults::AMBIENT`].
     pub ambient: Option<f64>,
     /// `kd`.
@@ -57,7 +55,6 @@ impl SceneOptions {
         Self {
             model,
             lights: None,
-            environment: None,
             ambient: None,
             diffuse: Diffuse::Auto,
             smoothing: None,
@@ -84,7 +81,8 @@ impl SceneOptions {
                 .lights
                 .clone()
                 .unwrap_or_else(|| vec![fvr_core::defaults::light(view)]),
-            environment: self.environment.clone(),
+            // An environment map is read and projected by the front end.
+            environment: None,
             depth_cue: self.depth_cue,
             noise_floor: match self.noise_floor {
                 NoiseFloor::Fixed(t) if shaded => t,

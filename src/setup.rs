@@ -65,8 +65,7 @@ impl Setup {
         let view = make_view(&args.view)?;
         let source = resolve_source(&args.input)?;
         let geom = make_geometry(&args.view, source.bounding_radius())?;
-        let (scene, lights) = make_scene(&args.scene, &view, source.spacing())?;
-        let options = scene_options(&args.scene, scene.model, None);
+        let (scene, lights, options) = make_scene(&args.scene, &view, source.spacing())?;
         let (auto_diffuse, auto_noise_floor) = (options.auto_diffuse(), options.auto_noise_floor());
         let terms = TermSet::plan(&scene, args.scene.relightable).map_err(|e| scene_error(e, &args.scene))?;
         Ok(Self {
@@ -285,8 +284,9 @@ pub fn make_geometry(args: &ViewArgs, radius: f64) -> Result<ImageGeometry> {
 
 /// The scene from the shading flags; `spacing` gives the default smoothing.
 /// Refuses bad numbers and combinations naming the flag, and reads and
-/// projects `--env-map`.
-pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(Scene, LightSource)> {
+/// projects `--env-map`. Also returns the options the scene was built from
+/// (which of its values are measured on the volume).
+pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(Scene, LightSource, SceneOptions)> {
     let mut model = args.shading;
     if let Some(order) = args.sh_order {
         match &mut model {
@@ -330,7 +330,7 @@ pub fn make_scene(args: &SceneArgs, view: &View, spacing: [f64; 3]) -> Result<(S
         scene.environment = Some(sh);
         scene.validate().map_err(|e| scene_error(e, args))?;
     }
-    Ok((scene, source))
+    Ok((scene, source, options))
 }
 
 /// The library's scene options from the shading flags, for `model` (with
@@ -339,7 +339,6 @@ fn scene_options(args: &SceneArgs, model: ShadingModel, lights: Option<Vec<Light
     SceneOptions {
         model,
         lights,
-        environment: None,
         ambient: args.ambient,
         diffuse: args.diffuse.unwrap_or_default(),
         smoothing: args.smooth,

@@ -49,7 +49,7 @@ pub fn locate(dir: Option<&Path>) -> Result<CacheLocation> {
         check_dir(d, None)?;
         return Ok(CacheLocation::Dir(d.to_path_buf()));
     }
-    if std::env::var_os(NO_CACHE_ENV).is_some_and(|v| !v.is_empty() && v != "0") {
+    if off_by_env() {
         return Ok(CacheLocation::Off);
     }
     match std::env::var_os(CACHE_DIR_ENV).filter(|d| !d.is_empty()) {
@@ -60,6 +60,21 @@ pub fn locate(dir: Option<&Path>) -> Result<CacheLocation> {
         }
         None => Ok(SpectralCache::default_dir().map_or(CacheLocation::Unknown, CacheLocation::Dir)),
     }
+}
+
+/// Whether `$FVR_NO_CACHE` turns the cache off (any value but empty or `0`).
+pub fn off_by_env() -> bool {
+    std::env::var_os(NO_CACHE_ENV).is_some_and(|v| !v.is_empty() && v != "0")
+}
+
+/// The directory [`locate`] gives when the caller names none and
+/// `$FVR_NO_CACHE` is unset: `$FVR_CACHE_DIR`, else the user's cache
+/// directory (unchecked).
+pub fn usual_dir() -> Option<PathBuf> {
+    std::env::var_os(CACHE_DIR_ENV)
+        .filter(|d| !d.is_empty())
+        .map(PathBuf::from)
+        .or_else(SpectralCache::default_dir)
 }
 
 fn check_dir(dir: &Path, env: Option<&str>) -> Result<()> {

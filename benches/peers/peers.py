@@ -973,13 +973,9 @@ def fvr_batch_match(case: Case, r: Result) -> tuple[float | None, str | None, st
     """(fvr views/s / peer views/s, fvr row name, text) against fvr's fastest
     batch row whose rmse_over_peak is at most the peer's."""
     rows = [f for f in case.fvr_batch if f.get("views_per_s")]
-    if r.median_ms is None or not rows:
-        return None, None, "—"
-    if r.rmse_over_peak is None:
-        return None, None, "— (no error figure to match)"
-    ok = [f for f in rows if f.get("rmse_over_peak") is not None and f["rmse_over_peak"] <= r.rmse_over_peak]
-    if not ok:
-        return None, None, "— (no fvr row this accurate)"
+    ok, why = _as_accurate(rows, r)
+    if why:
+        return None, None, why
     best = max(ok, key=lambda f: f["views_per_s"])
     peer_rate = len(case.batch_views) / (r.median_ms / 1e3)
     ratio = best["views_per_s"] / peer_rate
@@ -1000,18 +996,11 @@ def print_batch_table(case: Case, results: list[Result], threads: int) -> None:
             "measured by fvr (Prepared::render_many) |"
         )
     for r in results:
-        notes = list(r.notes)
-        if r.status in ("skipped", "failed"):
-            notes = [f"{r.status.upper()}: " + "; ".join(notes)]
-        elif r.time_kind:
-            notes.append(f"time = {r.time_kind}")
-        if r.setup_ms is not None:
-            notes.append(f"setup {r.setup_ms:.0f} ms (not timed)")
         rate = B / (r.median_ms / 1e3) if r.median_ms else None
         print(
             f"| {r.tool} | {r.version} | {fmt(r.threads, 'd') if r.threads else '—'} | {fmt(r.median_ms)} | "
             f"{fmt(rate)} | {fmt(r.rmse_over_peak)} | {fmt(r.relative_rmse)} | {fvr_batch_match(case, r)[2]} | "
-            f"{'; '.join(notes).replace('|', '/')} |"
+            f"{_notes_text(r)} |"
         )
 
 
@@ -1038,17 +1027,36 @@ def fmt(x, spec=".3g"):
     return "—" if x is None else format(x, spec)
 
 
+def _as_accurate(rows: list, r: Result) -> tuple[list, str | None]:
+    """fvr's rows whose rmse_over_peak is at most the peer's, or why there
+    are none to compare with."""
+    if r.median_ms is None or not rows:
+        return [], "—"
+    if r.rmse_over_peak is None:
+        return [], "— (no error figure to match)"
+    ok = [f for f in rows if f.get("rmse_over_peak") is not None and f["rmse_over_peak"] <= r.rmse_over_peak]
+    return ok, None if ok else "— (no fvr row this accurate)"
+
+
+def _notes_text(r: Result) -> str:
+    """A peer row's notes column."""
+    notes = list(r.notes)
+    if r.status in ("skipped", "failed"):
+        notes = [f"{r.status.upper()}: " + "; ".join(notes)]
+    elif r.time_kind:
+        notes.append(f"time = {r.time_kind}")
+    if r.setup_ms is not None:
+        notes.append(f"setup {r.setup_ms:.0f} ms (not timed)")
+    return "; ".join(notes).replace("|", "/")
+
+
 def fvr_match(case: Case, r: Result) -> tuple[float | None, str | None, str]:
     """(peer time / fvr time, fvr row name, text) against fvr's fastest
     configuration whose rmse_over_peak is at most the peer's."""
     rows = [f for f in case.fvr if f.get("frame_ms") is not None]
-    if r.median_ms is None or not rows:
-        return None, None, "—"
-    if r.rmse_over_peak is None:
-        return None, None, "— (no error figure to match)"
-    ok = [f for f in rows if f.get("rmse_over_peak") is not None and f["rmse_over_peak"] <= r.rmse_over_peak]
-    if not ok:
-        return None, None, "— (no fvr row this accurate)"
+    ok, why = _as_accurate(rows, r)
+    if why:
+        return None, None, why
     best = min(ok, key=lambda f: f["frame_ms"])
     ratio = r.median_ms / best["frame_ms"]
     return ratio, best.get("name"), f"{ratio:.3g}x vs {best.get('name')}"
@@ -1073,17 +1081,10 @@ def print_table(case: Case, results: list[Result], threads: int) -> None:
             f"{fmt(f.get('rmse_over_peak'))} | {fmt(f.get('relative_rmse'))} | 1 (ref) | measured by fvr |"
         )
     for r in results:
-        notes = list(r.notes)
-        if r.status in ("skipped", "failed"):
-            notes = [f"{r.status.upper()}: " + "; ".join(notes)]
-        elif r.time_kind:
-            notes.append(f"time = {r.time_kind}")
-        if r.setup_ms is not None:
-            notes.append(f"setup {r.setup_ms:.0f} ms (not timed)")
         print(
             f"| {r.tool} | {r.version} | {fmt(r.threads, 'd') if r.threads else '—'} | {fmt(r.median_ms)} | "
             f"{fmt(r.rmse_over_peak)} | {fmt(r.relative_rmse)} | {ratio_to_fvr(case, r)} | "
-            f"{'; '.join(notes).replace('|', '/')} |"
+            f"{_notes_text(r)} |"
         )
 
 
@@ -1139,6 +1140,30 @@ def result_json(r: Result) -> dict:
     }
 
 
+def run_peers(peers: list, case: Case, threads: int, repeats: int, ref: np.ndarray | None) -> list[Result]:
+    """Every peer's rows on the case, each image (or stack) measured against
+    `ref` and flagged when it is too far from it to be the same projection."""
+    results = []
+    for peer in peers:
+        print(f"[{case.name}] running {peer.__name__} ...", file=sys.stderr, flush=True)
+        try:
+            res = peer(case, threads, repeats)
+        except Exception as e:  # noqa: BLE001
+            res = [Result(tool=peer.__name__, status="failed", notes=[repr(e)])]
+        for r in res:
+            if r.image is not None and ref is not None:
+                r.rmse_over_peak, r.relative_rmse = errors(r.image, ref)
+                if r.relative_rmse > MISMATCH_RELATIVE_RMSE:
+                    what = (
+                        "image does not match the reference (set-up or method limit); " + orientation_hint(r.image, ref)
+                        if r.image.ndim == 2
+                        else "the stack does not match the references"
+                    )
+                    r.notes.append(f"WARNING: relative_rmse {r.relative_rmse:.2g} > {MISMATCH_RELATIVE_RMSE:g}: {what}")
+            results.append(r)
+    return results
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("cases", nargs="+", help="case directories (each with a case.json)")
@@ -1175,39 +1200,11 @@ def main(argv=None) -> int:
 
     for case in cases:
         threads = args.threads or case.threads
-        results: list[Result] = []
-        for peer in peers:
-            print(f"[{case.name}] running {peer.__name__} ...", file=sys.stderr, flush=True)
-            try:
-                res = peer(case, threads, args.repeats)
-            except Exception as e:  # noqa: BLE001
-                res = [Result(tool=peer.__name__, status="failed", notes=[repr(e)])]
-            for r in res:
-                if r.image is not None and case.ref is not None:
-                    r.rmse_over_peak, r.relative_rmse = errors(r.image, case.ref)
-                    if r.relative_rmse > MISMATCH_RELATIVE_RMSE:
-                        r.notes.append(
-                            f"WARNING: relative_rmse {r.relative_rmse:.2g} > {MISMATCH_RELATIVE_RMSE:g}: "
-                            "image does not match the reference (set-up or method limit); "
-                            + orientation_hint(r.image, case.ref)
-                        )
-                results.append(r)
+        results = run_peers(peers, case, threads, args.repeats, case.ref)
         print_table(case, results, threads)
         batch_results: list[Result] = []
         if case.batch_views and batch_peers:
-            for peer in batch_peers:
-                print(f"[{case.name}] running {peer.__name__} ...", file=sys.stderr, flush=True)
-                try:
-                    res = peer(case, threads, args.repeats)
-                except Exception as e:  # noqa: BLE001
-                    res = [Result(tool=peer.__name__, status="failed", notes=[repr(e)])]
-                for r in res:
-                    if r.image is not None:
-                        r.rmse_over_peak, r.relative_rmse = errors(r.image, case.batch_ref)
-                        if r.relative_rmse > MISMATCH_RELATIVE_RMSE:
-                            r.notes.append(f"WARNING: relative_rmse {r.relative_rmse:.2g} > "
-                                           f"{MISMATCH_RELATIVE_RMSE:g}: the stack does not match the references")  # fmt: skip
-                    batch_results.append(r)
+            batch_results = run_peers(batch_peers, case, threads, args.repeats, case.batch_ref)
             print_batch_table(case, batch_results, threads)
         load = os.getloadavg()
         print(f"\n(load average after this case: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use numpy::ndarray::{Array2, Array3};
+use numpy::ndarray::{Array2, Array3, ArrayView3};
 use numpy::{PyArray2, PyArray3, PyReadonlyArray3};
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
@@ -80,11 +80,7 @@ fn samples_direct(a: &Bound<'_, PyAny>) -> PyResult<Option<Array3<f32>>> {
     macro_rules! convert {
         ($($t:ty),*) => {$(
             if let Ok(array) = a.extract::<PyReadonlyArray3<'_, $t>>() {
-                let view = array.as_array();
-                let samples: Vec<f32> = view.iter().map(|&x| x as f32).collect();
-                let data = Array3::from_shape_vec(view.raw_dim(), samples)
-                    .expect("as many samples as the array's shape holds");
-                return Ok(Some(data));
+                return Ok(Some(c_order(array.as_array(), |x| x as f32)));
             }
         )*};
     }
@@ -93,15 +89,15 @@ fn samples_direct(a: &Bound<'_, PyAny>) -> PyResult<Option<Array3<f32>>> {
     }
     convert!(f64, i8, u8, i16, u16, i32, u32, i64, u64);
     if let Ok(array) = a.extract::<PyReadonlyArray3<'_, bool>>() {
-        return Ok(Some(
-            array
-                .as_array()
-                .mapv(|x| f32::from(u8::from(x)))
-                .as_standard_layout()
-                .into_owned(),
-        ));
+        return Ok(Some(c_order(array.as_array(), |x| f32::from(u8::from(x)))));
     }
     Ok(None)
+}
+
+/// `f` of every sample, in C order (the view's logical order), in one pass.
+fn c_order<T: Copy>(view: ArrayView3<'_, T>, f: impl Fn(T) -> f32) -> Array3<f32> {
+    let samples: Vec<f32> = view.iter().map(|&x| f(x)).collect();
+    Array3::from_shape_vec(view.raw_dim(), samples).expect("as many samples as the array's shape holds")
 }
 
 /// A volume: samples on a grid of `spacing` world units per voxel.
@@ -426,7 +422,6 @@ impl PyRenderer {
         let options = SceneOptions {
             model,
             lights,
-            environment: None,
             ambient: Some(ambient),
             diffuse: diffuse.map_or(Diffuse::Auto, Diffuse::Fixed),
             smoothing: smooth,
