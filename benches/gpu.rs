@@ -15,7 +15,7 @@ use fvr_core::kernel::Kernel;
 
 use fvr_core::renderer::{Emission, TermWeight};
 use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
-use fvr_core::spectrum::SpectralVolume;
+use fvr_core::spectrum::{SpectralVolume, SpectrumShape};
 use fvr_core::tonemap::{Colormap, ToneMap};
 use fvr_core::{DVec3, ImageGeometry, Volume};
 use fvr_gpu::{GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum};
@@ -84,6 +84,8 @@ fn gpu_frame(c: &mut Criterion) {
         }
         (s, vec![512, 1024])
     };
+    // Half the available memory (8 GiB when unknown): the spectrum's budget.
+    let budget = fvr::common::available_memory().map_or(8 << 30, |b| b / 2);
     let mut stage_rows = Vec::new();
     for &n in &sizes {
         let vol = volume(n);
@@ -99,6 +101,17 @@ fn gpu_frame(c: &mut Criterion) {
                 noise_floor: 0.0,
             };
             let terms = TermSet::plan(&scene, false).expect("terms");
+            // A spectrum over half the host's available memory is left out
+            // (512^3 SH order 2 at sigma 2 holds 29.6 GiB), not a swap storm.
+            let need = SpectrumShape::new([n; 3], 2.0, kernel.width(), terms.terms().len()).bytes(4);
+            if need > budget {
+                eprintln!(
+                    "{name} {n}^3: not measured: the spectrum needs {:.1} GiB, over half the available memory ({:.1} GiB)",
+                    need as f64 / f64::from(1u32 << 30),
+                    budget as f64 / f64::from(1u32 << 30)
+                );
+                continue;
+            }
             let built;
             let refs: Vec<&Volume> = if model == ShadingModel::None {
                 vec![&vol]

@@ -13,6 +13,11 @@
 //!    caster, their fitted exponents and the ratio.
 //! 4. Memory: spectral bytes and peak resident memory per shading model.
 //! 5. The image band: the whole spectrum against the band the image shows.
+//! 6. Batches of views: one by one on one thread against one batch.
+//! 7. The GPU frame: the GPU's frame and passes against the CPU frame of
+//!    the same spectrum, and how far apart the two images are (`src/bench/gpu.rs`).
+//!
+//! [`BenchConfig::sections`] picks sections (`fvr bench --section gpu`).
 //!
 //! Times are medians of timed frames after one warm-up frame, wall clock,
 //! with rayon's threads (all cores unless `RAYON_NUM_THREADS` says
@@ -39,9 +44,75 @@ use crate::paper::{DEPTH_CUE, KERNEL, PAPER_FPS, SIGMA};
 use crate::source::Source;
 use crate::{Context as _, Error, Log, Result};
 
+mod gpu;
+
+/// A section of the report (section 4, memory, comes with section 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Section {
+    /// 1 and 4: the paper's frame-rate table, and memory per shading model.
+    Paper,
+    /// 2: speed against error.
+    Tradeoff,
+    /// 3: scaling with N against the ray caster.
+    Scaling,
+    /// 5: the image band.
+    Band,
+    /// 6: batches of views.
+    Batch,
+    /// 7: the GPU frame against the CPU frame.
+    Gpu,
+}
+
+impl Section {
+    /// Every section, in the report's order.
+    pub const ALL: [Section; 6] = [
+        Section::Paper,
+        Section::Tradeoff,
+        Section::Scaling,
+        Section::Band,
+        Section::Batch,
+        Section::Gpu,
+    ];
+
+    /// The section's name (`paper`, `tradeoff`, `scaling`, `band`, `batch`, `gpu`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Section::Paper => "paper",
+            Section::Tradeoff => "tradeoff",
+            Section::Scaling => "scaling",
+            Section::Band => "band",
+            Section::Batch => "batch",
+            Section::Gpu => "gpu",
+        }
+    }
+}
+
+impl std::fmt::Display for Section {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Section {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Section::ALL
+            .into_iter()
+            .find(|x| x.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                let names: Vec<&str> = Section::ALL.iter().map(|x| x.name()).collect();
+                Error::Invalid(format!("unknown section '{s}': expected one of {}", names.join(", ")))
+            })
+    }
+}
+
 /// What [`run`] measures and where it writes the figures besides the report.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct BenchConfig {
+    /// The sections to measure, in the report's order whatever the order
+    /// here; empty: every one.
+    pub sections: Vec<Section>,
     /// Smaller sizes and fewer frames: under a minute on 2 cores (the
     /// brain stand-in at 128^3, scaling up to 256^3, 3 timed frames).
     pub quick: bool,
@@ -1099,13 +1170,34 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
             check_output(p, ext)?;
         }
     }
-    let brain = Source::open(config.brain.as_deref(), LoadOptions::default())?;
+    let wants = |s: Section| config.sections.is_empty() || config.sections.contains(&s);
+    if config.plot.is_some() && !wants(Section::Tradeoff) {
+        return Err(Error::Invalid(
+            "the plot draws section 2, speed against error (the tradeoff section), which this run does not measure"
+                .into(),
+        ));
+    }
+    let brain = if wants(Section::Paper) {
+        Some(Source::open(config.brain.as_deref(), LoadOptions::default())?)
+    } else {
+        None
+    };
     let sizes = Sizes::new(config.quick);
     let started = Instant::now();
     let machine = machine();
+    let sections: Vec<&str> = Section::ALL
+        .into_iter()
+        .filter(|&s| wants(s))
+        .map(Section::name)
+        .collect();
     log.line(&format!(
-        "# fvr bench{}\n\nMachine: {} ({} logical cores, {} rayon threads, SIMD {}); GPU adapter: {}.\n",
+        "# fvr bench{}{}\n\nMachine: {} ({} logical cores, {} rayon threads, SIMD {}); GPU adapter: {}.\n",
         if config.quick { " --quick" } else { "" },
+        if config.sections.is_empty() {
+            String::new()
+        } else {
+            format!(" (sections: {})", sections.join(", "))
+        },
         machine["cpu"].as_str().unwrap_or("?"),
         machine["logical_cores"],
         machine["rayon_threads"],
@@ -1115,37 +1207,71 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
 
     let mut paper_rows = Vec::new();
     let mut memory_rows = Vec::new();
-    paper_table(&sizes, &brain, &mut paper_rows, &mut memory_rows)?;
-    log.line(&format!(
-        "## 1. The paper's frame rates\n\nTrilinear, sigma 2, f32, the default view, an N^3 volume to an N^2 image (the paper gives no image size), median of {} frames.\n\n{}",
-        sizes.frames,
-        paper_markdown(&paper_rows)
-    ));
-
-    let points = tradeoff(&sizes)?;
-    log.line(&format!(
-        "## 2. Speed against error\n\n{}",
-        tradeoff_markdown(&points, sizes.tradeoff, sizes.exact)
-    ));
-    if let Some(p) = &config.plot {
-        let title = format!(
-            "fvr: frame time against error, blobs {0}^3 -> {1}^2 ({2})",
-            sizes.tradeoff,
-            2 * sizes.tradeoff,
-            machine["cpu"].as_str().unwrap_or("?")
-        );
-        plot(&points, p, &title)?;
-        log.line(&format!("Plot: {}\n", p.display()));
+    if let Some(brain) = &brain {
+        paper_table(&sizes, brain, &mut paper_rows, &mut memory_rows)?;
+        log.line(&format!(
+            "## 1. The paper's frame rates\n\nTrilinear, sigma 2, f32, the default view, an N^3 volume to an N^2 image (the paper gives no image size), median of {} frames.\n\n{}",
+            sizes.frames,
+            paper_markdown(&paper_rows)
+        ));
     }
 
-    let scale = scaling(&sizes)?;
+    let points = if wants(Section::Tradeoff) {
+        let points = tradeoff(&sizes)?;
+        log.line(&format!(
+            "## 2. Speed against error\n\n{}",
+            tradeoff_markdown(&points, sizes.tradeoff, sizes.exact)
+        ));
+        if let Some(p) = &config.plot {
+            let title = format!(
+                "fvr: frame time against error, blobs {0}^3 -> {1}^2 ({2})",
+                sizes.tradeoff,
+                2 * sizes.tradeoff,
+                machine["cpu"].as_str().unwrap_or("?")
+            );
+            plot(&points, p, &title)?;
+            log.line(&format!("Plot: {}\n", p.display()));
+        }
+        points
+    } else {
+        Vec::new()
+    };
+
+    let scale = if wants(Section::Scaling) {
+        scaling(&sizes)?
+    } else {
+        Vec::new()
+    };
     let fits = exponents(&scale);
-    log.line(&format!("## 3. Scaling\n\n{}", scaling_markdown(&scale, &fits)));
-    log.line(&format!("## 4. Memory\n\n{}", memory_markdown(&memory_rows)));
-    let band = band_rows(&sizes)?;
-    log.line(&format!("## 5. The image band\n\n{}", band_markdown(&band)));
-    let batches = batch_rows(&sizes)?;
-    log.line(&format!("## 6. Batches of views\n\n{}", batch_markdown(&batches)));
+    if wants(Section::Scaling) {
+        log.line(&format!("## 3. Scaling\n\n{}", scaling_markdown(&scale, &fits)));
+    }
+    if wants(Section::Paper) {
+        log.line(&format!("## 4. Memory\n\n{}", memory_markdown(&memory_rows)));
+    }
+    let band = if wants(Section::Band) {
+        let band = band_rows(&sizes)?;
+        log.line(&format!("## 5. The image band\n\n{}", band_markdown(&band)));
+        band
+    } else {
+        Vec::new()
+    };
+    let batches = if wants(Section::Batch) {
+        let batches = batch_rows(&sizes)?;
+        log.line(&format!("## 6. Batches of views\n\n{}", batch_markdown(&batches)));
+        batches
+    } else {
+        Vec::new()
+    };
+    let gpu = if wants(Section::Gpu) {
+        let section = gpu::gpu_section(config.quick, log)?;
+        if let Some(text) = section.skipped() {
+            log.line(&text);
+        }
+        Some(section)
+    } else {
+        None
+    };
 
     let peers = match &config.peers_case {
         Some(dir) => {
@@ -1176,11 +1302,24 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
         _ => None,
     };
     let elapsed = started.elapsed();
+    let mut summary = Vec::new();
+    if wants(Section::Scaling) {
+        summary.push(format!(
+            "ray caster / FVR trilinear at 256^3 -> 512^2: {}",
+            speedup.map_or("-".into(), |s| format!("{s:.1}x"))
+        ));
+    }
+    if wants(Section::Paper) {
+        summary.push(format!(
+            "SH order 2 / unshaded frame (brain {}^3, trilinear sigma 2): {}",
+            sizes.brain,
+            sh2_ratio.map_or("-".into(), |s| format!("{s:.2}x"))
+        ));
+    }
     log.line(&format!(
-        "Summary: ray caster / FVR trilinear at 256^3 -> 512^2: {}; SH order 2 / unshaded frame (brain {}^3, trilinear sigma 2): {}. Whole run {:.0} s.",
-        speedup.map_or("-".into(), |s| format!("{s:.1}x")),
-        sizes.brain,
-        sh2_ratio.map_or("-".into(), |s| format!("{s:.2}x")),
+        "Summary: {}{}Whole run {:.0} s.",
+        summary.join("; "),
+        if summary.is_empty() { "" } else { ". " },
         elapsed.as_secs_f64()
     ));
 
@@ -1188,6 +1327,7 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
         let doc = json!({
             "fvr_version": env!("CARGO_PKG_VERSION"),
             "quick": config.quick,
+            "sections": sections,
             "machine": machine,
             "raycast_speedup_256": {"value": speedup, "unit": "ratio", "what": "ray caster frame time over FVR trilinear sigma 2, blobs 256^3 -> 512^2, same view"},
             "sh2_over_unshaded_256": {"value": sh2_ratio, "unit": "ratio", "what": format!("SH order 2 frame over the unshaded frame, brain {0}^3 -> {0}^2, trilinear sigma 2", sizes.brain)},
@@ -1229,6 +1369,7 @@ pub fn run(config: &BenchConfig, log: &mut dyn Log) -> Result<()> {
                 "one_by_one_one_thread_views_per_s": r.one_thread, "batch_views_per_s": r.batch,
                 "ratio": r.batch / r.one_thread.max(1e-12),
             })).collect::<Vec<_>>(),
+            "gpu": gpu.as_ref().map(|g| g.json()),
             "peer_cases": peers,
             "elapsed_s": elapsed.as_secs_f64(),
         });

@@ -3,9 +3,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::Args;
-use fvr::bench::BenchConfig;
+use fvr::bench::{BenchConfig, Section};
 
 use crate::console::Console;
 use crate::setup::flag_error;
@@ -32,11 +32,20 @@ pub(crate) struct BenchArgs {
     /// into DIR for `benches/peers/peers.py`.
     #[arg(long, value_name = "DIR")]
     pub(crate) peers_case: Option<PathBuf>,
+    /// Measure only these sections (repeat the flag, or a comma list):
+    /// paper (1 and 4), tradeoff (2), scaling (3), band (5), batch (6),
+    /// gpu (7: the GPU frame against the CPU frame) [default: every one].
+    #[arg(long = "section", value_name = "NAME", value_delimiter = ',', value_parser = crate::parse::bench_section())]
+    pub(crate) sections: Vec<Section>,
 }
 
 pub(crate) fn run(args: &BenchArgs) -> Result<()> {
+    if args.plot.is_some() && !args.sections.is_empty() && !args.sections.contains(&Section::Tradeoff) {
+        bail!("--plot draws section 2, speed against error: it needs --section tradeoff");
+    }
     let config = BenchConfig {
         quick: args.quick,
+        sections: args.sections.clone(),
         json: args.json.clone(),
         plot: args.plot.clone(),
         brain: args.input.clone(),

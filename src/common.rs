@@ -103,6 +103,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     result.map_err(|e| Error::io(path, "cannot write", e))
 }
 
+/// The memory the kernel says is available for new allocations without
+/// swapping (`MemAvailable` of `/proc/meminfo`), in bytes; `None` where it
+/// cannot be read.
+pub fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let kib = info.lines().find_map(|l| l.strip_prefix("MemAvailable:"))?;
+    kib.trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse::<u64>()
+        .ok()
+        .map(|k| k * 1024)
+}
+
 /// The machine measurements were taken on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Machine {

@@ -187,6 +187,14 @@ pub fn backend() -> impl clap::builder::TypedValueParser<Value = fvr_gpu::Backen
         .map(|s| s.parse().unwrap_or_default())
 }
 
+/// `fvr bench --section`: one of `fvr::bench::Section`'s names, listed in `--help`.
+pub fn bench_section() -> impl clap::builder::TypedValueParser<Value = fvr::bench::Section> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(fvr::bench::Section::ALL.map(|s| s.name()))
+        // The possible values were checked: the parse cannot fail.
+        .map(|s| s.parse().unwrap_or(fvr::bench::Section::Paper))
+}
+
 pub use fvr::scene::NoiseFloor;
 
 /// `--noise-floor`: `auto`, `off` or a finite number >= 0.

@@ -35,6 +35,7 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
         "## 3. Scaling",
         "## 4. Memory",
         "## 6. Batches of views",
+        "## 7. The GPU frame",
         "Summary:",
     ] {
         assert!(out.contains(heading), "{heading} missing:\n{out}");
@@ -135,6 +136,80 @@ fn a_quick_run_writes_its_tables_json_and_plot() {
 
     let png = image::open(&plot).expect("the plot is a PNG");
     assert_eq!((png.width(), png.height()), (1000, 700));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+fn gpu_required() -> bool {
+    std::env::var("FVR_REQUIRE_GPU").is_ok_and(|v| v == "1")
+}
+
+#[test]
+fn the_gpu_section_alone_matches_the_cpu_frame() {
+    let dir = common::temp_dir("bench", "gpu");
+    let json = dir.join("gpu.json");
+    let out = ok(&["bench", "--quick", "--section", "gpu", "--json", json.to_str().unwrap()]);
+    assert!(out.contains("## 7. The GPU frame"), "{out}");
+    for other in ["## 1.", "## 2.", "## 3.", "## 4.", "## 5.", "## 6."] {
+        assert!(!out.contains(other), "{other} measured with --section gpu:\n{out}");
+    }
+    let doc: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).expect("valid JSON");
+    assert_eq!(doc["sections"], serde_json::json!(["gpu"]));
+    assert!(doc["paper_table"].as_array().unwrap().is_empty());
+    let gpu = &doc["gpu"];
+    if gpu["adapter"].is_null() {
+        assert!(
+            !gpu_required(),
+            "FVR_REQUIRE_GPU=1 but no adapter: {}",
+            gpu["not_measured"]
+        );
+        assert!(out.contains("Not measured: no GPU adapter"), "{out}");
+        return;
+    }
+    // Four scenes per case; the quick sizes of a software adapter: 32^3 -> 64^2.
+    let rows = gpu["rows"].as_array().unwrap();
+    assert_eq!(rows.len() % 4, 0, "{rows:?}");
+    assert!(!rows.is_empty());
+    let bound = number(&gpu["bound_relative_rmse"], "bound");
+    assert_eq!(bound, 1e-5);
+    for r in rows {
+        assert!(r["not_measured"].is_null(), "{}: {}", r["scene"], r["not_measured"]);
+        let rmse = number(&r["relative_rmse_gpu_vs_cpu"], "rmse");
+        let worst = number(&r["max_difference_over_peak"], "max");
+        println!(
+            "{} {}: GPU vs CPU relative RMSE {rmse:.2e}, max/peak {worst:.2e} (bound {bound:e})",
+            r["volume"], r["scene"]
+        );
+        assert!(rmse <= bound, "{}: {rmse:e}", r["scene"]);
+        assert_eq!(r["gpu_equals_cpu"], true);
+        for key in ["gpu_frame_ms", "cpu_frame_ms", "upload_s", "preprocess_s"] {
+            let v = number(&r[key], key);
+            assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+        }
+        assert!(r["spectrum_bytes"].as_u64().unwrap() > 0);
+    }
+    // The cued and plain SH order 2 rows share one spectrum.
+    let bytes: Vec<u64> = rows.iter().map(|r| r["spectrum_bytes"].as_u64().unwrap()).collect();
+    assert_eq!(bytes[2], bytes[3]);
+    assert!(
+        bytes[2] > bytes[1],
+        "SH order 2 holds more term spectra than the density alone"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn bad_sections_are_refused_before_measuring() {
+    let out = fvr(&["bench", "--quick", "--section", "gpus"]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("gpus") && err.contains("tradeoff"), "{err}");
+    let dir = common::temp_dir("bench", "section-plot");
+    let plot = dir.join("front.png");
+    let out = fvr(&["bench", "--quick", "--section", "gpu", "--plot", plot.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("--plot") && err.contains("--section tradeoff"), "{err}");
+    assert!(!plot.exists());
     let _ = std::fs::remove_dir_all(dir);
 }
 

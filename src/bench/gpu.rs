@@ -1,0 +1,449 @@
+//! Section 7 of `fvr bench`: the GPU frame, against the CPU frame of the
+//! same prepared spectrum.
+//!
+//! Each scene is prepared once (the spectrum on the CPU, as every front
+//! end does), uploaded through [`fvr_gpu::Device::renderer`], and rendered
+//! on the GPU and on the CPU from that one [`Prepared`]: the frame times
+//! side by side, and how far apart the two images are (relative RMSE, and
+//! the largest difference over the CPU image's peak). The GPU frame is the
+//! library's `render_into`: slice, inverse FFT and finish on the GPU, then
+//! the image read back to the host; the GPU's own pass times come from
+//! timestamp queries where the adapter has them.
+//!
+//! Sizes follow the adapter: a software rasterizer (lavapipe) gets small
+//! volumes, a hardware GPU 256^3 to 512^2 and 1024^2 and 512^3 to 1024^2.
+//! A spectrum gets oversampling 2 where it fits half the memory the host
+//! has available (the CPU frame needs it there too), else 1.5 or 1.25.
+
+use std::fmt::Write as _;
+use std::time::{Duration, Instant};
+
+use fvr_core::kernel::KernelChoice;
+use fvr_core::pipeline::{Fvr, Prepared};
+use fvr_core::shading::{Scene, ShadingModel};
+use fvr_core::{Image, ImageGeometry, View};
+use fvr_gpu::{Backend, Device};
+use serde_json::{json, Value};
+
+use super::{bench_view, blobs, errors, fixed};
+use crate::common::{available_memory, median, prepare_progress, progress_bar};
+use crate::{Context as _, Error, Log, Result};
+
+/// The relative RMSE within which the GPU frame must equal the CPU frame
+/// (the fvr-gpu tests' bound: both run the f32 kernels, the FFTs differ
+/// in rounding only).
+pub(super) const GPU_CPU_BOUND: f64 = 1e-5;
+
+/// Oversampling factors tried, largest first, until the spectrum fits.
+const SIGMAS: [f64; 3] = [2.0, 1.5, 1.25];
+
+/// One scene of the section.
+#[derive(Debug, Clone, Copy)]
+struct GpuScene {
+    name: &'static str,
+    model: ShadingModel,
+    depth_cue: f64,
+    kernel: KernelChoice,
+}
+
+/// The GPU issue's scenes: unshaded (trilinear and es4), SH order 2 with
+/// and without the depth cue. Scenes of one model and kernel share one
+/// spectrum (prepared with the cued scene's error budget).
+const SCENES: [GpuScene; 4] = [
+    GpuScene {
+        name: "unshaded, trilinear",
+        model: ShadingModel::None,
+        depth_cue: 0.0,
+        kernel: KernelChoice::Trilinear,
+    },
+    GpuScene {
+        name: "unshaded, es4",
+        model: ShadingModel::None,
+        depth_cue: 0.0,
+        kernel: KernelChoice::ExpSemicircle(4),
+    },
+    GpuScene {
+        name: "SH order 2, es4",
+        model: ShadingModel::Sh { order: 2 },
+        depth_cue: 0.0,
+        kernel: KernelChoice::ExpSemicircle(4),
+    },
+    GpuScene {
+        name: "SH order 2, es4, depth cue 0.25",
+        model: ShadingModel::Sh { order: 2 },
+        depth_cue: 0.25,
+        kernel: KernelChoice::ExpSemicircle(4),
+    },
+];
+
+/// The section's sizes and frame counts for an adapter.
+struct GpuSizes {
+    /// (volume side, image side) pairs.
+    cases: Vec<(usize, usize)>,
+    gpu_frames: usize,
+    cpu_frames: usize,
+}
+
+impl GpuSizes {
+    fn new(quick: bool, software: bool) -> Self {
+        let cases = match (software, quick) {
+            (true, true) => vec![(32, 64)],
+            (true, false) => vec![(64, 128), (128, 256)],
+            (false, true) => vec![(256, 512)],
+            (false, false) => vec![(256, 512), (256, 1024), (512, 1024)],
+        };
+        Self {
+            cases,
+            gpu_frames: if software { 5 } else { 50 },
+            cpu_frames: 3,
+        }
+    }
+}
+
+/// One measured scene.
+pub(super) struct GpuRow {
+    n: usize,
+    image: usize,
+    scene: &'static str,
+    /// What was measured, or why not.
+    outcome: std::result::Result<Measured, String>,
+}
+
+struct Measured {
+    /// The kernel as planned (with its parameters), and as chosen.
+    kernel: String,
+    choice: KernelChoice,
+    sigma: f64,
+    terms: usize,
+    spectrum_bytes: u64,
+    preprocess: Duration,
+    /// Spectrum upload and the GPU passes' set-up.
+    upload: Duration,
+    /// Median wall time of the library's GPU frame (read back included).
+    gpu_wall: Duration,
+    /// Median GPU pass times (slice, inverse FFT, finish) from timestamps.
+    passes: Option<[Duration; 3]>,
+    /// Median CPU frame of the same prepared spectrum.
+    cpu: Duration,
+    rel_rmse: f64,
+    max_over_peak: f64,
+}
+
+/// The section: the adapter, or why there is none, and the rows.
+pub(super) struct GpuSection {
+    adapter: std::result::Result<(String, bool), String>,
+    rows: Vec<GpuRow>,
+    gpu_frames: usize,
+    cpu_frames: usize,
+}
+
+/// Half of the host's available memory, the spectrum's budget; 8 GiB
+/// when it cannot be read.
+fn spectrum_budget() -> u64 {
+    available_memory().map_or(8 << 30, |b| b / 2)
+}
+
+/// The scene of a row: the default view's light, the volume's own diffuse
+/// weight left out (unit ambient and diffuse weights, as the criterion bench).
+fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
+    Scene {
+        model,
+        ambient: fvr_core::defaults::AMBIENT,
+        diffuse: fvr_core::defaults::DIFFUSE,
+        smoothing: 1.0,
+        lights: vec![fvr_core::defaults::light(&bench_view())],
+        environment: None,
+        depth_cue,
+        noise_floor: 0.0,
+    }
+}
+
+/// Measures the section on the adapter `Device::open(Backend::Gpu)` finds,
+/// writing each row to `log` as it is done (a long run on a lent machine
+/// keeps what it measured).
+pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> {
+    let device = match Device::open(Backend::Gpu) {
+        Ok(d) => d,
+        Err(e) => {
+            let sizes = GpuSizes::new(quick, true);
+            return Ok(GpuSection {
+                adapter: Err(e.to_string()),
+                rows: Vec::new(),
+                gpu_frames: sizes.gpu_frames,
+                cpu_frames: sizes.cpu_frames,
+            });
+        }
+    };
+    let ctx = device
+        .gpu()
+        .ok_or_else(|| Error::Invalid("the GPU device has no adapter".into()))?
+        .clone();
+    let software = ctx.is_software();
+    let sizes = GpuSizes::new(quick, software);
+    log.line(&format!(
+        "## 7. The GPU frame\n\nAdapter: {}{}.\n\n{}",
+        ctx.describe(),
+        if software {
+            " (a software rasterizer on the CPU's cores: the figures show the passes work, not a GPU's speed)"
+        } else {
+            ""
+        },
+        header(sizes.gpu_frames, sizes.cpu_frames)
+    ));
+    let budget = spectrum_budget();
+    let view = bench_view();
+    let mut rows = Vec::new();
+    for &(n, m) in &sizes.cases {
+        let (_, volume) = blobs(n);
+        let geom = ImageGeometry::covering(m, m, volume.bounding_radius()).context("the GPU section's geometry")?;
+        // Scenes sharing a model and kernel share one spectrum.
+        let mut k = 0;
+        while k < SCENES.len() {
+            let group: Vec<GpuScene> = SCENES[k..]
+                .iter()
+                .take_while(|s| s.model == SCENES[k].model && s.kernel == SCENES[k].kernel)
+                .copied()
+                .collect();
+            k += group.len();
+            let cue = group.iter().fold(0.0f64, |c, s| c.max(s.depth_cue));
+            let bar = progress_bar(&format!("GPU {n}^3 -> {m}^2, {}", group[0].name));
+            let t = Instant::now();
+            let prepared = prepare(&volume, &device, group[0], cue, budget, &bar);
+            let preprocess = t.elapsed();
+            bar.finish_and_clear();
+            for s in &group {
+                let outcome = match &prepared {
+                    Ok(p) => measure(p, &device, geom, &view, *s, &sizes, preprocess),
+                    Err(e) => Err(e.clone()),
+                };
+                let row = GpuRow {
+                    n,
+                    image: m,
+                    scene: s.name,
+                    outcome,
+                };
+                log.line(&row_markdown(&row));
+                rows.push(row);
+            }
+        }
+    }
+    log.line("");
+    Ok(GpuSection {
+        adapter: Ok((ctx.describe(), software)),
+        rows,
+        gpu_frames: sizes.gpu_frames,
+        cpu_frames: sizes.cpu_frames,
+    })
+}
+
+/// The spectrum of `s` (prepared with depth cue `cue`) at the largest
+/// oversampling in [`SIGMAS`] that fits `budget` bytes and the GPU's
+/// texture size; why not, in words.
+fn prepare(
+    volume: &fvr_core::Volume,
+    device: &Device,
+    s: GpuScene,
+    cue: f64,
+    budget: u64,
+    bar: &indicatif::ProgressBar,
+) -> std::result::Result<Prepared, String> {
+    let mut why = String::new();
+    for sigma in SIGMAS {
+        let fvr = fixed(Fvr::new(volume).scene(scene(s.model, cue)), s.kernel, sigma).memory_limit(budget);
+        // `fit` refuses (this device is `gpu`) a plan whose textures do not
+        // fit, and the planner one over the memory budget.
+        let fitted = match device.clone().fit(fvr) {
+            Ok(f) => f,
+            Err(e) => {
+                why = format!("sigma {sigma}: {e}");
+                continue;
+            }
+        };
+        return fitted.prepare(prepare_progress(bar)).map_err(|e| e.to_string());
+    }
+    Err(why)
+}
+
+/// The GPU and CPU frames of scene `s` from `prepared`.
+fn measure(
+    prepared: &Prepared,
+    device: &Device,
+    geom: ImageGeometry,
+    view: &View,
+    s: GpuScene,
+    sizes: &GpuSizes,
+    preprocess: Duration,
+) -> std::result::Result<Measured, String> {
+    let shaded = scene(s.model, s.depth_cue);
+    let t = Instant::now();
+    let mut gpu = device.renderer(prepared, geom).map_err(|e| e.to_string())?;
+    let upload = t.elapsed();
+    gpu.set_scene(shaded.clone()).map_err(|e| e.to_string())?;
+    let mut gpu_image = gpu.new_image();
+    // One warm-up frame, then the timed ones.
+    gpu.render_into(view, &mut gpu_image).map_err(|e| e.to_string())?;
+    let mut walls = Vec::with_capacity(sizes.gpu_frames);
+    let mut passes = Vec::with_capacity(sizes.gpu_frames);
+    let timestamps = gpu.gpu().is_some_and(|(_, r)| r.has_timings());
+    for _ in 0..sizes.gpu_frames {
+        let t = Instant::now();
+        let f = gpu.render_into(view, &mut gpu_image).map_err(|e| e.to_string())?;
+        walls.push(t.elapsed());
+        passes.push([f.slice, f.inverse_fft, f.finish]);
+    }
+    drop(gpu);
+    let mut cpu = prepared.renderer(geom).map_err(|e| e.to_string())?;
+    cpu.set_scene(shaded).map_err(|e| e.to_string())?;
+    let mut cpu_image = cpu.new_image();
+    cpu.render_into(view, &mut cpu_image).map_err(|e| e.to_string())?;
+    let mut cpu_times = Vec::with_capacity(sizes.cpu_frames);
+    for _ in 0..sizes.cpu_frames {
+        let t = Instant::now();
+        cpu.render_into(view, &mut cpu_image).map_err(|e| e.to_string())?;
+        cpu_times.push(t.elapsed());
+    }
+    let (rel_rmse, max_over_peak) = differences(&gpu_image, &cpu_image);
+    let pass = |i: usize| median(&passes.iter().map(|p| p[i]).collect::<Vec<_>>());
+    let plan = prepared.plan();
+    Ok(Measured {
+        kernel: plan.kernel.describe(),
+        choice: s.kernel,
+        sigma: plan.sigma,
+        terms: prepared.terms().terms().len(),
+        spectrum_bytes: prepared.spectrum().bytes(),
+        preprocess,
+        upload,
+        gpu_wall: median(&walls),
+        passes: timestamps.then(|| [pass(0), pass(1), pass(2)]),
+        cpu: median(&cpu_times),
+        rel_rmse,
+        max_over_peak,
+    })
+}
+
+/// The relative RMSE of `gpu` against `cpu` and their largest difference
+/// over `cpu`'s peak.
+fn differences(gpu: &Image, cpu: &Image) -> (f64, f64) {
+    let (rel, _) = errors(gpu.data(), cpu.data());
+    let peak = cpu.data().iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
+    let worst = gpu
+        .data()
+        .iter()
+        .zip(cpu.data())
+        .fold(0.0f64, |m, (&a, &b)| m.max((f64::from(a) - f64::from(b)).abs()));
+    (rel, worst / peak.max(f64::MIN_POSITIVE))
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn header(gpu_frames: usize, cpu_frames: usize) -> String {
+    format!(
+        "Blobs phantom, the default view, one spectrum per scene rendered on both. GPU frame: the library's frame \
+         (slice, inverse FFT, finish, read back), median of {gpu_frames} after a warm-up; GPU passes: slice + \
+         inverse FFT + finish from timestamp queries; upload, set-up: the spectrum's upload and the passes' \
+         pipelines; CPU: the same spectrum on every core, median of {cpu_frames}. \
+         GPU = CPU: relative RMSE at most {GPU_CPU_BOUND:.0e}.\n\n\
+         | volume -> image | scene | kernel | terms | spectrum | prepare | upload, set-up | GPU frame | GPU passes | CPU frame | CPU / GPU | relative RMSE | max / peak | GPU = CPU |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+}
+
+fn row_markdown(r: &GpuRow) -> String {
+    let mut s = String::new();
+    match &r.outcome {
+        Ok(m) => {
+            let _ = write!(
+                s,
+                "| {}^3 -> {}^2 | {} | {}, sigma {} | {} | {:.2} GiB | {:.2} s | {:.2} s | {:.3} ms | {} | {:.1} ms | {:.1}x | {:.1e} | {:.1e} | {} |",
+                r.n,
+                r.image,
+                r.scene,
+                m.choice,
+                m.sigma,
+                m.terms,
+                m.spectrum_bytes as f64 / f64::from(1u32 << 30),
+                m.preprocess.as_secs_f64(),
+                m.upload.as_secs_f64(),
+                ms(m.gpu_wall),
+                m.passes.map_or("-".into(), |p| format!(
+                    "{:.3} ms ({:.3} + {:.3} + {:.3})",
+                    ms(p[0] + p[1] + p[2]),
+                    ms(p[0]),
+                    ms(p[1]),
+                    ms(p[2])
+                )),
+                ms(m.cpu),
+                m.cpu.as_secs_f64() / m.gpu_wall.as_secs_f64().max(1e-12),
+                m.rel_rmse,
+                m.max_over_peak,
+                if m.rel_rmse <= GPU_CPU_BOUND { "yes" } else { "**no**" },
+            );
+        }
+        Err(why) => {
+            let _ = write!(
+                s,
+                "| {}^3 -> {}^2 | {} | not measured: {} |||||||||||",
+                r.n,
+                r.image,
+                r.scene,
+                why.replace('|', "/")
+            );
+        }
+    }
+    s
+}
+
+impl GpuSection {
+    /// The section in words when there is no adapter (the rows were logged
+    /// as they were measured).
+    pub(super) fn skipped(&self) -> Option<String> {
+        self.adapter
+            .as_ref()
+            .err()
+            .map(|why| format!("## 7. The GPU frame\n\nNot measured: no GPU adapter ({why}).\n"))
+    }
+
+    /// Every figure, with units.
+    pub(super) fn json(&self) -> Value {
+        let rows: Vec<Value> = self
+            .rows
+            .iter()
+            .map(|r| {
+                let mut v = json!({
+                    "volume": [r.n, r.n, r.n], "image": [r.image, r.image], "scene": r.scene,
+                });
+                match &r.outcome {
+                    Ok(m) => {
+                        let extra = json!({
+                            "kernel": m.kernel, "sigma": m.sigma, "term_volumes": m.terms,
+                            "spectrum_bytes": m.spectrum_bytes, "preprocess_s": m.preprocess.as_secs_f64(),
+                            "upload_s": m.upload.as_secs_f64(), "gpu_frame_ms": ms(m.gpu_wall),
+                            "gpu_passes_ms": m.passes.map(|p| json!({
+                                "slice": ms(p[0]), "inverse_fft": ms(p[1]), "finish": ms(p[2]),
+                                "total": ms(p[0] + p[1] + p[2]),
+                            })),
+                            "cpu_frame_ms": ms(m.cpu),
+                            "cpu_over_gpu": m.cpu.as_secs_f64() / m.gpu_wall.as_secs_f64().max(1e-12),
+                            "relative_rmse_gpu_vs_cpu": m.rel_rmse, "max_difference_over_peak": m.max_over_peak,
+                            "gpu_equals_cpu": m.rel_rmse <= GPU_CPU_BOUND,
+                        });
+                        if let (Value::Object(a), Value::Object(b)) = (&mut v, extra) {
+                            a.extend(b);
+                        }
+                    }
+                    Err(why) => v["not_measured"] = json!(why),
+                }
+                v
+            })
+            .collect();
+        match &self.adapter {
+            Ok((name, software)) => json!({
+                "adapter": name, "software": software, "bound_relative_rmse": GPU_CPU_BOUND,
+                "gpu_frames": self.gpu_frames, "cpu_frames": self.cpu_frames, "rows": rows,
+            }),
+            Err(why) => json!({"adapter": null, "not_measured": why, "rows": rows}),
+        }
+    }
+}
