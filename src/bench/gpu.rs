@@ -13,7 +13,9 @@
 //! Sizes follow the adapter: a software rasterizer (lavapipe) gets small
 //! volumes, a hardware GPU 256^3 to 512^2 and 1024^2 and 512^3 to 1024^2.
 //! A spectrum gets oversampling 2 where it fits half the memory the host
-//! has available (the CPU frame needs it there too), else 1.5 or 1.25.
+//! has available (the CPU frame needs it there too) and the GPU takes its
+//! upload, else 1.5 or 1.25; the scenes that share a spectrum share its
+//! upload.
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
@@ -207,13 +209,11 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
             k += group.len();
             let cue = group.iter().fold(0.0f64, |c, s| c.max(s.depth_cue));
             let bar = progress_bar(&format!("GPU {n}^3 -> {m}^2, {}", group[0].name));
-            let t = Instant::now();
-            let prepared = prepare(&volume, &device, group[0], cue, budget, &bar);
-            let preprocess = t.elapsed();
+            let mut on_gpu = prepare(&volume, &device, geom, group[0], cue, budget, &bar);
             bar.finish_and_clear();
             for s in &group {
-                let outcome = match &prepared {
-                    Ok(p) => measure(p, &device, geom, &view, *s, &sizes, preprocess),
+                let outcome = match &mut on_gpu {
+                    Ok(g) => measure(g, geom, &view, *s, &sizes),
                     Err(e) => Err(e.clone()),
                 };
                 let row = GpuRow {
@@ -236,18 +236,30 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
     })
 }
 
+/// A prepared spectrum and its GPU renderer (the spectrum uploaded once
+/// for the scenes that share it).
+struct OnGpu {
+    prepared: Prepared,
+    gpu: fvr_gpu::Renderer,
+    preprocess: Duration,
+    upload: Duration,
+}
+
 /// The spectrum of `s` (prepared with depth cue `cue`) at the largest
-/// oversampling in [`SIGMAS`] that fits `budget` bytes and the GPU's
-/// texture size; why not, in words.
+/// oversampling in [`SIGMAS`] that fits `budget` bytes and the GPU: the
+/// planner's memory budget and texture size first, then the upload itself
+/// (a device can refuse one texture's allocation, over its
+/// `maxMemoryAllocationSize`, or run out of memory); why not, in words.
 fn prepare(
     volume: &fvr_core::Volume,
     device: &Device,
+    geom: ImageGeometry,
     s: GpuScene,
     cue: f64,
     budget: u64,
     bar: &indicatif::ProgressBar,
-) -> std::result::Result<Prepared, String> {
-    let mut why = String::new();
+) -> std::result::Result<OnGpu, String> {
+    let mut why = Vec::new();
     for sigma in SIGMAS {
         let fvr = fixed(Fvr::new(volume).scene(scene(s.model, cue)), s.kernel, sigma).memory_limit(budget);
         // `fit` refuses (this device is `gpu`) a plan whose textures do not
@@ -255,29 +267,40 @@ fn prepare(
         let fitted = match device.clone().fit(fvr) {
             Ok(f) => f,
             Err(e) => {
-                why = format!("sigma {sigma}: {e}");
+                why.push(format!("sigma {sigma}: {e}"));
                 continue;
             }
         };
-        return fitted.prepare(prepare_progress(bar)).map_err(|e| e.to_string());
+        let t = Instant::now();
+        let prepared = fitted.prepare(prepare_progress(bar)).map_err(|e| e.to_string())?;
+        let preprocess = t.elapsed();
+        bar.set_message("upload");
+        let t = Instant::now();
+        match device.renderer(&prepared, geom) {
+            Ok(gpu) => {
+                return Ok(OnGpu {
+                    prepared,
+                    gpu,
+                    preprocess,
+                    upload: t.elapsed(),
+                })
+            }
+            Err(e) => why.push(format!("sigma {sigma}: {e}")),
+        }
     }
-    Err(why)
+    Err(why.join("; "))
 }
 
-/// The GPU and CPU frames of scene `s` from `prepared`.
+/// The GPU and CPU frames of scene `s` from the spectrum `g`.
 fn measure(
-    prepared: &Prepared,
-    device: &Device,
+    g: &mut OnGpu,
     geom: ImageGeometry,
     view: &View,
     s: GpuScene,
     sizes: &GpuSizes,
-    preprocess: Duration,
 ) -> std::result::Result<Measured, String> {
     let shaded = scene(s.model, s.depth_cue);
-    let t = Instant::now();
-    let mut gpu = device.renderer(prepared, geom).map_err(|e| e.to_string())?;
-    let upload = t.elapsed();
+    let gpu = &mut g.gpu;
     gpu.set_scene(shaded.clone()).map_err(|e| e.to_string())?;
     let mut gpu_image = gpu.new_image();
     // One warm-up frame, then the timed ones.
@@ -291,7 +314,7 @@ fn measure(
         walls.push(t.elapsed());
         passes.push([f.slice, f.inverse_fft, f.finish]);
     }
-    drop(gpu);
+    let prepared = &g.prepared;
     let mut cpu = prepared.renderer(geom).map_err(|e| e.to_string())?;
     cpu.set_scene(shaded).map_err(|e| e.to_string())?;
     let mut cpu_image = cpu.new_image();
@@ -311,8 +334,8 @@ fn measure(
         sigma: plan.sigma,
         terms: prepared.terms().terms().len(),
         spectrum_bytes: prepared.spectrum().bytes(),
-        preprocess,
-        upload,
+        preprocess: g.preprocess,
+        upload: g.upload,
         gpu_wall: median(&walls),
         passes: timestamps.then(|| [pass(0), pass(1), pass(2)]),
         cpu: median(&cpu_times),
