@@ -165,21 +165,26 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
         assert!(out.contains("Not measured: no GPU adapter"), "{out}");
         return;
     }
-    // Four scenes per case; the quick sizes of a software adapter: 32^3 -> 64^2.
+    // Six scenes per case (four with f32 textures, two with f16); the
+    // quick sizes of a software adapter: 32^3 -> 64^2.
     let rows = gpu["rows"].as_array().unwrap();
-    assert_eq!(rows.len() % 4, 0, "{rows:?}");
+    assert_eq!(rows.len() % 6, 0, "{rows:?}");
     assert!(!rows.is_empty());
-    let bound = number(&gpu["bound_relative_rmse"], "bound");
-    assert_eq!(bound, 1e-5);
+    assert_eq!(number(&gpu["bound_relative_rmse"], "bound"), 1e-5);
+    assert_eq!(number(&gpu["bound_relative_rmse_f16"], "f16 bound"), 5e-4);
+    assert!(gpu["limits"]["max_texture_dimension_3d"].as_u64().unwrap() >= 256);
     for r in rows {
-        assert!(r["not_measured"].is_null(), "{}: {}", r["scene"], r["not_measured"]);
+        let scene = r["scene"].as_str().unwrap();
+        assert!(r["not_measured"].is_null(), "{scene}: {}", r["not_measured"]);
+        // The f16 path rounds each spectrum value to 2^-11; f32 differs in
+        // the FFTs' rounding only (lavapipe, measured: 1.6e-7 to 2.3e-7 with
+        // f32 textures).
+        let bound = if scene.contains("f16") { 5e-4 } else { 1e-5 };
+        assert_eq!(number(&r["bound_relative_rmse"], "row bound"), bound, "{scene}");
         let rmse = number(&r["relative_rmse_gpu_vs_cpu"], "rmse");
         let worst = number(&r["max_difference_over_peak"], "max");
-        println!(
-            "{} {}: GPU vs CPU relative RMSE {rmse:.2e}, max/peak {worst:.2e} (bound {bound:e})",
-            r["volume"], r["scene"]
-        );
-        assert!(rmse <= bound, "{}: {rmse:e}", r["scene"]);
+        println!("{} {scene}: GPU vs CPU relative RMSE {rmse:.2e}, max/peak {worst:.2e} (bound {bound:e})", r["volume"]);
+        assert!(rmse <= bound, "{scene}: {rmse:e}");
         assert_eq!(r["gpu_equals_cpu"], true);
         for key in ["gpu_frame_ms", "cpu_frame_ms", "upload_s", "preprocess_s"] {
             let v = number(&r[key], key);
@@ -187,13 +192,16 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
         }
         assert!(r["spectrum_bytes"].as_u64().unwrap() > 0);
     }
-    // The cued and plain SH order 2 rows share one spectrum.
-    let bytes: Vec<u64> = rows.iter().map(|r| r["spectrum_bytes"].as_u64().unwrap()).collect();
-    assert_eq!(bytes[2], bytes[3]);
-    assert!(
-        bytes[2] > bytes[1],
-        "SH order 2 holds more term spectra than the density alone"
-    );
+    // The cued and plain SH order 2 rows share one spectrum, with more
+    // term spectra than the density alone.
+    let bytes = |scene: &str| {
+        rows.iter()
+            .find(|r| r["scene"] == scene)
+            .and_then(|r| r["spectrum_bytes"].as_u64())
+            .unwrap_or_else(|| panic!("{scene} missing"))
+    };
+    assert_eq!(bytes("SH order 2, es4"), bytes("SH order 2, es4, depth cue 0.25"));
+    assert!(bytes("SH order 2, es4") > bytes("unshaded, es4"));
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -24,7 +24,7 @@ use fvr_core::kernel::KernelChoice;
 use fvr_core::pipeline::{Fvr, Prepared};
 use fvr_core::shading::{Scene, ShadingModel};
 use fvr_core::{Image, ImageGeometry, View};
-use fvr_gpu::{Backend, Device};
+use fvr_gpu::{Backend, Device, SpectrumFormat};
 use serde_json::{json, Value};
 
 use super::{bench_view, blobs, errors, fixed};
@@ -32,9 +32,22 @@ use crate::common::{available_memory, median, prepare_progress, progress_bar};
 use crate::{Context as _, Error, Log, Result};
 
 /// The relative RMSE within which the GPU frame must equal the CPU frame
-/// (the fvr-gpu tests' bound: both run the f32 kernels, the FFTs differ
-/// in rounding only).
+/// with f32 textures (the fvr-gpu tests' bound: both run the f32 kernels,
+/// the FFTs differ in rounding only).
 pub(super) const GPU_CPU_BOUND: f64 = 1e-5;
+
+/// The same with f16 textures through the hardware trilinear filter: f16
+/// rounding, 2^-11 of each value (the fvr-gpu tests' bound). A filter
+/// with 8-bit weights, as many GPUs have, adds about 1e-3 and misses it.
+pub(super) const HALF_BOUND: f64 = 5e-4;
+
+/// The bound of a row with `textures`.
+fn bound(textures: SpectrumFormat) -> f64 {
+    match textures {
+        SpectrumFormat::Complex32 => GPU_CPU_BOUND,
+        SpectrumFormat::PackedHalf => HALF_BOUND,
+    }
+}
 
 /// Oversampling factors tried, largest first, until the spectrum fits.
 const SIGMAS: [f64; 3] = [2.0, 1.5, 1.25];
@@ -46,35 +59,56 @@ struct GpuScene {
     model: ShadingModel,
     depth_cue: f64,
     kernel: KernelChoice,
+    textures: SpectrumFormat,
 }
 
-/// The GPU issue's scenes: unshaded (trilinear and es4), SH order 2 with
-/// and without the depth cue. Scenes of one model and kernel share one
-/// spectrum (prepared with the cued scene's error budget).
-const SCENES: [GpuScene; 4] = [
+/// The scenes: unshaded (trilinear and es4), SH order 2 with and without
+/// the depth cue, and the f16 path (trilinear through the hardware filter,
+/// unshaded and SH order 2). Consecutive scenes of one model, kernel and
+/// texture format share one spectrum and its upload (prepared with the
+/// cued scene's error budget).
+const SCENES: [GpuScene; 6] = [
     GpuScene {
         name: "unshaded, trilinear",
         model: ShadingModel::None,
         depth_cue: 0.0,
         kernel: KernelChoice::Trilinear,
+        textures: SpectrumFormat::Complex32,
     },
     GpuScene {
         name: "unshaded, es4",
         model: ShadingModel::None,
         depth_cue: 0.0,
         kernel: KernelChoice::ExpSemicircle(4),
+        textures: SpectrumFormat::Complex32,
     },
     GpuScene {
         name: "SH order 2, es4",
         model: ShadingModel::Sh { order: 2 },
         depth_cue: 0.0,
         kernel: KernelChoice::ExpSemicircle(4),
+        textures: SpectrumFormat::Complex32,
     },
     GpuScene {
         name: "SH order 2, es4, depth cue 0.25",
         model: ShadingModel::Sh { order: 2 },
         depth_cue: 0.25,
         kernel: KernelChoice::ExpSemicircle(4),
+        textures: SpectrumFormat::Complex32,
+    },
+    GpuScene {
+        name: "unshaded, trilinear, f16 textures",
+        model: ShadingModel::None,
+        depth_cue: 0.0,
+        kernel: KernelChoice::Trilinear,
+        textures: SpectrumFormat::PackedHalf,
+    },
+    GpuScene {
+        name: "SH order 2, trilinear, f16 textures",
+        model: ShadingModel::Sh { order: 2 },
+        depth_cue: 0.0,
+        kernel: KernelChoice::Trilinear,
+        textures: SpectrumFormat::PackedHalf,
     },
 ];
 
@@ -129,11 +163,15 @@ struct Measured {
     cpu: Duration,
     rel_rmse: f64,
     max_over_peak: f64,
+    /// The bound on `rel_rmse` for the row's texture format.
+    bound: f64,
 }
 
 /// The section: the adapter, or why there is none, and the rows.
 pub(super) struct GpuSection {
     adapter: std::result::Result<(String, bool), String>,
+    /// The limits that bound the spectrum and the passes, and timestamps.
+    limits: Value,
     rows: Vec<GpuRow>,
     gpu_frames: usize,
     cpu_frames: usize,
@@ -170,6 +208,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
             let sizes = GpuSizes::new(quick, true);
             return Ok(GpuSection {
                 adapter: Err(e.to_string()),
+                limits: Value::Null,
                 rows: Vec::new(),
                 gpu_frames: sizes.gpu_frames,
                 cpu_frames: sizes.cpu_frames,
@@ -182,14 +221,31 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
         .clone();
     let software = ctx.is_software();
     let sizes = GpuSizes::new(quick, software);
+    let l = ctx.limits();
+    let limits = json!({
+        "max_texture_dimension_3d": l.max_texture_dimension_3d,
+        "max_buffer_size": l.max_buffer_size,
+        "max_storage_buffer_binding_size": l.max_storage_buffer_binding_size,
+        "max_compute_workgroup_storage_size": l.max_compute_workgroup_storage_size,
+        "max_compute_invocations_per_workgroup": l.max_compute_invocations_per_workgroup,
+        "timestamp_queries": ctx.has_timestamps(),
+    });
     log.line(&format!(
-        "## 7. The GPU frame\n\nAdapter: {}{}.\n\n{}",
+        "## 7. The GPU frame\n\nAdapter: {}{}. Limits: 3D textures up to {} texels a side, buffers up to {:.1} GiB, \
+         storage bindings up to {:.1} GiB, {} KiB of workgroup memory, {} invocations a workgroup; timestamp \
+         queries: {}.\n\n{}",
         ctx.describe(),
         if software {
             " (a software rasterizer on the CPU's cores: the figures show the passes work, not a GPU's speed)"
         } else {
             ""
         },
+        l.max_texture_dimension_3d,
+        l.max_buffer_size as f64 / f64::from(1u32 << 30),
+        l.max_storage_buffer_binding_size as f64 / f64::from(1u32 << 30),
+        l.max_compute_workgroup_storage_size / 1024,
+        l.max_compute_invocations_per_workgroup,
+        if ctx.has_timestamps() { "yes" } else { "no" },
         header(sizes.gpu_frames, sizes.cpu_frames)
     ));
     let budget = spectrum_budget();
@@ -203,7 +259,9 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
         while k < SCENES.len() {
             let group: Vec<GpuScene> = SCENES[k..]
                 .iter()
-                .take_while(|s| s.model == SCENES[k].model && s.kernel == SCENES[k].kernel)
+                .take_while(|s| {
+                    s.model == SCENES[k].model && s.kernel == SCENES[k].kernel && s.textures == SCENES[k].textures
+                })
                 .copied()
                 .collect();
             k += group.len();
@@ -230,6 +288,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
     log.line("");
     Ok(GpuSection {
         adapter: Ok((ctx.describe(), software)),
+        limits,
         rows,
         gpu_frames: sizes.gpu_frames,
         cpu_frames: sizes.cpu_frames,
@@ -259,6 +318,7 @@ fn prepare(
     budget: u64,
     bar: &indicatif::ProgressBar,
 ) -> std::result::Result<OnGpu, String> {
+    let device = device.clone().textures(s.textures);
     let mut why = Vec::new();
     for sigma in SIGMAS {
         let fvr = fixed(Fvr::new(volume).scene(scene(s.model, cue)), s.kernel, sigma).memory_limit(budget);
@@ -341,6 +401,7 @@ fn measure(
         cpu: median(&cpu_times),
         rel_rmse,
         max_over_peak,
+        bound: bound(s.textures),
     })
 }
 
@@ -367,7 +428,8 @@ fn header(gpu_frames: usize, cpu_frames: usize) -> String {
          (slice, inverse FFT, finish, read back), median of {gpu_frames} after a warm-up; GPU passes: slice + \
          inverse FFT + finish from timestamp queries; upload, set-up: the spectrum's upload and the passes' \
          pipelines; CPU: the same spectrum on every core, median of {cpu_frames}. \
-         GPU = CPU: relative RMSE at most {GPU_CPU_BOUND:.0e}.\n\n\
+         GPU = CPU: relative RMSE at most {GPU_CPU_BOUND:.0e} (f32 textures) or {HALF_BOUND:.0e} (f16 textures, \
+         f16 rounding).\n\n\
          | volume -> image | scene | kernel | terms | spectrum | prepare | upload, set-up | GPU frame | GPU passes | CPU frame | CPU / GPU | relative RMSE | max / peak | GPU = CPU |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
@@ -401,7 +463,11 @@ fn row_markdown(r: &GpuRow) -> String {
                 m.cpu.as_secs_f64() / m.gpu_wall.as_secs_f64().max(1e-12),
                 m.rel_rmse,
                 m.max_over_peak,
-                if m.rel_rmse <= GPU_CPU_BOUND { "yes" } else { "**no**" },
+                if m.rel_rmse <= m.bound {
+                    "yes".to_string()
+                } else {
+                    format!("**no** (bound {:.0e})", m.bound)
+                },
             );
         }
         Err(why) => {
@@ -450,7 +516,7 @@ impl GpuSection {
                             "cpu_frame_ms": ms(m.cpu),
                             "cpu_over_gpu": m.cpu.as_secs_f64() / m.gpu_wall.as_secs_f64().max(1e-12),
                             "relative_rmse_gpu_vs_cpu": m.rel_rmse, "max_difference_over_peak": m.max_over_peak,
-                            "gpu_equals_cpu": m.rel_rmse <= GPU_CPU_BOUND,
+                            "bound_relative_rmse": m.bound, "gpu_equals_cpu": m.rel_rmse <= m.bound,
                         });
                         if let (Value::Object(a), Value::Object(b)) = (&mut v, extra) {
                             a.extend(b);
@@ -463,7 +529,8 @@ impl GpuSection {
             .collect();
         match &self.adapter {
             Ok((name, software)) => json!({
-                "adapter": name, "software": software, "bound_relative_rmse": GPU_CPU_BOUND,
+                "adapter": name, "software": software, "limits": self.limits,
+                "bound_relative_rmse": GPU_CPU_BOUND, "bound_relative_rmse_f16": HALF_BOUND,
                 "gpu_frames": self.gpu_frames, "cpu_frames": self.cpu_frames, "rows": rows,
             }),
             Err(why) => json!({"adapter": null, "not_measured": why, "rows": rows}),
