@@ -954,13 +954,7 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
             let mut points = Image::new(geom.width, geom.height);
             let frame = time_median(frames, || {
                 r.render_into(&view, &mut image).context("rendering failed")?;
-                let (src, fw) = (image.data(), fine.width);
-                for (row, out) in points.data_mut().chunks_exact_mut(geom.width).enumerate() {
-                    let line = &src[(k * row + k / 2) * fw..][..fw];
-                    for (c, o) in out.iter_mut().enumerate() {
-                        *o = line[k * c + k / 2];
-                    }
-                }
+                keep_centres(image.data(), k, geom.width, points.data_mut());
                 Ok(())
             })?;
             let (rel, over_peak) = errors(points.data(), reference.data());
@@ -1004,6 +998,39 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
                 "relative_rmse": rel,
             }));
         }
+        // The batch as point samples, as the per-view rows above: every
+        // view rendered k x finer as one batch, then each image's centre
+        // pixels kept.
+        let mut fine_stack = vec![0.0f32; PEER_BATCH * fine.width * fine.height];
+        for (choice, sigma) in [(KernelChoice::Trilinear, 2.0), (KernelChoice::ExpSemicircle(4), 2.0)] {
+            let kernel = choice.at(sigma);
+            bar.set_message(format!("{} batch point samples", kernel.describe()));
+            let prepared = plain(&volume, choice, sigma)?;
+            let batch = time_median(frames, || {
+                prepared
+                    .render_many(fine, &batch_views, Default::default(), &mut fine_stack, |_| {})
+                    .context("rendering the batch failed")?;
+                for (src, out) in fine_stack
+                    .chunks_exact(fine.width * fine.height)
+                    .zip(stack.chunks_exact_mut(per))
+                {
+                    keep_centres(src, k, geom.width, out);
+                }
+                Ok(())
+            })?;
+            let (rel, over_peak) = errors(&stack, &batch_reference);
+            fvr_batch.push(json!({
+                "name": format!(
+                    "fvr {} sigma {sigma}, render_many, point samples ({k}x finer frames, the centre pixel of each {k}x{k} kept)",
+                    kernel.describe()
+                ),
+                "batch_ms": ms(batch),
+                "views_per_s": PEER_BATCH as f64 / batch.as_secs_f64().max(1e-12),
+                "rmse_over_peak": over_peak,
+                "relative_rmse": rel,
+            }));
+        }
+        drop(fine_stack);
         bar.finish_and_clear();
         let batch_npy = case.join("batch_reference.npy");
         let batch_array = ndarray::Array3::from_shape_vec((PEER_BATCH, geom.height, geom.width), batch_reference)
@@ -1038,6 +1065,19 @@ fn peer_cases(dir: &Path, frames: usize) -> Result<Vec<Value>> {
         out.push(doc);
     }
     Ok(out)
+}
+
+/// Point samples from a frame `k` times finer (`k` odd): the centre pixel
+/// of each `k x k` block of `fine` (rows of `k * width` pixels) into `out`
+/// (rows of `width`), so the kept centres fall on the coarse pixel centres.
+fn keep_centres(fine: &[f32], k: usize, width: usize, out: &mut [f32]) {
+    let fw = k * width;
+    for (row, line_out) in out.chunks_exact_mut(width).enumerate() {
+        let line = &fine[(k * row + k / 2) * fw..][..fw];
+        for (c, o) in line_out.iter_mut().enumerate() {
+            *o = line[k * c + k / 2];
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------

@@ -183,7 +183,10 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
         assert_eq!(number(&r["bound_relative_rmse"], "row bound"), bound, "{scene}");
         let rmse = number(&r["relative_rmse_gpu_vs_cpu"], "rmse");
         let worst = number(&r["max_difference_over_peak"], "max");
-        println!("{} {scene}: GPU vs CPU relative RMSE {rmse:.2e}, max/peak {worst:.2e} (bound {bound:e})", r["volume"]);
+        println!(
+            "{} {scene}: GPU vs CPU relative RMSE {rmse:.2e}, max/peak {worst:.2e} (bound {bound:e})",
+            r["volume"]
+        );
         assert!(rmse <= bound, "{scene}: {rmse:e}");
         assert_eq!(r["gpu_equals_cpu"], true);
         for key in ["gpu_frame_ms", "cpu_frame_ms", "upload_s", "preprocess_s"] {
