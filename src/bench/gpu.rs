@@ -183,8 +183,9 @@ fn spectrum_budget() -> u64 {
     available_memory().map_or(8 << 30, |b| b / 2)
 }
 
-/// The scene of a row: the default view's light, the volume's own diffuse
-/// weight left out (unit ambient and diffuse weights, as the criterion bench).
+/// The scene of a row: the default view's light and the defaults' ambient
+/// and diffuse weights (not the volume's own diffuse weight), as the
+/// criterion bench.
 fn scene(model: ShadingModel, depth_cue: f64) -> Scene {
     Scene {
         model,
@@ -254,7 +255,8 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
     for &(n, m) in &sizes.cases {
         let (_, volume) = blobs(n);
         let geom = ImageGeometry::covering(m, m, volume.bounding_radius()).context("the GPU section's geometry")?;
-        // Scenes sharing a model and kernel share one spectrum.
+        // Consecutive scenes of one model, kernel and texture format share
+        // one spectrum and its upload.
         let mut k = 0;
         while k < SCENES.len() {
             let group: Vec<GpuScene> = SCENES[k..]
