@@ -206,13 +206,12 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
     let device = match Device::open(Backend::Gpu) {
         Ok(d) => d,
         Err(e) => {
-            let sizes = GpuSizes::new(quick, true);
             return Ok(GpuSection {
                 adapter: Err(e.to_string()),
                 limits: Value::Null,
                 rows: Vec::new(),
-                gpu_frames: sizes.gpu_frames,
-                cpu_frames: sizes.cpu_frames,
+                gpu_frames: 0,
+                cpu_frames: 0,
             });
         }
     };
