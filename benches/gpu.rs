@@ -84,8 +84,7 @@ fn gpu_frame(c: &mut Criterion) {
         }
         (s, vec![512, 1024])
     };
-    // Half the available memory (8 GiB when unknown): the spectrum's budget.
-    let budget = fvr::common::available_memory().map_or(8 << 30, |b| b / 2);
+    let budget = fvr::common::half_available_memory();
     let mut stage_rows = Vec::new();
     for &n in &sizes {
         let vol = volume(n);

@@ -117,6 +117,13 @@ pub fn available_memory() -> Option<u64> {
         .map(|k| k * 1024)
 }
 
+/// Half of [`available_memory`], 8 GiB where it cannot be read: the
+/// benchmarks' budget for one spectrum, which leaves room for the rest of
+/// the process and no swapping.
+pub fn half_available_memory() -> u64 {
+    available_memory().map_or(8 << 30, |b| b / 2)
+}
+
 /// The machine measurements were taken on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Machine {

@@ -37,8 +37,8 @@ cargo build --release --bin fvr
 bench="$(cargo bench --bench gpu --no-run --message-format=json | executable bench)"
 tests="$(cargo test --release -p fvr-gpu --test integration --no-run --message-format=json | executable test)"
 target="${CARGO_TARGET_DIR:-target}"
-# Stripped and xz-compressed: the three binaries are ~80 MB stripped,
-# ~25 MB compressed (measure.sh unpacks them).
+# Stripped and xz-compressed: the three binaries are 79 MB stripped,
+# 17 MB compressed (measure.sh unpacks them).
 for pair in "$target/release/fvr:fvr" "$bench:gpu-bench" "$tests:fvr-gpu-tests"; do
     src="${pair%%:*}"
     dst="$kit/${pair##*:}.xz"

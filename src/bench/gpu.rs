@@ -27,8 +27,8 @@ use fvr_core::{Image, ImageGeometry, View};
 use fvr_gpu::{Backend, Device, SpectrumFormat};
 use serde_json::{json, Value};
 
-use super::{bench_view, blobs, errors, fixed};
-use crate::common::{available_memory, median, prepare_progress, progress_bar};
+use super::{bench_view, blobs, errors, fixed, ms};
+use crate::common::{half_available_memory, median, prepare_progress, progress_bar};
 use crate::{Context as _, Error, Log, Result};
 
 /// The relative RMSE within which the GPU frame must equal the CPU frame
@@ -177,12 +177,6 @@ pub(super) struct GpuSection {
     cpu_frames: usize,
 }
 
-/// Half of the host's available memory, the spectrum's budget; 8 GiB
-/// when it cannot be read.
-fn spectrum_budget() -> u64 {
-    available_memory().map_or(8 << 30, |b| b / 2)
-}
-
 /// The scene of a row: the default view's light and the defaults' ambient
 /// and diffuse weights (not the volume's own diffuse weight), as the
 /// criterion bench.
@@ -248,7 +242,8 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
         if ctx.has_timestamps() { "yes" } else { "no" },
         header(sizes.gpu_frames, sizes.cpu_frames)
     ));
-    let budget = spectrum_budget();
+    // The spectrum's budget: the CPU frame needs it on the host too.
+    let budget = half_available_memory();
     let view = bench_view();
     let mut rows = Vec::new();
     for &(n, m) in &sizes.cases {
@@ -419,10 +414,6 @@ fn differences(gpu: &Image, cpu: &Image) -> (f64, f64) {
     (rel, worst / peak.max(f64::MIN_POSITIVE))
 }
 
-fn ms(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
-
 fn header(gpu_frames: usize, cpu_frames: usize) -> String {
     format!(
         "Blobs phantom, the default view, one spectrum per scene rendered on both. GPU frame: the library's frame \
@@ -474,7 +465,8 @@ fn row_markdown(r: &GpuRow) -> String {
         Err(why) => {
             let _ = write!(
                 s,
-                "| {}^3 -> {}^2 | {} | not measured: {} |||||||||||",
+                // Three cells, then the table's eleven others empty.
+                "| {}^3 -> {}^2 | {} | not measured: {} ||||||||||||",
                 r.n,
                 r.image,
                 r.scene,
