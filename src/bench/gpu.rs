@@ -302,9 +302,10 @@ struct OnGpu {
 
 /// The spectrum of `s` (prepared with depth cue `cue`) at the largest
 /// oversampling in [`SIGMAS`] that fits `budget` bytes and the GPU: the
-/// planner's memory budget and texture size first, then the upload itself
-/// (a device can refuse one texture's allocation, over its
-/// `maxMemoryAllocationSize`, or run out of memory); why not, in words.
+/// planner's memory budget, then the texture size and the textures'
+/// allocation (`Device::fit`: a device can refuse one texture over its
+/// `maxMemoryAllocationSize`, or run out of memory), then the upload
+/// itself; why not, in words.
 fn prepare(
     volume: &fvr_core::Volume,
     device: &Device,
@@ -319,7 +320,7 @@ fn prepare(
     for sigma in SIGMAS {
         let fvr = fixed(Fvr::new(volume).scene(scene(s.model, cue)), s.kernel, sigma).memory_limit(budget);
         // `fit` refuses (this device is `gpu`) a plan whose textures do not
-        // fit, and the planner one over the memory budget.
+        // fit or allocate, and the planner one over the memory budget.
         let fitted = match device.clone().fit(fvr) {
             Ok(f) => f,
             Err(e) => {

@@ -4,8 +4,9 @@
 //! [`Device::open`] resolves a [`Backend`] choice to a device (or to the
 //! CPU, saying why); [`Device::fit`] adjusts a plan to that device before
 //! the spectrum is built (a GPU renders f32 plans whose term textures fit
-//! its 3D texture size); [`Device::renderer`] gives a [`Renderer`] of one
-//! image geometry from a [`Prepared`] scene. A front end then calls
+//! its 3D texture size and its memory); [`Device::renderer`] gives a
+//! [`Renderer`] of one image geometry from a [`Prepared`] scene. A front
+//! end then calls
 //! [`Renderer::render`] or [`Renderer::render_into`] and never matches on
 //! where the frame runs.
 //!
@@ -36,7 +37,7 @@ use fvr_core::{Image, ImageGeometry, View};
 use crate::context::{GpuContext, GpuOptions};
 use crate::error::GpuError;
 use crate::renderer::GpuRenderer;
-use crate::spectrum::{check_spectrum_fits, GpuSpectrum, SpectrumFormat};
+use crate::spectrum::{check_spectrum_allocates, check_spectrum_fits, GpuSpectrum, SpectrumFormat};
 
 /// Where frames are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
@@ -186,11 +187,13 @@ impl Device {
     }
 
     /// Fits `fvr`'s plan to the device before anything is built. A GPU
-    /// renders f32 plans whose term textures fit its 3D texture size: a
-    /// plan that does not fit is replanned with the cheapest lower
-    /// oversampling that does (unless the oversampling was fixed), with a
-    /// note; otherwise, or for an f64 plan, `auto` falls back to the CPU
-    /// and `gpu` fails.
+    /// renders f32 plans whose term textures fit its 3D texture size and
+    /// its memory (the textures are created and dropped again,
+    /// [`check_spectrum_allocates`]: a driver may refuse one texture over
+    /// its largest allocation): a plan that does not fit is replanned with
+    /// the cheapest lower oversampling that does (unless the oversampling
+    /// was fixed), with a note; otherwise, or for an f64 plan, `auto` falls
+    /// back to the CPU and `gpu` fails.
     pub fn fit<'a>(&mut self, fvr: Fvr<'a>) -> Result<Fvr<'a>, GpuError> {
         let Some(ctx) = self.gpu.clone() else {
             return Ok(fvr);
@@ -205,7 +208,11 @@ impl Device {
             return Ok(fvr);
         }
         let limits = ctx.limits();
-        let fits = |p: &RenderPlan| check_spectrum_fits(&limits, &p.shape, p.kernel.width());
+        let format = self.format;
+        let fits = |p: &RenderPlan| {
+            check_spectrum_fits(&limits, &p.shape, p.kernel.width())?;
+            check_spectrum_allocates(&ctx, &p.shape, format)
+        };
         let Err(too_big) = fits(&plan) else {
             return Ok(fvr);
         };
@@ -226,7 +233,11 @@ impl Device {
                 }
             }
         }
-        self.refuse(format!("the plan does not fit {}: {too_big}", ctx.describe()))?;
+        let fixed = match fvr.plan_request().oversampling {
+            Some(sigma) => format!(" (the oversampling was fixed at {sigma}, so it was not lowered)"),
+            None => String::new(),
+        };
+        self.refuse(format!("the plan does not fit {}: {too_big}{fixed}", ctx.describe()))?;
         Ok(fvr)
     }
 

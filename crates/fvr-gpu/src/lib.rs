@@ -55,7 +55,9 @@ pub use error::GpuError;
 pub use fft::{is_5_smooth, FftBinding, GpuFft, GpuFrameFft, Lines};
 pub use renderer::{GpuFrameTimings, GpuRenderer};
 pub use slice::GpuSlicer;
-pub use spectrum::{check_spectrum_fits, GpuSpectrum, SpectrumFormat};
+pub use spectrum::{
+    check_spectrum_allocates, check_spectrum_fits, spectrum_texture_bytes, GpuSpectrum, SpectrumFormat,
+};
 
 /// Re-exported so callers name the same wgpu this crate was built with.
 pub use wgpu;

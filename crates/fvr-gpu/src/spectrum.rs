@@ -145,6 +145,79 @@ pub fn check_spectrum_fits(limits: &wgpu::Limits, shape: &SpectrumShape, kernel_
     Ok(())
 }
 
+/// The descriptor of one term texture of a spectrum with stored extents
+/// `stored` in `format` (the upload and [`check_spectrum_allocates`] share
+/// it, so the check allocates what the upload will).
+fn term_texture_descriptor<'a>(
+    label: &'a str,
+    stored: [usize; 3],
+    format: SpectrumFormat,
+) -> wgpu::TextureDescriptor<'a> {
+    let [nxs, nys, nzs] = stored;
+    wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: nxs as u32,
+            height: nys as u32,
+            depth_or_array_layers: nzs as u32,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D3,
+        format: format.texture_format(),
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    }
+}
+
+/// Bytes of the term textures a spectrum of `shape` takes in `format`.
+pub fn spectrum_texture_bytes(shape: &SpectrumShape, format: SpectrumFormat) -> u64 {
+    let [nxs, nys, nzs] = shape.stored;
+    shape.terms.div_ceil(format.terms_per_texture()) as u64 * (nxs * nys * nzs) as u64 * TEXEL_BYTES
+}
+
+/// Creates the term textures of a spectrum of `shape` in `format` and drops
+/// them again, so a device that cannot hold them says so before the
+/// spectrum is built, not after minutes of preprocessing. Two refusals that
+/// the limits do not show are caught: one texture over the driver's largest
+/// allocation (Vulkan's `maxMemoryAllocationSize`, 2 GiB on lavapipe, about
+/// 4 GiB on some drivers: a 512^3 volume's term at oversampling 2 is 4.3
+/// GiB), and too little memory for all of them. Nothing is uploaded or
+/// cleared (wgpu zeroes a texture on first use), so this costs the
+/// allocations alone. Call [`check_spectrum_fits`] first.
+pub fn check_spectrum_allocates(
+    ctx: &GpuContext,
+    shape: &SpectrumShape,
+    format: SpectrumFormat,
+) -> Result<(), GpuError> {
+    let count = shape.terms.div_ceil(format.terms_per_texture());
+    let [nxs, nys, nzs] = shape.stored;
+    let each = (nxs * nys * nzs) as u64 * TEXEL_BYTES;
+    let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+    let mut held = Vec::with_capacity(count);
+    for j in 0..count {
+        let what = format!(
+            "creating texture {} of {count} of the spectrum ({nxs}x{nys}x{nzs} {:?}, {:.2} GiB each, {:.2} GiB in all)",
+            j + 1,
+            format.texture_format(),
+            gib(each),
+            gib(each * count as u64)
+        );
+        let texture = ctx.scoped(&what, || {
+            ctx.device.create_texture(&term_texture_descriptor(
+                "fvr spectrum allocation check",
+                shape.stored,
+                format,
+            ))
+        })?;
+        held.push(texture);
+    }
+    for t in held {
+        t.destroy();
+    }
+    Ok(())
+}
+
 /// A [`SpectralVolume<f32>`] uploaded for the compute passes: 3D textures of
 /// the stored (haloed) extents `(nxs, nys, nzs)`, texel `(xs, ys, zs)`
 /// holding the value of stored cell `(xs, ys, zs)` (plain `[z][y][x]`
@@ -256,11 +329,6 @@ impl GpuSpectrum {
         };
         let per_texture = format.terms_per_texture();
         let count = shape.terms.div_ceil(per_texture);
-        let size = wgpu::Extent3d {
-            width: nxs as u32,
-            height: nys as u32,
-            depth_or_array_layers: nzs as u32,
-        };
         let slab = (nxs * nys) as u64 * TEXEL_BYTES;
         let per_chunk = (UPLOAD_CHUNK / slab).clamp(1, nzs as u64) as usize;
         let mut textures = Vec::with_capacity(count);
@@ -276,16 +344,8 @@ impl GpuSpectrum {
             };
             let label = format!("fvr spectrum {name}");
             let texture = ctx.scoped(&format!("creating the {nxs}x{nys}x{nzs} texture of {name}"), || {
-                ctx.device.create_texture(&wgpu::TextureDescriptor {
-                    label: Some(&label),
-                    size,
-                    mip_level_count: 1,
-                    sample_count: 1,
-                    dimension: wgpu::TextureDimension::D3,
-                    format: format.texture_format(),
-                    usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-                    view_formats: &[],
-                })
+                ctx.device
+                    .create_texture(&term_texture_descriptor(&label, shape.stored, format))
             })?;
             for z0 in (0..nzs).step_by(per_chunk) {
                 let z1 = (z0 + per_chunk).min(nzs);
@@ -367,7 +427,7 @@ impl GpuSpectrum {
                 format,
                 storage_scales,
             },
-            bytes: count as u64 * (nxs * nys * nzs) as u64 * TEXEL_BYTES,
+            bytes: spectrum_texture_bytes(&shape, format),
             textures,
             views,
             cheb: cheb_buffer,

@@ -9,12 +9,16 @@
 use std::sync::Arc;
 
 use fvr_core::image::relative_rmse;
+use fvr_core::kernel::KernelChoice;
 use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::pipeline::Fvr;
 use fvr_core::plan::Precision;
 use fvr_core::shading::{Light, Scene};
-use fvr_core::{DVec3, Image, ImageGeometry, View};
-use fvr_gpu::{test_context, Backend, Device, GpuError};
+use fvr_core::{DVec3, Image, ImageGeometry, View, Volume};
+use fvr_gpu::{
+    check_spectrum_allocates, check_spectrum_fits, spectrum_texture_bytes, test_context, Backend, Device, GpuContext,
+    GpuError, GpuOptions, SpectrumFormat,
+};
 
 const FRAME_BOUND: f64 = 1e-5;
 
@@ -144,4 +148,135 @@ fn backend_names_parse_and_print() {
     let e = "tpu".parse::<Backend>().unwrap_err();
     assert!(e.contains("tpu") && e.contains("auto, cpu or gpu"), "{e}");
     assert_eq!(Backend::default(), Backend::Auto);
+}
+
+/// The largest side of the term textures of `fvr`'s plan.
+fn texture_side(fvr: &Fvr) -> usize {
+    *fvr.plan()
+        .expect("plan")
+        .1
+        .shape
+        .stored
+        .iter()
+        .max()
+        .expect("three axes")
+}
+
+#[test]
+fn a_plan_over_the_texture_side_is_replanned_at_a_lower_oversampling() {
+    let Some(ctx) = test_context() else { return };
+    let (_, volume) = phantom::build(PhantomKind::Blobs, [40; 3], [1.0; 3]);
+    let free = Fvr::new(&volume).kernel(KernelChoice::ExpSemicircle(4));
+    let at = |sigma| free.clone().oversampling(sigma);
+    let (side2, side15) = (texture_side(&at(2.0)), texture_side(&at(1.5)));
+    assert!(side15 < side2, "{side15} vs {side2}");
+    // A device whose 3D textures stop at the side sigma 1.5 needs.
+    let options = GpuOptions {
+        prefer_software: true,
+        limits: Some(fvr_gpu::wgpu::Limits {
+            max_texture_dimension_3d: side15 as u32,
+            ..ctx.limits()
+        }),
+        ..Default::default()
+    };
+    let small = Arc::new(GpuContext::new(&options).expect("device with lowered limits"));
+
+    let mut gpu = Device::with_context(Backend::Gpu, Arc::clone(&small));
+    let fitted = gpu.fit(free.clone()).expect("replanned");
+    let (_, plan) = fitted.plan().expect("plan");
+    println!("notes: {:?}", gpu.notes());
+    assert_eq!(plan.sigma, 1.5);
+    assert_eq!(gpu.notes().len(), 1);
+    assert!(
+        gpu.notes()[0].contains("max_texture_dimension_3d") && gpu.notes()[0].contains("oversampling 1.5"),
+        "{:?}",
+        gpu.notes()
+    );
+    // The replanned spectrum renders on that device.
+    let prepared = fitted.prepare(|_| {}).expect("prepare");
+    let geometry = ImageGeometry::covering(32, 32, volume.bounding_radius()).expect("geometry");
+    let mut r = gpu.renderer(&prepared, geometry).expect("renderer");
+    assert!(r.is_gpu());
+    r.render(&View::looking(DVec3::new(1.0, -0.5, 0.3)).expect("view"))
+        .expect("frame");
+
+    // A fixed oversampling is not changed: `gpu` fails, naming the limit.
+    let mut fixed = Device::with_context(Backend::Gpu, small);
+    match fixed.fit(at(2.0)) {
+        Err(GpuError::Unsupported(why)) => assert!(why.contains("max_texture_dimension_3d"), "{why}"),
+        other => panic!("a fixed oversampling over the texture side: {other:?}"),
+    }
+}
+
+/// One term texture of a 416^3 volume at oversampling 2 (es4) is
+/// 439x871x871 complex f32, 2.48 GiB: over lavapipe's largest allocation
+/// (`maxMemoryAllocationSize` 2 GiB), within an allocation on most
+/// hardware. `fit` finds the refusal by creating the textures, before the
+/// spectrum is built, and plans a lower oversampling whose textures the
+/// device does allocate.
+#[test]
+fn a_spectrum_the_device_will_not_allocate_is_replanned_before_it_is_built() {
+    let Some(ctx) = test_context() else { return };
+    let ctx = Arc::new(ctx);
+    let n = 416;
+    // Planning reads the dimensions only; the zeros are never touched.
+    let volume = Volume::from_vec([n; 3], [1.0; 3], vec![0.0; n * n * n]).expect("volume");
+    let free = Fvr::new(&volume).kernel(KernelChoice::ExpSemicircle(4));
+    let (_, plan2) = free.clone().oversampling(2.0).plan().expect("plan");
+    println!(
+        "{}: sigma 2 term texture {:?}, {:.2} GiB",
+        ctx.describe(),
+        plan2.shape.stored,
+        spectrum_texture_bytes(&plan2.shape, SpectrumFormat::Complex32) as f64 / (1u64 << 30) as f64
+    );
+    check_spectrum_fits(&ctx.limits(), &plan2.shape, 4).expect("within the texture side");
+    let refused = check_spectrum_allocates(&ctx, &plan2.shape, SpectrumFormat::Complex32);
+    println!("allocating it: {refused:?}");
+    if ctx.describe().to_lowercase().contains("llvmpipe") {
+        assert!(
+            matches!(refused, Err(GpuError::OutOfMemory(_))),
+            "lavapipe allocates at most 2 GiB at once: {refused:?}"
+        );
+    }
+
+    let mut gpu = Device::with_context(Backend::Gpu, Arc::clone(&ctx));
+    let fitted = gpu.fit(free.clone()).expect("fits at some oversampling");
+    let (_, plan) = fitted.plan().expect("plan");
+    println!("fitted: sigma {}, notes {:?}", plan.sigma, gpu.notes());
+    match refused {
+        Err(_) => {
+            assert!(plan.sigma < 2.0, "sigma {}", plan.sigma);
+            assert!(
+                gpu.notes().len() == 1 && gpu.notes()[0].contains("out of GPU memory"),
+                "{:?}",
+                gpu.notes()
+            );
+            check_spectrum_allocates(&ctx, &plan.shape, SpectrumFormat::Complex32)
+                .expect("the replanned textures allocate");
+            // With the oversampling fixed there is nothing to lower.
+            let mut fixed = Device::with_context(Backend::Gpu, Arc::clone(&ctx));
+            match fixed.fit(free.oversampling(2.0)) {
+                Err(GpuError::Unsupported(why)) => {
+                    assert!(why.contains("out of GPU memory") && why.contains("fixed at 2"), "{why}")
+                }
+                other => panic!("a fixed oversampling the device cannot allocate: {other:?}"),
+            }
+        }
+        Ok(()) => {
+            assert_eq!(plan.sigma, plan2.sigma);
+            assert!(gpu.notes().is_empty(), "{:?}", gpu.notes());
+        }
+    }
+    // The device is healthy after the refusals: a small scene renders.
+    let (_, small) = phantom::build(PhantomKind::Blobs, [16; 3], [1.0; 3]);
+    let prepared = gpu
+        .fit(Fvr::new(&small))
+        .expect("fit")
+        .prepare(|_| {})
+        .expect("prepare");
+    let geometry = ImageGeometry::covering(16, 16, small.bounding_radius()).expect("geometry");
+    gpu.renderer(&prepared, geometry)
+        .expect("renderer")
+        .render(&View::looking(DVec3::new(0.3, 1.0, -0.2)).expect("view"))
+        .expect("frame");
 }
