@@ -4,21 +4,28 @@
 //!
 //! `cargo bench --bench gpu`. On a software adapter (lavapipe) the default
 //! sizes are 64^3 and 128^3 to 256x256; on a hardware adapter 256^3 to
-//! 512x512 and 1024x1024, and `FVR_BENCH_512=1` adds 512^3. Without an
-//! adapter the bench says so and measures nothing.
+//! 512x512 and 1024x1024, and `FVR_BENCH_512=1` adds 512^3. Each spectrum
+//! is built at oversampling 2, or at the next lower one (named in the
+//! benchmark's id) where the device will not hold it: the textures are
+//! created before the spectrum is built (a driver may refuse one texture
+//! over its largest allocation; 512^3 at sigma 2 is 4.3 GiB a term).
+//! Without an adapter the bench says so and measures nothing.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use fvr_core::kernel::Kernel;
+use fvr_core::kernel::KernelChoice;
 
 use fvr_core::renderer::{Emission, TermWeight};
 use fvr_core::shading::{Light, Scene, ShadingModel, TermSet};
 use fvr_core::spectrum::{SpectralVolume, SpectrumShape};
 use fvr_core::tonemap::{Colormap, ToneMap};
 use fvr_core::{DVec3, ImageGeometry, Volume};
-use fvr_gpu::{GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum};
+use fvr_gpu::{
+    check_spectrum_allocates, check_spectrum_fits, GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum,
+    SpectrumFormat,
+};
 
 /// A seeded blob phantom filling an n^3 unit-spacing grid (as `benches/frame.rs`).
 mod common;
@@ -26,23 +33,56 @@ mod common;
 use common::{view, volume};
 
 /// The scenes measured: name, shading model, depth cue, kernel.
-fn scenes() -> Vec<(&'static str, ShadingModel, f64, Kernel)> {
+fn scenes() -> Vec<(&'static str, ShadingModel, f64, KernelChoice)> {
     vec![
-        ("unshaded_trilinear", ShadingModel::None, 0.0, Kernel::Trilinear),
-        ("unshaded_es4", ShadingModel::None, 0.0, Kernel::exp_semicircle(4, 2.0)),
+        ("unshaded_trilinear", ShadingModel::None, 0.0, KernelChoice::Trilinear),
+        ("unshaded_es4", ShadingModel::None, 0.0, KernelChoice::ExpSemicircle(4)),
         (
             "sh2_es4",
             ShadingModel::Sh { order: 2 },
             0.0,
-            Kernel::exp_semicircle(4, 2.0),
+            KernelChoice::ExpSemicircle(4),
         ),
         (
             "sh2_es4_depth_cue",
             ShadingModel::Sh { order: 2 },
             0.25,
-            Kernel::exp_semicircle(4, 2.0),
+            KernelChoice::ExpSemicircle(4),
         ),
     ]
+}
+
+/// The oversamplings tried, the default first.
+const SIGMAS: [f64; 3] = [2.0, 1.5, 1.25];
+
+/// The largest oversampling in [`SIGMAS`] whose spectrum of `terms` term
+/// volumes of an `n^3` volume fits `budget` bytes of host memory and the
+/// device (texture side, and the textures allocated), or why none does.
+fn oversampling(ctx: &GpuContext, n: usize, kernel: KernelChoice, terms: usize, budget: u64) -> Result<f64, String> {
+    let gib = |b: u64| b as f64 / f64::from(1u32 << 30);
+    let mut why = Vec::new();
+    for sigma in SIGMAS {
+        let width = kernel.at(sigma).width();
+        let shape = SpectrumShape::new([n; 3], sigma, width, terms);
+        // A spectrum over half the host's available memory is left out
+        // (512^3 SH order 2 at sigma 2 holds 29.6 GiB), not a swap storm.
+        let need = shape.bytes(4);
+        if need > budget {
+            why.push(format!(
+                "sigma {sigma}: the spectrum needs {:.1} GiB, over half the available memory ({:.1} GiB)",
+                gib(need),
+                gib(budget)
+            ));
+            continue;
+        }
+        match check_spectrum_fits(&ctx.limits(), &shape, width)
+            .and_then(|()| check_spectrum_allocates(ctx, &shape, SpectrumFormat::Complex32))
+        {
+            Ok(()) => return Ok(sigma),
+            Err(e) => why.push(format!("sigma {sigma}: {e}")),
+        }
+    }
+    Err(why.join("; "))
 }
 
 /// A short adapter tag for benchmark names (criterion ids are paths).
@@ -100,17 +140,23 @@ fn gpu_frame(c: &mut Criterion) {
                 noise_floor: 0.0,
             };
             let terms = TermSet::plan(&scene, false).expect("terms");
-            // A spectrum over half the host's available memory is left out
-            // (512^3 SH order 2 at sigma 2 holds 29.6 GiB), not a swap storm.
-            let need = SpectrumShape::new([n; 3], 2.0, kernel.width(), terms.terms().len()).bytes(4);
-            if need > budget {
-                eprintln!(
-                    "{name} {n}^3: not measured: the spectrum needs {:.1} GiB, over half the available memory ({:.1} GiB)",
-                    need as f64 / f64::from(1u32 << 30),
-                    budget as f64 / f64::from(1u32 << 30)
-                );
-                continue;
+            let sigma = match oversampling(&ctx, n, kernel, terms.terms().len(), budget) {
+                Ok(sigma) => sigma,
+                Err(why) => {
+                    eprintln!("{name} {n}^3: not measured on {adapter}: {why}");
+                    continue;
+                }
+            };
+            if sigma != SIGMAS[0] {
+                eprintln!("{name} {n}^3: measured at oversampling {sigma}, the largest {adapter} holds");
             }
+            let kernel = kernel.at(sigma);
+            // The id names an oversampling other than the default.
+            let id = if sigma == SIGMAS[0] {
+                format!("{n}^3")
+            } else {
+                format!("{n}^3 sigma {sigma}")
+            };
             let built;
             let refs: Vec<&Volume> = if model == ShadingModel::None {
                 vec![&vol]
@@ -118,7 +164,7 @@ fn gpu_frame(c: &mut Criterion) {
                 built = terms.build_volumes(&vol, |_| {}).expect("term volumes");
                 built.iter().collect()
             };
-            let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+            let spec = SpectralVolume::<f32>::build(&refs, kernel, sigma, |_| {}).expect("spectrum");
             let uploaded = match GpuSpectrum::upload(&ctx, &spec) {
                 Ok(u) => u,
                 Err(e) => {
@@ -143,7 +189,7 @@ fn gpu_frame(c: &mut Criterion) {
                 let v = view();
                 let mut group = c.benchmark_group(format!("gpu_frame_{m}x{m}_{}", tag(&ctx)));
                 group.sample_size(if software { 10 } else { 50 });
-                group.bench_with_input(BenchmarkId::new(name, format!("{n}^3")), &n, |b, _| {
+                group.bench_with_input(BenchmarkId::new(name, &id), &n, |b, _| {
                     b.iter(|| {
                         renderer
                             .render(&ctx, black_box(&v), black_box(&emission), Some(&tone))
@@ -161,7 +207,7 @@ fn gpu_frame(c: &mut Criterion) {
                     }
                     let pick = |f: fn(&GpuFrameTimings) -> Duration| median(t.iter().map(f).collect());
                     stage_rows.push(format!(
-                        "| {name} | {n}^3 | {m}^2 | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                        "| {name} | {id} | {m}^2 | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
                         pick(|t| t.slice).as_secs_f64() * 1e3,
                         pick(|t| t.inverse_fft).as_secs_f64() * 1e3,
                         pick(|t| t.finish).as_secs_f64() * 1e3,

@@ -616,22 +616,29 @@ def _diffdrr_rays(case: Case) -> tuple[np.ndarray, np.ndarray]:
     return P - L * case.d, P + L * case.d
 
 
-def peer_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
+def _diffdrr_renders(case: Case, threads: int, repeats: int, views: list[Case], batch: str) -> list[Result]:
+    """DiffDRR's siddon and trilinear renderers on `case`'s volume, each
+    given the rays of every view in `views` in one DRR.render call, batch
+    dimension first (the way its users render a batch of poses); `batch`
+    names the batch in the rows' tool ("" for one view)."""
     try:
         import torch
         import torchio  # noqa: F401
         from diffdrr.drr import DRR  # noqa: F401
     except Exception as e:  # noqa: BLE001
-        return [skipped("DiffDRR", f"diffdrr not importable: {e}")]
+        return [skipped(f"DiffDRR{batch}", f"diffdrr not importable: {e}")]
     torch.set_num_threads(threads)
     version = f"diffdrr {pkg_version('diffdrr')} (torch {torch.__version__})"
+    B = len(views)
     results = []
     for renderer in ("siddon", "trilinear"):
-        tool = f"DiffDRR renderer='{renderer}'"
+        tool = f"DiffDRR renderer='{renderer}'{batch}"
         try:
             t0 = time.perf_counter()
             drr, kwargs = _diffdrr_drr(case, renderer)
-            source, target = (torch.as_tensor(a[None], dtype=torch.float32) for a in _diffdrr_rays(case))
+            rays = [_diffdrr_rays(v) for v in views]
+            source = torch.as_tensor(np.stack([a for a, _ in rays]), dtype=torch.float32)  # (B, H*W, 3)
+            target = torch.as_tensor(np.stack([b for _, b in rays]), dtype=torch.float32)
             setup_ms = (time.perf_counter() - t0) * 1e3
 
             def run():
@@ -639,17 +646,26 @@ def peer_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
                     return drr.render(drr.density, source, target, **kwargs)
 
             times, out = timed(run, repeats)
-            img = out.reshape(case.H, case.W).numpy().astype(np.float32)
+            img = out.reshape(B, case.H, case.W).numpy().astype(np.float32)
         except Exception as e:  # noqa: BLE001
             results.append(Result(tool=tool, version=version, status="failed", notes=[repr(e)]))
             continue
+        if B == 1:
+            img, kind = img[0], "DRR.render on prepared rays (torch.no_grad)"
+        else:
+            kind = f"one DRR.render of {B} views' rays (torch.no_grad)"
         r = Result(tool=tool, version=version, threads=threads, times_ms=times, image=img, setup_ms=setup_ms,
-                   time_kind="DRR.render on prepared rays (torch.no_grad)")  # fmt: skip
-        r.notes.append("exact parallel rays passed to DRR.render (no pinhole detector)")
+                   time_kind=kind)  # fmt: skip
+        if B == 1:
+            r.notes.append("exact parallel rays passed to DRR.render (no pinhole detector)")
         if renderer == "trilinear":
             r.notes.append(f"n_points={kwargs['n_points']} per ray")
         results.append(r)
     return results
+
+
+def peer_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
+    return _diffdrr_renders(case, threads, repeats, [case], "")
 
 
 # --------------------------------------------------------------------------
@@ -874,41 +890,10 @@ def peer_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Res
 
 
 def batch_diffdrr(case: Case, threads: int, repeats: int) -> list[Result]:
-    """DiffDRR's batched render: the rays of every view in one DRR.render
-    call, batch dimension first (the way its users render a batch of poses)."""
-    try:
-        import torch
-    except Exception as e:  # noqa: BLE001
-        return [skipped("DiffDRR batch", f"diffdrr not importable: {e}")]
-    torch.set_num_threads(threads)
-    version = f"diffdrr {pkg_version('diffdrr')} (torch {torch.__version__})"
+    """DiffDRR's batched render: the rays of every view of the batch in one
+    DRR.render call."""
     B = len(case.batch_views)
-    results = []
-    for renderer in ("siddon", "trilinear"):
-        tool = f"DiffDRR renderer='{renderer}', batch of {B}"
-        try:
-            t0 = time.perf_counter()
-            drr, kwargs = _diffdrr_drr(case, renderer)
-            rays = [_diffdrr_rays(view_case(case, i)) for i in range(B)]
-            source = torch.as_tensor(np.stack([a for a, _ in rays]), dtype=torch.float32)  # (B, H*W, 3)
-            target = torch.as_tensor(np.stack([b for _, b in rays]), dtype=torch.float32)
-            setup_ms = (time.perf_counter() - t0) * 1e3
-
-            def run():
-                with torch.no_grad():
-                    return drr.render(drr.density, source, target, **kwargs)
-
-            times, out = timed(run, repeats)
-            stack = out.reshape(B, case.H, case.W).numpy().astype(np.float32)
-        except Exception as e:  # noqa: BLE001
-            results.append(Result(tool=tool, version=version, status="failed", notes=[repr(e)]))
-            continue
-        r = Result(tool=tool, version=version, threads=threads, times_ms=times, image=stack, setup_ms=setup_ms,
-                   time_kind=f"one DRR.render of {B} views' rays (torch.no_grad)")  # fmt: skip
-        if renderer == "trilinear":
-            r.notes.append(f"n_points={kwargs['n_points']} per ray")
-        results.append(r)
-    return results
+    return _diffdrr_renders(case, threads, repeats, [view_case(case, i) for i in range(B)], f", batch of {B}")
 
 
 def batch_torch_fourier_slice(case: Case, threads: int, repeats: int) -> list[Result]:
