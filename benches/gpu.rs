@@ -57,8 +57,15 @@ const SIGMAS: [f64; 3] = [2.0, 1.5, 1.25];
 
 /// The largest oversampling in [`SIGMAS`] whose spectrum of `terms` term
 /// volumes of an `n^3` volume fits `budget` bytes of host memory and the
-/// device (texture side, and the textures allocated), or why none does.
-fn oversampling(ctx: &GpuContext, n: usize, kernel: KernelChoice, terms: usize, budget: u64) -> Result<f64, String> {
+/// device (texture side, and the textures allocated), with why each larger
+/// one does not, or why none does.
+fn oversampling(
+    ctx: &GpuContext,
+    n: usize,
+    kernel: KernelChoice,
+    terms: usize,
+    budget: u64,
+) -> Result<(f64, String), String> {
     let gib = |b: u64| b as f64 / f64::from(1u32 << 30);
     let mut why = Vec::new();
     for sigma in SIGMAS {
@@ -78,7 +85,7 @@ fn oversampling(ctx: &GpuContext, n: usize, kernel: KernelChoice, terms: usize, 
         match check_spectrum_fits(&ctx.limits(), &shape, width)
             .and_then(|()| check_spectrum_allocates(ctx, &shape, SpectrumFormat::Complex32))
         {
-            Ok(()) => return Ok(sigma),
+            Ok(()) => return Ok((sigma, why.join("; "))),
             Err(e) => why.push(format!("sigma {sigma}: {e}")),
         }
     }
@@ -141,15 +148,17 @@ fn gpu_frame(c: &mut Criterion) {
             };
             let terms = TermSet::plan(&scene, false).expect("terms");
             let sigma = match oversampling(&ctx, n, kernel, terms.terms().len(), budget) {
-                Ok(sigma) => sigma,
+                Ok((sigma, why)) => {
+                    if sigma != SIGMAS[0] {
+                        eprintln!("{name} {n}^3: measured at oversampling {sigma} ({why})");
+                    }
+                    sigma
+                }
                 Err(why) => {
                     eprintln!("{name} {n}^3: not measured on {adapter}: {why}");
                     continue;
                 }
             };
-            if sigma != SIGMAS[0] {
-                eprintln!("{name} {n}^3: measured at oversampling {sigma}, the largest {adapter} holds");
-            }
             let kernel = kernel.at(sigma);
             // The id names an oversampling other than the default.
             let id = if sigma == SIGMAS[0] {

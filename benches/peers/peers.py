@@ -182,6 +182,17 @@ def errors(a: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     return rmse / float(np.max(np.abs(ref))), rmse / math.sqrt(float(np.mean(ref**2)))
 
 
+def per_view_errors(case: Case, stack: np.ndarray, ref: np.ndarray) -> str:
+    """Each view's relative RMSE in a batch, and the worst view's direction:
+    an error the stack's figure averages over can sit in one view (a ray
+    along a voxel plane, say)."""
+    rel = [errors(a, b)[1] for a, b in zip(stack, ref)]
+    worst = int(np.argmax(rel))
+    d = ", ".join(f"{x:.4f}" for x in case.batch_views[worst][0])
+    each = ", ".join(f"{x:.2g}" for x in rel)
+    return f"relative_rmse per view: {each}; worst view {worst}, direction [{d}]"
+
+
 def orientation_hint(a: np.ndarray, ref: np.ndarray) -> str:
     """Error of the flipped/transposed variants of a mismatching image: a much
     better variant points at an orientation mistake in the peer's set-up."""
@@ -1138,6 +1149,8 @@ def run_peers(peers: list, case: Case, threads: int, repeats: int, ref: np.ndarr
         for r in res:
             if r.image is not None and ref is not None:
                 r.rmse_over_peak, r.relative_rmse = errors(r.image, ref)
+                if r.image.ndim == 3:
+                    r.notes.append(per_view_errors(case, r.image, ref))
                 if r.relative_rmse > MISMATCH_RELATIVE_RMSE:
                     what = (
                         "image does not match the reference (set-up or method limit); " + orientation_hint(r.image, ref)
