@@ -171,7 +171,21 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
     assert_eq!(rows.len() % 6, 0, "{rows:?}");
     assert!(!rows.is_empty());
     assert_eq!(number(&gpu["bound_relative_rmse"], "bound"), 1e-5);
-    assert_eq!(number(&gpu["bound_relative_rmse_f16"], "f16 bound"), 5e-4);
+    // The f16 bound: f16 rounding's 5e-4 plus 2e-3 per 2^-9 of the filter's
+    // measured weight error (at least 4 fractional bits on a conforming
+    // adapter: at most 3.25e-2), so a bound that follows the measurement.
+    let bits = number(&gpu["filter_fractional_bits"], "filter bits");
+    let half = number(&gpu["bound_relative_rmse_f16"], "f16 bound");
+    let want = 5e-4 + 2e-3 * 2f64.powf(9.0 - bits);
+    println!("filter weights: {bits:.1} fractional bits, f16 bound {half:.3e}");
+    assert!(
+        (half - want).abs() <= 1e-9 * want && bits >= 4.0,
+        "{half:e} vs {want:e} at {bits} bits"
+    );
+    if gpu["software"] == true {
+        // lavapipe filters with f32 weights (22 bits): the bound is f16's.
+        assert!(bits > 20.0 && half < 5.01e-4, "{bits} bits, bound {half:e}");
+    }
     assert!(gpu["limits"]["max_texture_dimension_3d"].as_u64().unwrap() >= 256);
     for r in rows {
         let scene = r["scene"].as_str().unwrap();
@@ -179,7 +193,7 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
         // The f16 path rounds each spectrum value to 2^-11; f32 differs in
         // the FFTs' rounding only (lavapipe, measured: 1.6e-7 to 2.3e-7 with
         // f32 textures).
-        let bound = if scene.contains("f16") { 5e-4 } else { 1e-5 };
+        let bound = if scene.contains("f16") { half } else { 1e-5 };
         assert_eq!(number(&r["bound_relative_rmse"], "row bound"), bound, "{scene}");
         let rmse = number(&r["relative_rmse_gpu_vs_cpu"], "rmse");
         let worst = number(&r["max_difference_over_peak"], "max");

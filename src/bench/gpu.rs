@@ -24,7 +24,7 @@ use fvr_core::kernel::KernelChoice;
 use fvr_core::pipeline::{Fvr, Prepared};
 use fvr_core::shading::{Scene, ShadingModel};
 use fvr_core::{Image, ImageGeometry, View};
-use fvr_gpu::{Backend, Device, SpectrumFormat};
+use fvr_gpu::{Backend, Device, FilterPrecision, SpectrumFormat};
 use serde_json::{json, Value};
 
 use super::{bench_view, blobs, errors, fixed, ms};
@@ -36,16 +36,15 @@ use crate::{Context as _, Error, Log, Result};
 /// the FFTs differ in rounding only).
 pub(super) const GPU_CPU_BOUND: f64 = 1e-5;
 
-/// The same with f16 textures through the hardware trilinear filter: f16
-/// rounding, 2^-11 of each value (the fvr-gpu tests' bound). A filter
-/// with 8-bit weights, as many GPUs have, adds about 1e-3 and misses it.
-pub(super) const HALF_BOUND: f64 = 5e-4;
-
-/// The bound of a row with `textures`.
-fn bound(textures: SpectrumFormat) -> f64 {
+/// The bound of a row with `textures`; `half` is the f16 textures' on this
+/// adapter ([`FilterPrecision::packed_half_bounds`], the fvr-gpu tests'
+/// bound: f16 rounding, 2^-11 of each value, plus what the filter's
+/// measured weight error adds, about 2e-3 for the 8-bit weights of many
+/// GPUs).
+fn bound(textures: SpectrumFormat, half: f64) -> f64 {
     match textures {
         SpectrumFormat::Complex32 => GPU_CPU_BOUND,
-        SpectrumFormat::PackedHalf => HALF_BOUND,
+        SpectrumFormat::PackedHalf => half,
     }
 }
 
@@ -175,6 +174,10 @@ pub(super) struct GpuSection {
     rows: Vec<GpuRow>,
     gpu_frames: usize,
     cpu_frames: usize,
+    /// The f16 rows' bound on this adapter.
+    half_bound: f64,
+    /// The trilinear filter's measured weight precision (fractional bits).
+    filter_bits: Option<f64>,
 }
 
 /// The scene of a row: the default view's light and the defaults' ambient
@@ -206,6 +209,8 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
                 rows: Vec::new(),
                 gpu_frames: 0,
                 cpu_frames: 0,
+                half_bound: fvr_gpu::filter::HALF_RMSE,
+                filter_bits: None,
             });
         }
     };
@@ -215,6 +220,30 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
         .clone();
     let software = ctx.is_software();
     let sizes = GpuSizes::new(quick, software);
+    // The f16 rows' bound follows the filter's weight precision.
+    let (half_bound, filter_bits, filter_note) = match FilterPrecision::measure(&ctx) {
+        Ok(p) => {
+            let b = p.packed_half_bounds().0;
+            (
+                b,
+                Some(p.fractional_bits()),
+                format!(
+                    "Trilinear filter weights: about {:.1} fractional bits (largest error {:.1e} texel), so the \
+                     f16 rows' bound is {b:.1e}.",
+                    p.fractional_bits(),
+                    p.worst_axis()
+                ),
+            )
+        }
+        Err(e) => {
+            let b = fvr_gpu::filter::HALF_RMSE;
+            (
+                b,
+                None,
+                format!("The filter probe failed ({e}): the f16 rows' bound is f16 rounding's, {b:.0e}."),
+            )
+        }
+    };
     let l = ctx.limits();
     let limits = json!({
         "max_texture_dimension_3d": l.max_texture_dimension_3d,
@@ -227,7 +256,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
     log.line(&format!(
         "## 7. The GPU frame\n\nAdapter: {}{}. Limits: 3D textures up to {} texels a side, buffers up to {:.1} GiB, \
          storage bindings up to {:.1} GiB, {} KiB of workgroup memory, {} invocations a workgroup; timestamp \
-         queries: {}.\n\n{}",
+         queries: {}. {filter_note}\n\n{}",
         ctx.describe(),
         if software {
             " (a software rasterizer on the CPU's cores: the figures show the passes work, not a GPU's speed)"
@@ -240,7 +269,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
         l.max_compute_workgroup_storage_size / 1024,
         l.max_compute_invocations_per_workgroup,
         if ctx.has_timestamps() { "yes" } else { "no" },
-        header(sizes.gpu_frames, sizes.cpu_frames)
+        header(sizes.gpu_frames, sizes.cpu_frames, half_bound)
     ));
     // The spectrum's budget: the CPU frame needs it on the host too.
     let budget = half_available_memory();
@@ -267,7 +296,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
             bar.finish_and_clear();
             for s in &group {
                 let outcome = match &mut on_gpu {
-                    Ok(g) => measure(g, geom, &view, *s, &sizes),
+                    Ok(g) => measure(g, geom, &view, *s, &sizes, half_bound),
                     Err(e) => Err(e.clone()),
                 };
                 let row = GpuRow {
@@ -288,6 +317,8 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
         rows,
         gpu_frames: sizes.gpu_frames,
         cpu_frames: sizes.cpu_frames,
+        half_bound,
+        filter_bits,
     })
 }
 
@@ -355,6 +386,7 @@ fn measure(
     view: &View,
     s: GpuScene,
     sizes: &GpuSizes,
+    half_bound: f64,
 ) -> std::result::Result<Measured, String> {
     let shaded = scene(s.model, s.depth_cue);
     let gpu = &mut g.gpu;
@@ -398,7 +430,7 @@ fn measure(
         cpu: median(&cpu_times),
         rel_rmse,
         max_over_peak,
-        bound: bound(s.textures),
+        bound: bound(s.textures, half_bound),
     })
 }
 
@@ -415,14 +447,14 @@ fn differences(gpu: &Image, cpu: &Image) -> (f64, f64) {
     (rel, worst / peak.max(f64::MIN_POSITIVE))
 }
 
-fn header(gpu_frames: usize, cpu_frames: usize) -> String {
+fn header(gpu_frames: usize, cpu_frames: usize, half_bound: f64) -> String {
     format!(
         "Blobs phantom, the default view, one spectrum per scene rendered on both. GPU frame: the library's frame \
          (slice, inverse FFT, finish, read back), median of {gpu_frames} after a warm-up; GPU passes: slice + \
          inverse FFT + finish from timestamp queries; upload, set-up: the spectrum's upload and the passes' \
          pipelines; CPU: the same spectrum on every core, median of {cpu_frames}. \
-         GPU = CPU: relative RMSE at most {GPU_CPU_BOUND:.0e} (f32 textures) or {HALF_BOUND:.0e} (f16 textures, \
-         f16 rounding).\n\n\
+         GPU = CPU: relative RMSE at most {GPU_CPU_BOUND:.0e} (f32 textures) or {half_bound:.1e} (f16 textures: \
+         f16 rounding and the filter's weights).\n\n\
          | volume -> image | scene | kernel | terms | spectrum | prepare | upload, set-up | GPU frame | GPU passes | CPU frame | CPU / GPU | relative RMSE | max / peak | GPU = CPU |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
@@ -524,7 +556,8 @@ impl GpuSection {
         match &self.adapter {
             Ok((name, software)) => json!({
                 "adapter": name, "software": software, "limits": self.limits,
-                "bound_relative_rmse": GPU_CPU_BOUND, "bound_relative_rmse_f16": HALF_BOUND,
+                "bound_relative_rmse": GPU_CPU_BOUND, "bound_relative_rmse_f16": self.half_bound,
+                "filter_fractional_bits": self.filter_bits,
                 "gpu_frames": self.gpu_frames, "cpu_frames": self.cpu_frames, "rows": rows,
             }),
             Err(why) => json!({"adapter": null, "not_measured": why, "rows": rows}),

@@ -41,6 +41,7 @@ mod backend;
 mod context;
 mod error;
 mod fft;
+pub mod filter;
 mod frame;
 mod layout;
 mod renderer;
@@ -53,6 +54,7 @@ pub use backend::{Backend, Device, Renderer};
 pub use context::{test_context, GpuContext, GpuOptions, POLL_TIMEOUT};
 pub use error::GpuError;
 pub use fft::{is_5_smooth, FftBinding, GpuFft, GpuFrameFft, Lines};
+pub use filter::FilterPrecision;
 pub use renderer::{GpuFrameTimings, GpuRenderer};
 pub use slice::GpuSlicer;
 pub use spectrum::{

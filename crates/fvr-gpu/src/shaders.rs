@@ -19,9 +19,14 @@ pub const FINISH: &str = include_str!("../../../shaders/finish.wgsl");
 /// Window, gamma and colormap into an `rgba8unorm` texture.
 pub const TONEMAP: &str = include_str!("../../../shaders/tonemap.wgsl");
 
+/// The trilinear filter's weight precision ([`crate::filter`]): a linear
+/// ramp texture sampled at given points.
+pub const FILTER_PROBE: &str = include_str!("../../../shaders/filter_probe.wgsl");
+
 /// Every shader, by file name (the CPU-only naga test validates each).
 pub const ALL: &[(&str, &str)] = &[
     ("fft.wgsl", FFT),
+    ("filter_probe.wgsl", FILTER_PROBE),
     ("finish.wgsl", FINISH),
     ("slice.wgsl", SLICE),
     ("tonemap.wgsl", TONEMAP),

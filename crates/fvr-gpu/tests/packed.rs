@@ -18,7 +18,8 @@
 //!   between about 5e-5 and 2.8e-4. The image is the inverse FFT of the
 //!   slice, so (Parseval) its relative RMSE is about the slice's.
 //! * The filter's weights. On lavapipe they are measured
-//!   ([`filter_weights_on_this_adapter`]): off by 2.4e-7 at most (22
+//!   (`fvr_gpu::FilterPrecision::measure`, printed by
+//!   [`filter_weights_on_this_adapter`]): off by 2.4e-7 at most (22
 //!   fractional bits, f32 arithmetic), nothing next to f16. Real GPUs compute
 //!   them in fixed point with 8 fractional bits (the usual
 //!   `subTexelPrecisionBits`; Vulkan allows as few as 4): each weight is off
@@ -28,9 +29,11 @@
 //!   1.1e-3, largest error 1.05e-3 of the peak, five to ten times the f16
 //!   error.
 //!
-//! Asserted ([`bounds`]): relative RMSE (whole complex slice, and the image)
-//! below [`RMSE_BOUND`] = 5e-4, the f16 per-value worst case, and largest
-//! error below [`MAX_BOUND`] = 1e-3 of the peak, twice it (the depth cue's
+//! Asserted ([`bounds`], `FilterPrecision::packed_half_bounds`, the same
+//! bound `fvr bench --section gpu` holds the f16 rows to): relative RMSE
+//! (whole complex slice, and the image) below `fvr_gpu::filter::HALF_RMSE`
+//! = 5e-4, the f16 per-value worst case, and largest error below
+//! `HALF_MAX` = 1e-3 of the peak, twice it (the depth cue's
 //! derivative is a difference of filtered values, each off by up to
 //! `2^-11`), each widened by the 8-bit emulation's figures (with a margin
 //! of 2) in proportion to the adapter's measured weight error over `2^-9`.
@@ -49,33 +52,21 @@ use fvr_core::phantom::{self, PhantomKind};
 use fvr_core::renderer::{Emission, FrameGrid, Renderer, SliceConstants, SpectrumFacts, TermWeight};
 use fvr_core::spectrum::SpectralVolume;
 use fvr_core::{DVec3, ImageGeometry, View, Volume};
-use fvr_gpu::{test_context, GpuContext, GpuError, GpuSlicer, GpuSpectrum, SpectrumFormat};
+use fvr_gpu::filter::{EIGHT_BIT_MAX, EIGHT_BIT_RMSE};
+use fvr_gpu::{test_context, FilterPrecision, GpuContext, GpuError, GpuSlicer, GpuSpectrum, SpectrumFormat};
 use num_complex::Complex;
 
 use crate::common;
 use common::image_from_slice;
 
-/// Relative RMSE of the packed slice (and image) against the f32 ones,
-/// with exact filter weights: the f16 worst case `2^-11`, rounded up.
-const RMSE_BOUND: f64 = 5e-4;
-/// Largest error of the packed slice (and image), relative to the peak,
-/// with exact filter weights: twice `2^-11` (the depth cue's differences).
-const MAX_BOUND: f64 = 1e-3;
-/// The emulated cost of weights off by up to `2^-9` (8-bit fixed point) to
-/// the relative RMSE of a slice (measured 9.2e-4..1.1e-3; asserted with
-/// a margin of 2), and to its largest error relative to the peak
-/// (measured up to 1.05e-3).
-const EIGHT_BIT_RMSE: f64 = 2e-3;
-/// See [`EIGHT_BIT_RMSE`].
-const EIGHT_BIT_MAX: f64 = 2e-3;
-
-/// The bounds (RMSE, max of peak) for this adapter: the f16 ones plus the
-/// emulated 8-bit figures scaled by the measured filter weight error over
-/// `2^-9` (so on lavapipe, whose weights are f32, the f16 bounds).
+/// The bounds (RMSE, max of peak) for this adapter
+/// ([`FilterPrecision::packed_half_bounds`]: the f16 ones plus the emulated
+/// 8-bit figures scaled by the measured filter weight error over `2^-9`, so
+/// on lavapipe, whose weights are f32, the f16 bounds).
 fn bounds(ctx: &GpuContext) -> (f64, f64) {
-    let e = filter_weight_error(ctx);
-    let r = e[0].max(e[1]).max(e[2]) / 2f64.powi(-9);
-    (RMSE_BOUND + EIGHT_BIT_RMSE * r, MAX_BOUND + EIGHT_BIT_MAX * r)
+    FilterPrecision::measure(ctx)
+        .expect("filter probe")
+        .packed_half_bounds()
 }
 
 /// `volume` with its border voxels zeroed: background 0, so the CPU image
@@ -418,183 +409,25 @@ fn non_trilinear_kernels_are_refused() {
     }
 }
 
-/// The adapter's trilinear filter weight error, measured: an `rgba16float`
-/// texture holding the (exactly representable) texel indices x, y, z and
-/// x + y + z is linear, so trilinear filtering reproduces the sample
-/// position exactly and any difference is the filter's weight error.
-/// Returns the largest error per channel (x, y, z, and the sum).
-fn filter_weight_error(ctx: &GpuContext) -> [f64; 4] {
-    use fvr_gpu::wgpu;
-    const N: u32 = 8;
-    const POINTS: usize = 4096;
-    let device = &ctx.device;
-    let texture = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("filter test ramp"),
-        size: wgpu::Extent3d {
-            width: N,
-            height: N,
-            depth_or_array_layers: N,
-        },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D3,
-        format: wgpu::TextureFormat::Rgba16Float,
-        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-        view_formats: &[],
-    });
-    let mut texels = Vec::new();
-    for z in 0..N {
-        for y in 0..N {
-            for x in 0..N {
-                let v = [x, y, z, x + y + z].map(|c| half::f16::from_f32(c as f32).to_bits());
-                texels.extend_from_slice(&v);
-            }
-        }
-    }
-    ctx.queue.write_texture(
-        texture.as_image_copy(),
-        bytemuck::cast_slice(&texels),
-        wgpu::TexelCopyBufferLayout {
-            offset: 0,
-            bytes_per_row: Some(N * 8),
-            rows_per_image: Some(N),
-        },
-        texture.size(),
-    );
-    // Sample points in texel coordinates, inside [0.5, N - 1.5]^3.
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    let mut next = || {
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
-    };
-    let points: Vec<[f32; 4]> = (0..POINTS)
-        .map(|_| {
-            [
-                0.5 + next() * (N as f32 - 2.0),
-                0.5 + next() * (N as f32 - 2.0),
-                0.5 + next() * (N as f32 - 2.0),
-                0.0,
-            ]
-        })
-        .collect();
-    let source = "
-        @group(0) @binding(0) var ramp: texture_3d<f32>;
-        @group(0) @binding(1) var lin: sampler;
-        @group(0) @binding(2) var<storage, read> points: array<vec4<f32>>;
-        @group(0) @binding(3) var<storage, read_write> values: array<vec4<f32>>;
-        @compute @workgroup_size(64)
-        fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-            if gid.x >= arrayLength(&points) { return; }
-            let size = vec3<f32>(textureDimensions(ramp));
-            values[gid.x] = textureSampleLevel(ramp, lin, (points[gid.x].xyz + 0.5) / size, 0.0);
-        }";
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("filter test shader"),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("filter test pipeline"),
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
-    let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-        label: Some("filter test sampler"),
-        mag_filter: wgpu::FilterMode::Linear,
-        min_filter: wgpu::FilterMode::Linear,
-        ..Default::default()
-    });
-    let bytes = (POINTS * 16) as u64;
-    let input = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("filter test points"),
-        size: bytes,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    ctx.queue.write_buffer(&input, 0, bytemuck::cast_slice(&points));
-    let output = device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("filter test values"),
-        size: bytes,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        mapped_at_creation: false,
-    });
-    let view = texture.create_view(&wgpu::TextureViewDescriptor {
-        label: Some("filter test ramp view"),
-        ..Default::default()
-    });
-    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("filter test bind group"),
-        layout: &pipeline.get_bind_group_layout(0),
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::BindingResource::TextureView(&view),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: wgpu::BindingResource::Sampler(&sampler),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: input.as_entire_binding(),
-            },
-            wgpu::BindGroupEntry {
-                binding: 3,
-                resource: output.as_entire_binding(),
-            },
-        ],
-    });
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("filter test encoder"),
-    });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("filter test pass"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &group, &[]);
-        pass.dispatch_workgroups((POINTS as u32).div_ceil(64), 1, 1);
-    }
-    ctx.queue.submit([encoder.finish()]);
-    let values: Vec<[f32; 4]> = bytemuck::pod_collect_to_vec(
-        &ctx.read_buffer(&output, bytes, "reading the filter test")
-            .expect("readback"),
-    );
-    let mut worst = [0.0f64; 4];
-    for (p, v) in points.iter().zip(&values) {
-        let want = [p[0], p[1], p[2], p[0] + p[1] + p[2]];
-        for c in 0..4 {
-            worst[c] = worst[c].max((v[c] as f64 - want[c] as f64).abs());
-        }
-    }
-    worst
-}
-
 #[test]
 fn filter_weights_on_this_adapter() {
     let Some(ctx) = test_context() else { return };
-    let worst = filter_weight_error(&ctx);
-    let bits = -(worst[0].max(worst[1]).max(worst[2])).log2();
+    let p = FilterPrecision::measure(&ctx).expect("filter probe");
     println!(
-        "trilinear filter on {}: largest weight error per axis {:.2e} {:.2e} {:.2e} (about {bits:.1} fractional bits), \
+        "trilinear filter on {}: largest weight error per axis {:.2e} {:.2e} {:.2e} (about {:.1} fractional bits), \
          summed ramp {:.2e}",
         ctx.describe(),
-        worst[0],
-        worst[1],
-        worst[2],
-        worst[3]
+        p.per_axis[0],
+        p.per_axis[1],
+        p.per_axis[2],
+        p.fractional_bits(),
+        p.sum
     );
     // Any conforming filter is within half a weight quantum of Vulkan's
     // minimum 4 sub-texel bits (the sum: of three); the slice bounds widen
     // with what is measured here (see `bounds`).
-    assert!(worst[..3].iter().all(|&w| w <= 1.0 / 32.0), "{worst:?}");
-    assert!(worst[3] <= 3.0 / 32.0, "{worst:?}");
+    assert!(p.per_axis.iter().all(|&w| w <= 1.0 / 32.0), "{p:?}");
+    assert!(p.sum <= 3.0 / 32.0, "{p:?}");
 }
 
 /// What real GPUs' 8-bit filter weights would add, emulated on the CPU: the
