@@ -6,9 +6,8 @@
 //! the spectrum is built (a GPU renders f32 plans whose term textures fit
 //! its 3D texture size and its memory); [`Device::renderer`] gives a
 //! [`Renderer`] of one image geometry from a [`Prepared`] scene. A front
-//! end then calls
-//! [`Renderer::render`] or [`Renderer::render_into`] and never matches on
-//! where the frame runs.
+//! end then calls [`Renderer::render`] or [`Renderer::render_into`] and
+//! never matches on where the frame runs.
 //!
 //! ```no_run
 //! use fvr_core::pipeline::Fvr;
