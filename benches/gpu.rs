@@ -23,8 +23,8 @@ use fvr_core::spectrum::{SpectralVolume, SpectrumShape};
 use fvr_core::tonemap::{Colormap, ToneMap};
 use fvr_core::{DVec3, ImageGeometry, Volume};
 use fvr_gpu::{
-    check_spectrum_allocates, check_spectrum_fits, GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum,
-    SpectrumFormat,
+    check_spectrum_allocates, GpuContext, GpuFrameTimings, GpuOptions, GpuRenderer, GpuSpectrum, SpectrumFormat,
+    OVERSAMPLINGS,
 };
 
 /// A seeded blob phantom filling an n^3 unit-spacing grid (as `benches/frame.rs`).
@@ -52,10 +52,7 @@ fn scenes() -> Vec<(&'static str, ShadingModel, f64, KernelChoice)> {
     ]
 }
 
-/// The oversamplings tried, the default first.
-const SIGMAS: [f64; 3] = [2.0, 1.5, 1.25];
-
-/// The largest oversampling in [`SIGMAS`] whose spectrum of `terms` term
+/// The largest oversampling in [`OVERSAMPLINGS`] whose spectrum of `terms` term
 /// volumes of an `n^3` volume fits `budget` bytes of host memory and the
 /// device (texture side, and the textures allocated), with why each larger
 /// one does not, or why none does.
@@ -68,7 +65,7 @@ fn oversampling(
 ) -> Result<(f64, String), String> {
     let gib = |b: u64| b as f64 / f64::from(1u32 << 30);
     let mut why = Vec::new();
-    for sigma in SIGMAS {
+    for sigma in OVERSAMPLINGS {
         let width = kernel.at(sigma).width();
         let shape = SpectrumShape::new([n; 3], sigma, width, terms);
         // A spectrum over half the host's available memory is left out
@@ -82,9 +79,7 @@ fn oversampling(
             ));
             continue;
         }
-        match check_spectrum_fits(&ctx.limits(), &shape, width)
-            .and_then(|()| check_spectrum_allocates(ctx, &shape, SpectrumFormat::Complex32))
-        {
+        match check_spectrum_allocates(ctx, &shape, width, SpectrumFormat::Complex32) {
             Ok(()) => return Ok((sigma, why.join("; "))),
             Err(e) => why.push(format!("sigma {sigma}: {e}")),
         }
@@ -149,7 +144,7 @@ fn gpu_frame(c: &mut Criterion) {
             let terms = TermSet::plan(&scene, false).expect("terms");
             let sigma = match oversampling(&ctx, n, kernel, terms.terms().len(), budget) {
                 Ok((sigma, why)) => {
-                    if sigma != SIGMAS[0] {
+                    if sigma != OVERSAMPLINGS[0] {
                         eprintln!("{name} {n}^3: measured at oversampling {sigma} ({why})");
                     }
                     sigma
@@ -161,7 +156,7 @@ fn gpu_frame(c: &mut Criterion) {
             };
             let kernel = kernel.at(sigma);
             // The id names an oversampling other than the default.
-            let id = if sigma == SIGMAS[0] {
+            let id = if sigma == OVERSAMPLINGS[0] {
                 format!("{n}^3")
             } else {
                 format!("{n}^3 sigma {sigma}")

@@ -13,21 +13,22 @@
 //! Sizes follow the adapter: a software rasterizer (lavapipe) gets small
 //! volumes, a hardware GPU 256^3 to 512^2 and 1024^2 and 512^3 to 1024^2.
 //! A spectrum gets oversampling 2 where it fits half the memory the host
-//! has available (the CPU frame needs it there too) and the GPU takes its
-//! upload, else 1.5 or 1.25; the scenes that share a spectrum share its
-//! upload.
+//! has available (the CPU frame needs it there too) and the GPU allocates
+//! its textures and takes its upload, else 1.5 or 1.25; the scenes that
+//! share a spectrum share its upload.
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
+use fvr_core::image::{relative_max_error, relative_rmse};
 use fvr_core::kernel::KernelChoice;
 use fvr_core::pipeline::{Fvr, Prepared};
 use fvr_core::shading::{Scene, ShadingModel};
 use fvr_core::{Image, ImageGeometry, View};
-use fvr_gpu::{Backend, Device, FilterPrecision, SpectrumFormat};
+use fvr_gpu::{Backend, Device, FilterPrecision, SpectrumFormat, OVERSAMPLINGS};
 use serde_json::{json, Value};
 
-use super::{bench_view, blobs, errors, fixed, ms};
+use super::{bench_view, blobs, fixed, ms};
 use crate::common::{half_available_memory, median, prepare_progress, progress_bar};
 use crate::{Context as _, Error, Log, Result};
 
@@ -47,9 +48,6 @@ fn bound(textures: SpectrumFormat, half: f64) -> f64 {
         SpectrumFormat::PackedHalf => half,
     }
 }
-
-/// Oversampling factors tried, largest first, until the spectrum fits.
-const SIGMAS: [f64; 3] = [2.0, 1.5, 1.25];
 
 /// One scene of the section.
 #[derive(Debug, Clone, Copy)]
@@ -332,7 +330,7 @@ struct OnGpu {
 }
 
 /// The spectrum of `s` (prepared with depth cue `cue`) at the largest
-/// oversampling in [`SIGMAS`] that fits `budget` bytes and the GPU: the
+/// oversampling in [`OVERSAMPLINGS`] that fits `budget` bytes and the GPU: the
 /// planner's memory budget, then the texture size and the textures'
 /// allocation (`Device::fit`: a device can refuse one texture over its
 /// `maxMemoryAllocationSize`, or run out of memory), then the upload
@@ -348,7 +346,7 @@ fn prepare(
 ) -> std::result::Result<OnGpu, String> {
     let device = device.clone().textures(s.textures);
     let mut why = Vec::new();
-    for sigma in SIGMAS {
+    for sigma in OVERSAMPLINGS {
         let fvr = fixed(Fvr::new(volume).scene(scene(s.model, cue)), s.kernel, sigma).memory_limit(budget);
         // `fit` refuses (this device is `gpu`) a plan whose textures do not
         // fit or allocate, and the planner one over the memory budget.
@@ -437,14 +435,10 @@ fn measure(
 /// The relative RMSE of `gpu` against `cpu` and their largest difference
 /// over `cpu`'s peak.
 fn differences(gpu: &Image, cpu: &Image) -> (f64, f64) {
-    let (rel, _) = errors(gpu.data(), cpu.data());
-    let peak = cpu.data().iter().fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
-    let worst = gpu
-        .data()
-        .iter()
-        .zip(cpu.data())
-        .fold(0.0f64, |m, (&a, &b)| m.max((f64::from(a) - f64::from(b)).abs()));
-    (rel, worst / peak.max(f64::MIN_POSITIVE))
+    (
+        relative_rmse(gpu.data(), cpu.data()),
+        relative_max_error(gpu.data(), cpu.data()),
+    )
 }
 
 fn header(gpu_frames: usize, cpu_frames: usize, half_bound: f64) -> String {

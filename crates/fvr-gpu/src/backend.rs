@@ -36,7 +36,13 @@ use fvr_core::{Image, ImageGeometry, View};
 use crate::context::{GpuContext, GpuOptions};
 use crate::error::GpuError;
 use crate::renderer::GpuRenderer;
-use crate::spectrum::{check_spectrum_allocates, check_spectrum_fits, GpuSpectrum, SpectrumFormat};
+use crate::spectrum::{check_spectrum_allocates, GpuSpectrum, SpectrumFormat};
+
+/// The oversamplings a spectrum for the GPU falls back through, the
+/// default (2) first: [`Device::fit`] lowers a plan that does not fit to
+/// the first of the later ones that does, and the GPU benches walk them
+/// all.
+pub const OVERSAMPLINGS: [f64; 3] = [2.0, 1.5, 1.25];
 
 /// Where frames are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
@@ -206,17 +212,13 @@ impl Device {
             )?;
             return Ok(fvr);
         }
-        let limits = ctx.limits();
         let format = self.format;
-        let fits = |p: &RenderPlan| {
-            check_spectrum_fits(&limits, &p.shape, p.kernel.width())?;
-            check_spectrum_allocates(&ctx, &p.shape, format)
-        };
+        let fits = |p: &RenderPlan| check_spectrum_allocates(&ctx, &p.shape, p.kernel.width(), format);
         let Err(too_big) = fits(&plan) else {
             return Ok(fvr);
         };
         if fvr.plan_request().oversampling.is_none() {
-            for sigma in [1.5, 1.25].into_iter().filter(|&s| s < plan.sigma) {
+            for sigma in OVERSAMPLINGS[1..].iter().copied().filter(|&s| s < plan.sigma) {
                 let cheaper = fvr.clone().oversampling(sigma);
                 let Ok((_, p)) = cheaper.plan() else { continue };
                 if p.precision == Precision::F32 && fits(&p).is_ok() {

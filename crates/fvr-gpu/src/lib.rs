@@ -50,7 +50,7 @@ mod slice;
 mod spectrum;
 mod timing;
 
-pub use backend::{Backend, Device, Renderer};
+pub use backend::{Backend, Device, Renderer, OVERSAMPLINGS};
 pub use context::{test_context, GpuContext, GpuOptions, POLL_TIMEOUT};
 pub use error::GpuError;
 pub use fft::{is_5_smooth, FftBinding, GpuFft, GpuFrameFft, Lines};

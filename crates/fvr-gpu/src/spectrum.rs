@@ -184,15 +184,18 @@ pub fn spectrum_texture_bytes(shape: &SpectrumShape, format: SpectrumFormat) -> 
 /// 4 GiB on some drivers: a 512^3 volume's term at oversampling 2 is 4.3
 /// GiB), and too little memory for all of them. Nothing is uploaded or
 /// cleared (wgpu zeroes a texture on first use), so this costs the
-/// allocations alone. Call [`check_spectrum_fits`] first.
+/// allocations alone. [`check_spectrum_fits`] runs first, so the
+/// textures are only created when the limits allow them.
 pub fn check_spectrum_allocates(
     ctx: &GpuContext,
     shape: &SpectrumShape,
+    kernel_width: usize,
     format: SpectrumFormat,
 ) -> Result<(), GpuError> {
+    check_spectrum_fits(&ctx.limits(), shape, kernel_width)?;
     let count = shape.terms.div_ceil(format.terms_per_texture());
     let [nxs, nys, nzs] = shape.stored;
-    let each = (nxs * nys * nzs) as u64 * TEXEL_BYTES;
+    let total = spectrum_texture_bytes(shape, format);
     let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
     let mut held = Vec::with_capacity(count);
     for j in 0..count {
@@ -200,8 +203,8 @@ pub fn check_spectrum_allocates(
             "creating texture {} of {count} of the spectrum ({nxs}x{nys}x{nzs} {:?}, {:.2} GiB each, {:.2} GiB in all)",
             j + 1,
             format.texture_format(),
-            gib(each),
-            gib(each * count as u64)
+            gib(total / count as u64),
+            gib(total)
         );
         let texture = ctx.scoped(&what, || {
             ctx.device.create_texture(&term_texture_descriptor(

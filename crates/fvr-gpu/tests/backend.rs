@@ -230,7 +230,7 @@ fn a_spectrum_the_device_will_not_allocate_is_replanned_before_it_is_built() {
         spectrum_texture_bytes(&plan2.shape, SpectrumFormat::Complex32) as f64 / (1u64 << 30) as f64
     );
     check_spectrum_fits(&ctx.limits(), &plan2.shape, 4).expect("within the texture side");
-    let refused = check_spectrum_allocates(&ctx, &plan2.shape, SpectrumFormat::Complex32);
+    let refused = check_spectrum_allocates(&ctx, &plan2.shape, 4, SpectrumFormat::Complex32);
     println!("allocating it: {refused:?}");
     if ctx.describe().to_lowercase().contains("llvmpipe") {
         assert!(
@@ -251,7 +251,7 @@ fn a_spectrum_the_device_will_not_allocate_is_replanned_before_it_is_built() {
                 "{:?}",
                 gpu.notes()
             );
-            check_spectrum_allocates(&ctx, &plan.shape, SpectrumFormat::Complex32)
+            check_spectrum_allocates(&ctx, &plan.shape, plan.kernel.width(), SpectrumFormat::Complex32)
                 .expect("the replanned textures allocate");
             // With the oversampling fixed there is nothing to lower.
             let mut fixed = Device::with_context(Backend::Gpu, Arc::clone(&ctx));
