@@ -77,8 +77,10 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     if c >= p.width || r >= p.height {
         return;
     }
-    let mv = i32(p.mv);
-    let b = u32(((p.top - i32(r)) % mv + mv) % mv);
+    // (top - r) mod mv in unsigned arithmetic: WGSL defines `%` of a
+    // negative i32, but GLSL (wgpu's GL backend) leaves it undefined, and
+    // there the image's lower half read the wrong grid rows. top >= 0.
+    let b = (u32(p.top) + p.mv - r % p.mv) % p.mv;
     let a = (c + p.mu - p.half_w) % p.mu;
     var v = real[b * p.mu + a] * p.scale;
     if p.background != 0.0 {

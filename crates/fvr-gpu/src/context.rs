@@ -121,9 +121,11 @@ impl GpuContext {
     pub(crate) fn choose_adapter(options: &GpuOptions) -> Result<(Instance, Adapter), GpuError> {
         let desc = InstanceDescriptor::new_without_display_handle_from_env();
         // wgpu's GL backend (compiled in through eframe's features) is left
-        // out unless WGPU_BACKEND names it: on Mesa's llvmpipe GL 4.5 its
-        // frames came out 0.76 relative RMSE off the CPU frame, where every
-        // Vulkan adapter matches to 1e-7.
+        // out unless WGPU_BACKEND names it. Its frames equal the CPU frame
+        // (2e-7 on Mesa's llvmpipe, tested in CI), but every GPU with a GL
+        // 4.3 compute driver has Vulkan (or Metal, DX12) too, which is
+        // what the suite runs in full, and opening EGL on every
+        // `--backend auto` is a cost and a risk on headless machines.
         let backends = if std::env::var_os("WGPU_BACKEND").is_some() {
             desc.backends
         } else {

@@ -232,7 +232,11 @@ fn a_spectrum_the_device_will_not_allocate_is_replanned_before_it_is_built() {
     check_spectrum_fits(&ctx.limits(), &plan2.shape, 4).expect("within the texture side");
     let refused = check_spectrum_allocates(&ctx, &plan2.shape, 4, SpectrumFormat::Complex32);
     println!("allocating it: {refused:?}");
-    if ctx.describe().to_lowercase().contains("llvmpipe") {
+    // lavapipe (llvmpipe under Vulkan) refuses it; llvmpipe's GL driver
+    // allocates it.
+    let lavapipe = ctx.adapter_info().backend == fvr_gpu::wgpu::Backend::Vulkan
+        && ctx.describe().to_lowercase().contains("llvmpipe");
+    if lavapipe {
         assert!(
             matches!(refused, Err(GpuError::OutOfMemory(_))),
             "lavapipe allocates at most 2 GiB at once: {refused:?}"

@@ -7,6 +7,7 @@
 //! tone-mapped colours within one 8-bit level of `ToneMap::rgba8` of the
 //! same values.
 
+use std::io::Write;
 use std::sync::Arc;
 
 use fvr_core::kernel::Kernel;
@@ -322,4 +323,85 @@ fn a_cropped_spectrum_renders_as_on_the_cpu() {
         100.0 * fraction
     );
     assert!(rmse < FRAME_BOUND, "{rmse:e}");
+}
+
+/// wgpu's GL backend's software adapter (Mesa's llvmpipe through EGL), or
+/// `None` with a notice when there is none; with `FVR_REQUIRE_GL=1` (CI,
+/// where `.ci/gpu-setup` installs Mesa's EGL driver) a missing one panics.
+/// GL is opt-in for users (`WGPU_BACKEND=gl`), so [`test_context`] never
+/// picks it.
+fn gl_context() -> Option<GpuContext> {
+    use fvr_gpu::wgpu;
+    let require = std::env::var("FVR_REQUIRE_GL").is_ok_and(|v| v == "1");
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::GL,
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    });
+    let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::GL));
+    let seen: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+    let Some(adapter) = adapters.into_iter().find(|a| {
+        a.get_info().device_type == wgpu::DeviceType::Cpu
+            && a.get_downlevel_capabilities()
+                .flags
+                .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+    }) else {
+        assert!(
+            !require,
+            "FVR_REQUIRE_GL=1 but no software GL adapter with compute shaders; seen: {seen:?}"
+        );
+        let _ = writeln!(
+            std::io::stderr(),
+            "** fvr-gpu: GL FRAME TEST SKIPPED, no software GL adapter with compute shaders (seen: {seen:?}; \
+             apt-get install libegl-mesa0 libgl1-mesa-dri)"
+        );
+        return None;
+    };
+    let ctx = GpuContext::from_adapter(instance, adapter, None).expect("GL device");
+    let _ = writeln!(std::io::stderr(), "fvr-gpu GL test adapter: {}", ctx.describe());
+    Some(ctx)
+}
+
+/// The whole frame under wgpu's GL backend equals the CPU frame, as under
+/// Vulkan: naga translates the WGSL to GLSL, where integer remainders of
+/// negative numbers are undefined (see the wgsl module's remainder test),
+/// and before the finish pass avoided them this frame's lower half came
+/// out wrong (0.79 relative RMSE on llvmpipe). An odd, non-square image,
+/// so the row wrap (`top - r < 0`) and a half-open column are both hit.
+#[test]
+fn the_gl_backend_renders_the_cpu_frame() {
+    let Some(ctx) = gl_context() else { return };
+    let (dims, spacing) = ([32, 30, 28], [1.0, 1.1, 0.9]);
+    let vol = volume(dims, spacing);
+    let light = Light::new(DVec3::new(-0.5, 0.6, 0.62), 1.0).expect("light");
+    for (model, cue, kernel, (w, h)) in [
+        (ShadingModel::None, 0.0, Kernel::exp_semicircle(4, 2.0), (48, 41)),
+        (ShadingModel::Sh { order: 2 }, 0.25, Kernel::Trilinear, (41, 48)),
+    ] {
+        let scene = Scene {
+            model,
+            ambient: 0.3,
+            diffuse: 2.0,
+            smoothing: 1.2,
+            lights: vec![light],
+            environment: None,
+            depth_cue: cue,
+            noise_floor: 0.0,
+        };
+        let terms = TermSet::plan(&scene, false).expect("plan");
+        let built = terms.build_volumes(&vol, |_| {}).expect("terms");
+        let refs: Vec<&Volume> = built.iter().collect();
+        let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+        let image = ImageGeometry::covering(w, h, spec.bounding_radius() * 0.9).expect("geometry");
+        let view = View::looking(DVec3::new(0.8, -0.45, -0.35)).expect("view");
+        let frame = render_both(&ctx, spec, &terms, &scene, image, &view);
+        let rmse = fvr_core::image::relative_rmse(frame.gpu.data(), frame.cpu.data());
+        let max = max_rel(&frame.gpu, &frame.cpu);
+        println!(
+            "GL: {:<28} depth cue {cue:<4} {:<20} {w}x{h}: GPU vs CPU frame relative RMSE {rmse:.2e}, max {max:.2e} \
+             (bound {FRAME_BOUND:.0e})",
+            terms.describe(),
+            kernel.describe(),
+        );
+        assert!(rmse < FRAME_BOUND, "GL, {}: {rmse:e}", terms.describe());
+    }
 }
