@@ -58,6 +58,7 @@ step() {
     timeout --kill-after=10 "$limit" "$@" 2>&1 | tee -a "$log"
     local rc=${PIPESTATUS[0]}
     [ "$rc" -eq 0 ] || say "-- $title: exit status $rc$( [ "$rc" -eq 124 ] && echo ' (time limit)')"
+    return "$rc"
 }
 
 # The kit's binaries, unpacked (xz, else Python's lzma).
@@ -76,12 +77,32 @@ if [ "$install_loader" = 1 ] && ! ldconfig -p | grep -q libvulkan; then
     for f in "$kit"/deb/*.deb; do dpkg -x "$f" /; done
     ldconfig
 fi
-# NVIDIA's container runtime mounts its Vulkan driver manifest here; the
-# loader looks only in the standard folders.
+# NVIDIA's Vulkan driver lives in libGLX_nvidia.so.0; the loader finds it
+# through a manifest (nvidia_icd.json) in its standard folders. Container
+# runtimes mount the manifest under /usr/local/nvidia, or (older ones) mount
+# the library without any manifest: then one is written here. Without the
+# library (a runtime that mounted only the compute libraries) there is no
+# Vulkan driver to find, and the run stops after the adapter probe.
+std_icds="$(ls /usr/share/vulkan/icd.d/*nvidia* /etc/vulkan/icd.d/*nvidia* 2>/dev/null | head -1)"
 nv=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
-if [ -z "${VK_DRIVER_FILES:-}" ] && [ -f "$nv" ] && ! ls /usr/share/vulkan/icd.d/*nvidia* /etc/vulkan/icd.d/*nvidia* >/dev/null 2>&1; then
-    export VK_DRIVER_FILES="$nv"
+glx_nvidia="$(ldconfig -p 2>/dev/null | awk '/libGLX_nvidia\.so\.0/ {print $NF; exit}')"
+if [ -z "$glx_nvidia" ]; then
+    for d in /usr/local/nvidia/lib64 /usr/lib/x86_64-linux-gnu /usr/lib64 /usr/lib; do
+        [ -e "$d/libGLX_nvidia.so.0" ] && { glx_nvidia="$d/libGLX_nvidia.so.0"; break; }
+    done
 fi
+if [ -z "${VK_DRIVER_FILES:-}" ] && [ -z "$std_icds" ]; then
+    if [ -f "$nv" ]; then
+        export VK_DRIVER_FILES="$nv"
+    elif [ -n "$glx_nvidia" ]; then
+        icd="$(mktemp -d)/nvidia_icd.json"
+        printf '{"file_format_version": "1.0.0", "ICD": {"library_path": "%s", "api_version": "1.3.0"}}\n' \
+            "$glx_nvidia" >"$icd"
+        export VK_DRIVER_FILES="$icd"
+    fi
+fi
+# Older loaders read VK_ICD_FILENAMES instead.
+[ -n "${VK_DRIVER_FILES:-}" ] && export VK_ICD_FILENAMES="$VK_DRIVER_FILES"
 nvegl=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
 [ -f "$nvegl" ] && export __EGL_VENDOR_LIBRARY_FILENAMES="${__EGL_VENDOR_LIBRARY_FILENAMES:-$nvegl}"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
@@ -93,9 +114,32 @@ fvr="$bin/fvr"
 big="$(awk '/^MemAvailable:/ {printf "%dK", $2 / 2}' /proc/meminfo)"
 [ -n "$big" ] || big=8G
 
-step 30 "the machine" sh -c 'nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv 2>&1; nproc; free -g | head -2; echo "libvulkan entries in ldconfig: $(ldconfig -p | grep -c libvulkan)"'
-step 60 "adapter probe: a small frame with --backend gpu" \
-    "$fvr" render --phantom spheres --phantom-size 32 --size 64 --backend gpu --timings --out "$out/probe.png"
+export glx_nvidia std_icds
+step 30 "the machine" sh -c 'nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv 2>&1; nproc; free -g | head -2
+    echo "libvulkan entries in ldconfig: $(ldconfig -p | grep -c libvulkan)"
+    echo "NVIDIA Vulkan driver (libGLX_nvidia.so.0): ${glx_nvidia:-none found}"
+    echo "Vulkan manifests in the standard folders: ${std_icds:-none for NVIDIA}; VK_DRIVER_FILES=${VK_DRIVER_FILES:-unset}"
+    echo "NVIDIA_DRIVER_CAPABILITIES=${NVIDIA_DRIVER_CAPABILITIES:-unset}"'
+if ! step 60 "adapter probe: a small frame with --backend gpu" \
+    "$fvr" render --phantom spheres --phantom-size 32 --size 64 --backend gpu --timings --out "$out/probe.png"; then
+    say ""
+    if [ -z "$glx_nvidia" ] && [ -z "$std_icds" ] && [ ! -f "$nv" ]; then
+        say "== stopped: no NVIDIA Vulkan driver in this image (no libGLX_nvidia.so.0, no manifest); a container"
+        say "   runtime mounts it when NVIDIA_DRIVER_CAPABILITIES includes graphics (or is all)"
+    else
+        say "== stopped: --backend gpu found no usable adapter (see the probe's message above)"
+    fi
+    exit 1
+fi
+# A software rasterizer on a machine whose GPU nvidia-smi sees: the NVIDIA
+# driver did not load, and every figure below would be lavapipe's.
+if command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi -L >/dev/null 2>&1 \
+    && sed -n '/^== adapter probe/,$p' "$log" | grep -q "a software rasterizer"; then
+    say ""
+    say "== stopped: the probe ran on a software rasterizer though nvidia-smi sees a GPU (the NVIDIA Vulkan"
+    say "   driver did not load: see the machine step's driver lines; VK_LOADER_DEBUG=error,driver says why)"
+    exit 1
+fi
 step 300 "fvr bench --section gpu: GPU frame against the CPU frame of the same spectrum" \
     "$fvr" bench "${quick[@]}" --section gpu --json "$out/bench-gpu.json"
 # The report's section alone, for the docs.
