@@ -36,7 +36,9 @@ use crate::geometry::{ImageGeometry, View};
 use crate::image::Image;
 use crate::real::Real;
 use crate::simd::{SimdLevel, Token};
-use crate::slice::{with_width, Gatherer, Lanes, Portable, MAX_TERMS};
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+use crate::slice::Lanes;
+use crate::slice::{with_width, Gatherer, Portable, MAX_TERMS};
 use crate::spectrum::{next_fast_even, SpectralVolume};
 use crate::window;
 
@@ -998,7 +1000,8 @@ fn inside_range(u0: [f64; 3], step: [f64; 3], half_grid: [f64; 3], half: i64) ->
 
 /// Slices `chunk` at the level of `token`: `f32` spectra with kernels of
 /// 2, 4 or 6 taps (trilinear, Keys cubic, es4 and es6: the default plan
-/// and the 1e-5 one) and up to four vectors of terms per cell take the
+/// and the 1e-5 one) and up to four vectors of terms per cell (eight of
+/// NEON's four lanes) take the
 /// vector loops, the rest the portable ones (each combination compiled
 /// is a copy of the slice loop, so only the common ones are).
 fn slice_chunk<T: Real>(
@@ -1026,7 +1029,7 @@ pub(crate) fn slice_simd_f32(
     k0: usize,
     chunk: &mut [Complex<f32>],
 ) -> bool {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     {
         // The trait's `vectorize` (the tokens' own takes a closure).
         use pulp::Simd;
@@ -1039,13 +1042,17 @@ pub(crate) fn slice_simd_f32(
             data,
         };
         match token {
+            #[cfg(target_arch = "x86_64")]
             Token::Avx2(s) => Simd::vectorize(s, op),
+            #[cfg(target_arch = "x86_64")]
             Token::Avx512(s) => Simd::vectorize(s, op),
+            #[cfg(target_arch = "aarch64")]
+            Token::Neon(s) => Simd::vectorize(s, op),
             Token::Portable => return false,
         }
         true
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     {
         let _ = (token, spec, ctx, k0, chunk);
         false
@@ -1070,7 +1077,7 @@ fn portable_chunk<T: Real>(spec: &SpectralVolume<T>, ctx: &SliceContext<'_, T>, 
 }
 
 /// One chunk's slice under a SIMD level's target features.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 struct SliceOp<'a, 'c, T: Real> {
     spec: &'a SpectralVolume<T>,
     ctx: &'a SliceContext<'c, T>,
@@ -1079,7 +1086,7 @@ struct SliceOp<'a, 'c, T: Real> {
     data: &'a [f32],
 }
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 impl<T: Real> pulp::WithSimd for SliceOp<'_, '_, T> {
     type Output = ();
     #[inline(always)]
@@ -1117,6 +1124,14 @@ impl<T: Real> pulp::WithSimd for SliceOp<'_, '_, T> {
             (6, 1) => lanes!(6, 1),
             (6, 2) => lanes!(6, 2),
             (6, 3 | 4) => lanes!(6, 4),
+            // NEON's 4 lanes: relightable GCHS (14 terms) and SH order 4
+            // (16) need up to 8 vectors a cell (x86's levels 4 or 2).
+            #[cfg(target_arch = "aarch64")]
+            (2, 5..=8) => lanes!(2, 8),
+            #[cfg(target_arch = "aarch64")]
+            (4, 5..=8) => lanes!(4, 8),
+            #[cfg(target_arch = "aarch64")]
+            (6, 5..=8) => lanes!(6, 8),
             _ => portable_chunk(spec, ctx, k0, chunk),
         }
     }

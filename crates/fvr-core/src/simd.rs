@@ -1,10 +1,11 @@
 //! SIMD levels of the frame's inner loops, chosen at run time.
 //!
 //! The build targets baseline x86-64; the slice's stencil sums run with
-//! AVX2 and FMA, or AVX-512, where the CPU has them. [`pulp`] detects the
-//! CPU and compiles the loops once per level behind a safe token, so the
-//! project has no `unsafe` of its own. Other CPUs (and `f64` spectra) run
-//! the portable loops, which LLVM vectorises for the baseline.
+//! AVX2 and FMA, or AVX-512, where the CPU has them, and with NEON on
+//! aarch64 (which every aarch64 CPU has). [`pulp`] detects the CPU and
+//! compiles the loops once per level behind a safe token, so the project
+//! has no `unsafe` of its own. Other CPUs (and `f64` spectra) run the
+//! portable loops, which LLVM vectorises for the baseline.
 //!
 //! The levels agree to `f32` rounding: the vector loops add the same
 //! products in a different order and fuse multiply and add.
@@ -17,6 +18,8 @@ use std::str::FromStr;
 pub enum SimdLevel {
     /// The portable loops (baseline instructions).
     Portable,
+    /// 128-bit NEON with fused multiply-add (aarch64).
+    Neon,
     /// 256-bit AVX2 with fused multiply-add (x86-64-v3).
     Avx2,
     /// 512-bit AVX-512 (x86-64-v4).
@@ -24,13 +27,13 @@ pub enum SimdLevel {
 }
 
 /// The environment variable that caps the level [`SimdLevel::detect`]
-/// picks (`portable`, `avx2` or `avx512`), to compare levels or to
+/// picks (`portable`, `neon`, `avx2` or `avx512`), to compare levels or to
 /// rule a faulty one out.
 pub const SIMD_ENV: &str = "FVR_SIMD";
 
 impl SimdLevel {
-    /// Every level, lowest first.
-    pub const ALL: [SimdLevel; 3] = [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512];
+    /// Every level, lowest (narrowest) first.
+    pub const ALL: [SimdLevel; 4] = [SimdLevel::Portable, SimdLevel::Neon, SimdLevel::Avx2, SimdLevel::Avx512];
 
     /// Whether this CPU runs the level.
     pub fn is_available(self) -> bool {
@@ -40,7 +43,9 @@ impl SimdLevel {
             SimdLevel::Avx2 => pulp::x86::V3::is_available(),
             #[cfg(target_arch = "x86_64")]
             SimdLevel::Avx512 => pulp::x86::V4::is_available(),
-            #[cfg(not(target_arch = "x86_64"))]
+            #[cfg(target_arch = "aarch64")]
+            SimdLevel::Neon => pulp::aarch64::Neon::is_available(),
+            #[allow(unreachable_patterns)]
             _ => false,
         }
     }
@@ -51,20 +56,23 @@ impl SimdLevel {
     }
 
     /// The highest level this CPU runs, capped by [`SIMD_ENV`] when that
-    /// names a level (an unknown name is ignored: the frame is the same at
-    /// every level, only slower or faster).
+    /// names a level: the highest this CPU runs at or below it in
+    /// [`SimdLevel::ALL`]'s order (an unknown name is ignored: the frame is
+    /// the same at every level, only slower or faster).
     pub fn detect() -> SimdLevel {
-        let best = Self::available().into_iter().max().unwrap_or(SimdLevel::Portable);
-        match std::env::var(SIMD_ENV).ok().and_then(|s| s.parse::<SimdLevel>().ok()) {
-            Some(cap) => best.min(cap),
-            None => best,
-        }
+        let cap = std::env::var(SIMD_ENV).ok().and_then(|s| s.parse::<SimdLevel>().ok());
+        Self::available()
+            .into_iter()
+            .filter(|&l| cap.is_none_or(|cap| l <= cap))
+            .max()
+            .unwrap_or(SimdLevel::Portable)
     }
 
     /// `f32` lanes per vector.
     pub fn f32_lanes(self) -> usize {
         match self {
             SimdLevel::Portable => 1,
+            SimdLevel::Neon => 4,
             SimdLevel::Avx2 => 8,
             SimdLevel::Avx512 => 16,
         }
@@ -74,6 +82,7 @@ impl SimdLevel {
     pub fn name(self) -> &'static str {
         match self {
             SimdLevel::Portable => "portable",
+            SimdLevel::Neon => "neon",
             SimdLevel::Avx2 => "avx2",
             SimdLevel::Avx512 => "avx512",
         }
@@ -84,6 +93,7 @@ impl fmt::Display for SimdLevel {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let what = match self {
             SimdLevel::Portable => "portable (baseline)",
+            SimdLevel::Neon => "neon (NEON + FMA, 4 x f32)",
             SimdLevel::Avx2 => "avx2 (AVX2 + FMA, 8 x f32)",
             SimdLevel::Avx512 => "avx512 (AVX-512, 16 x f32)",
         };
@@ -96,9 +106,12 @@ impl FromStr for SimdLevel {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.trim().to_ascii_lowercase().as_str() {
             "portable" | "scalar" | "baseline" => Ok(SimdLevel::Portable),
+            "neon" | "asimd" => Ok(SimdLevel::Neon),
             "avx2" | "v3" => Ok(SimdLevel::Avx2),
             "avx512" | "avx-512" | "v4" => Ok(SimdLevel::Avx512),
-            other => Err(format!("unknown SIMD level '{other}': use portable, avx2 or avx512")),
+            other => Err(format!(
+                "unknown SIMD level '{other}': use portable, neon, avx2 or avx512"
+            )),
         }
     }
 }
@@ -116,6 +129,9 @@ pub enum Token {
     /// AVX-512.
     #[cfg(target_arch = "x86_64")]
     Avx512(pulp::x86::V4),
+    /// NEON.
+    #[cfg(target_arch = "aarch64")]
+    Neon(pulp::aarch64::Neon),
 }
 
 impl Token {
@@ -127,7 +143,9 @@ impl Token {
             SimdLevel::Avx2 => pulp::x86::V3::try_new().map(Token::Avx2),
             #[cfg(target_arch = "x86_64")]
             SimdLevel::Avx512 => pulp::x86::V4::try_new().map(Token::Avx512),
-            #[cfg(not(target_arch = "x86_64"))]
+            #[cfg(target_arch = "aarch64")]
+            SimdLevel::Neon => pulp::aarch64::Neon::try_new().map(Token::Neon),
+            #[allow(unreachable_patterns)]
             _ => None,
         }
     }
@@ -139,6 +157,8 @@ impl Token {
             Token::Avx2(_) => SimdLevel::Avx2,
             #[cfg(target_arch = "x86_64")]
             Token::Avx512(_) => SimdLevel::Avx512,
+            #[cfg(target_arch = "aarch64")]
+            Token::Neon(_) => SimdLevel::Neon,
         }
     }
 }

@@ -252,6 +252,7 @@ impl<T: Real, const W: usize, const NT: usize> Gatherer<T> for Portable<W, NT> {
 /// each tap is `NV` loads and `NV` fused multiply-adds whatever the term
 /// count. Samples whose stencil reaches the end of the storage take the
 /// portable loops.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[derive(Clone, Copy)]
 pub(crate) struct Lanes<'a, S: pulp::Simd, const W: usize, const NV: usize> {
     pub simd: S,
@@ -259,6 +260,7 @@ pub(crate) struct Lanes<'a, S: pulp::Simd, const W: usize, const NV: usize> {
     pub data: &'a [f32],
 }
 
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 impl<S: pulp::Simd, const W: usize, const NV: usize> Lanes<'_, S, W, NV> {
     /// Floats read per tap.
     const SPAN: usize = NV * S::F32_LANES;
@@ -282,6 +284,7 @@ impl<S: pulp::Simd, const W: usize, const NV: usize> Lanes<'_, S, W, NV> {
 /// Each weight in every lane. A loop, not a closure: closures do not
 /// inline into the level's target-feature context, and the splats would
 /// become calls.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[inline(always)]
 fn splat_all<S: pulp::Simd, const W: usize>(simd: S, w: [f64; W]) -> [S::f32s; W] {
     let mut out = [simd.splat_f32s(0.0); W];
@@ -292,6 +295,7 @@ fn splat_all<S: pulp::Simd, const W: usize>(simd: S, w: [f64; W]) -> [S::f32s; W
 }
 
 /// The first `nt` complex values of `v`, conjugated when `conj`.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[inline(always)]
 fn unpack<T: Real, V: bytemuck::Pod>(v: &[V], nt: usize, conj: bool, out: &mut [Complex<T>]) {
     let flat: &[f32] = bytemuck::cast_slice(v);
@@ -301,6 +305,7 @@ fn unpack<T: Real, V: bytemuck::Pod>(v: &[V], nt: usize, conj: bool, out: &mut [
     }
 }
 
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 impl<T: Real, S: pulp::Simd, const W: usize, const NV: usize> Gatherer<T> for Lanes<'_, S, W, NV> {
     #[inline(always)]
     fn gather(self, spec: &SpectralVolume<T>, table: &KernelTable, u: [f64; 3], acc: &mut [Complex<T>]) {
@@ -527,7 +532,7 @@ impl<T: Real> SpectralVolume<T> {
     }
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(all(test, any(target_arch = "x86_64", target_arch = "aarch64")))]
 mod tests {
     use super::*;
     use crate::kernel::Kernel;
@@ -563,14 +568,23 @@ mod tests {
                     Portable::<$w, 0>.gather_with_derivative(spec, table, u, dgrid, d, e);
                 }};
             }
+            // The vector counts the frame's loops use (renderer::SliceOp).
             match (spec.kernel().width(), nv) {
                 (2, 1) => run!(2, 1),
                 (2, 2) => run!(2, 2),
+                (2, 3 | 4) => run!(2, 4),
                 (4, 1) => run!(4, 1),
                 (4, 2) => run!(4, 2),
+                (4, 3 | 4) => run!(4, 4),
                 (6, 1) => run!(6, 1),
                 (6, 2) => run!(6, 2),
-                (6, 3) => run!(6, 3),
+                (6, 3 | 4) => run!(6, 4),
+                #[cfg(target_arch = "aarch64")]
+                (2, 5..=8) => run!(2, 8),
+                #[cfg(target_arch = "aarch64")]
+                (4, 5..=8) => run!(4, 8),
+                #[cfg(target_arch = "aarch64")]
+                (6, 5..=8) => run!(6, 8),
                 other => panic!("no vector loop for {other:?}"),
             }
             out
@@ -578,7 +592,8 @@ mod tests {
     }
 
     /// The vector loops against the portable ones at every SIMD level the
-    /// machine has, for 1, 3 and 7 terms and three kernel widths, at
+    /// machine has, for 1, 3, 7 and 14 terms (14: up to 8 NEON vectors a
+    /// cell, 4 of AVX2, 2 of AVX-512) and three kernel widths, at
     /// random points, both signs of `u_x` (the Hermitian half) and the
     /// band's corners (whose stencils reach the storage's end, where the
     /// vector loops hand over to the portable ones). Bound: 2e-6 of the
@@ -594,7 +609,7 @@ mod tests {
             seed ^= seed << 17;
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        let vols: Vec<Volume> = (0..7)
+        let vols: Vec<Volume> = (0..14)
             .map(|_| {
                 let v: Vec<f32> = (0..n * n * n).map(|_| (next() - 0.3) as f32).collect();
                 Volume::from_vec([n, n, n], [1.0, 1.2, 0.9], v).unwrap()
@@ -611,7 +626,7 @@ mod tests {
         }
         let mut worst = 0.0f64;
         for kernel in [Kernel::Trilinear, Kernel::KeysCubic, Kernel::exp_semicircle(6, 2.0)] {
-            for nt in [1usize, 3, 7] {
+            for nt in [1usize, 3, 7, 14] {
                 let refs: Vec<&Volume> = vols[..nt].iter().collect();
                 let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).unwrap();
                 let band = spec.shape().band.map(|b| b as f64);
@@ -629,8 +644,12 @@ mod tests {
                         .map(|&u| {
                             let op = Both { spec: &spec, u, dgrid };
                             match token {
+                                #[cfg(target_arch = "x86_64")]
                                 Token::Avx2(s) => pulp::Simd::vectorize(s, op),
+                                #[cfg(target_arch = "x86_64")]
                                 Token::Avx512(s) => pulp::Simd::vectorize(s, op),
+                                #[cfg(target_arch = "aarch64")]
+                                Token::Neon(s) => pulp::Simd::vectorize(s, op),
                                 Token::Portable => unreachable!(),
                             }
                         })
