@@ -61,8 +61,15 @@ impl SimdLevel {
     /// the same at every level, only slower or faster).
     pub fn detect() -> SimdLevel {
         let cap = std::env::var(SIMD_ENV).ok().and_then(|s| s.parse::<SimdLevel>().ok());
-        Self::available()
-            .into_iter()
+        Self::highest(&Self::available(), cap)
+    }
+
+    /// The highest of `available` at or below `cap` (all of them without
+    /// one), else the portable level.
+    fn highest(available: &[SimdLevel], cap: Option<SimdLevel>) -> SimdLevel {
+        available
+            .iter()
+            .copied()
             .filter(|&l| cap.is_none_or(|cap| l <= cap))
             .max()
             .unwrap_or(SimdLevel::Portable)
@@ -177,5 +184,21 @@ mod tests {
         for l in SimdLevel::available() {
             assert_eq!(Token::new(l).map(Token::level), Some(l));
         }
+    }
+
+    #[test]
+    fn a_cap_picks_the_highest_level_at_or_below_it() {
+        use SimdLevel::*;
+        let x86 = [Portable, Avx2, Avx512];
+        let arm = [Portable, Neon];
+        assert_eq!(SimdLevel::highest(&x86, None), Avx512);
+        assert_eq!(SimdLevel::highest(&x86, Some(Avx2)), Avx2);
+        assert_eq!(SimdLevel::highest(&x86, Some(Portable)), Portable);
+        // A level of the other architecture caps at what lies below it.
+        assert_eq!(SimdLevel::highest(&x86, Some(Neon)), Portable);
+        assert_eq!(SimdLevel::highest(&arm, None), Neon);
+        assert_eq!(SimdLevel::highest(&arm, Some(Avx512)), Neon);
+        assert_eq!(SimdLevel::highest(&arm, Some(Portable)), Portable);
+        assert_eq!(SimdLevel::highest(&[Portable, Avx2], Some(Avx512)), Avx2);
     }
 }
