@@ -57,6 +57,30 @@ fn render_both(
     Frame { gpu, cpu }
 }
 
+/// The scene every frame test shades: one light, the given model and
+/// depth cue, fixed ambient/diffuse/smoothing.
+fn scene(model: ShadingModel, light: Light, depth_cue: f64) -> Scene {
+    Scene {
+        model,
+        ambient: 0.3,
+        diffuse: 2.0,
+        smoothing: 1.2,
+        lights: vec![light],
+        environment: None,
+        depth_cue,
+        noise_floor: 0.0,
+    }
+}
+
+/// The scene's term plan and the f32 spectrum of its term volumes.
+fn spectrum_of(vol: &Volume, scene: &Scene, relightable: bool, kernel: Kernel) -> (TermSet, SpectralVolume<f32>) {
+    let terms = TermSet::plan(scene, relightable).expect("plan");
+    let built = terms.build_volumes(vol, |_| {}).expect("terms");
+    let refs: Vec<&Volume> = built.iter().collect();
+    let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+    (terms, spec)
+}
+
 fn max_rel(a: &Image, b: &Image) -> f64 {
     let peak = b.data().iter().fold(0.0f64, |m, &v| m.max((v as f64).abs()));
     a.data()
@@ -105,20 +129,8 @@ fn every_shading_model_matches_the_cpu_frame() {
     ];
     let sizes = [(48, 40), (41, 48), (40, 40)];
     for (i, &(model, relightable, cue, kernel)) in cases.iter().enumerate() {
-        let scene = Scene {
-            model,
-            ambient: 0.3,
-            diffuse: 2.0,
-            smoothing: 1.2,
-            lights: vec![light],
-            environment: None,
-            depth_cue: cue,
-            noise_floor: 0.0,
-        };
-        let terms = TermSet::plan(&scene, relightable).expect("plan");
-        let built = terms.build_volumes(&vol, |_| {}).expect("terms");
-        let refs: Vec<&Volume> = built.iter().collect();
-        let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+        let scene = scene(model, light, cue);
+        let (terms, spec) = spectrum_of(&vol, &scene, relightable, kernel);
         assert!(spec.terms()[0].background != 0.0, "the floor is a background");
         let (w, h) = sizes[i % sizes.len()];
         let image = ImageGeometry::covering(w, h, spec.bounding_radius() * 0.9).expect("geometry");
@@ -377,20 +389,8 @@ fn the_gl_backend_renders_the_cpu_frame() {
         (ShadingModel::None, 0.0, Kernel::exp_semicircle(4, 2.0), (48, 41)),
         (ShadingModel::Sh { order: 2 }, 0.25, Kernel::Trilinear, (41, 48)),
     ] {
-        let scene = Scene {
-            model,
-            ambient: 0.3,
-            diffuse: 2.0,
-            smoothing: 1.2,
-            lights: vec![light],
-            environment: None,
-            depth_cue: cue,
-            noise_floor: 0.0,
-        };
-        let terms = TermSet::plan(&scene, false).expect("plan");
-        let built = terms.build_volumes(&vol, |_| {}).expect("terms");
-        let refs: Vec<&Volume> = built.iter().collect();
-        let spec = SpectralVolume::<f32>::build(&refs, kernel, 2.0, |_| {}).expect("spectrum");
+        let scene = scene(model, light, cue);
+        let (terms, spec) = spectrum_of(&vol, &scene, false, kernel);
         let image = ImageGeometry::covering(w, h, spec.bounding_radius() * 0.9).expect("geometry");
         let view = View::looking(DVec3::new(0.8, -0.45, -0.35)).expect("view");
         let frame = render_both(&ctx, spec, &terms, &scene, image, &view);
