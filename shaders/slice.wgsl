@@ -109,6 +109,10 @@ override NT: u32 = 1u;
 // The band-edge taper (fvr_core::window): its centre X_C and 1 / (sqrt(2) SIGMA).
 override X_C: f32 = 0.85;
 override TAPER_K: f32 = 28.284271;
+// The workgroup shape along l and k (fvr_gpu::SliceWorkgroup): one bin per
+// invocation, no workgroup memory, so any shape gives the same slice.
+override WG_L: u32 = 8u;
+override WG_K: u32 = 8u;
 
 const MAX_W: u32 = 16u;
 
@@ -499,42 +503,42 @@ fn slice_pairs(
 // only the textures it passes; the unused parameters repeat tex0 and are
 // never read (NT is at most the group size).
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_terms_8(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_terms(gid, tex0, tex1, tex2, tex3, tex4, tex5, tex6, tex7);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_terms_4(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_terms(gid, tex0, tex1, tex2, tex3, tex0, tex0, tex0, tex0);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_terms_2(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_terms(gid, tex0, tex1, tex0, tex0, tex0, tex0, tex0, tex0);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_terms_1(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_terms(gid, tex0, tex0, tex0, tex0, tex0, tex0, tex0, tex0);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_pairs_8(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_pairs(gid, tex0, tex1, tex2, tex3, tex4, tex5, tex6, tex7);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_pairs_4(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_pairs(gid, tex0, tex1, tex2, tex3, tex0, tex0, tex0, tex0);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_pairs_2(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_pairs(gid, tex0, tex1, tex0, tex0, tex0, tex0, tex0, tex0);
 }
 
-@compute @workgroup_size(8, 8, 1)
+@compute @workgroup_size(WG_L, WG_K, 1)
 fn slice_pairs_1(@builtin(global_invocation_id) gid: vec3<u32>) {
     slice_pairs(gid, tex0, tex0, tex0, tex0, tex0, tex0, tex0, tex0);
 }

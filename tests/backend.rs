@@ -137,6 +137,59 @@ fn gpu_backend_refuses_what_it_cannot_render() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `FVR_GPU_SLICE_WORKGROUP` sets the GPU slice pass's workgroup shape:
+/// another shape renders the CPU frame and the backend line says so; a
+/// value that is no shape, or a shape over the device's limits, is an
+/// error naming the variable, with no output written.
+#[test]
+fn the_slice_workgroup_variable_is_honoured_or_refused() {
+    let Some(ctx) = fvr_gpu::test_context() else { return };
+    let invocations = ctx.limits().max_compute_invocations_per_workgroup;
+    drop(ctx);
+    let dir = temp_dir("workgroup");
+    let (cpu, gpu) = (dir.join("cpu.npy"), dir.join("gpu.npy"));
+    let model: &[&str] = &["--shading", "sh", "--depth-cue", "0.3"];
+    ok(&render_args(
+        cpu.to_str().unwrap(),
+        &[model, &["--backend", "cpu"][..]].concat(),
+    ));
+    let args = render_args(gpu.to_str().unwrap(), &[model, &["--backend", "gpu"][..]].concat());
+    let run = |shape: &str| {
+        common::command()
+            .env(fvr_gpu::SLICE_WORKGROUP_ENV, shape)
+            .args(&args)
+            .output()
+            .expect("run the fvr binary")
+    };
+    let out = run("32x4");
+    let report = text(&out.stdout);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(report.contains("slice workgroup 32x4"), "{report}");
+    let rmse = relative_rmse(&read_npy(&gpu), &read_npy(&cpu));
+    println!("SH2 with depth cue, slice workgroup 32x4 vs the CPU: relative RMSE {rmse:.2e} (bound 1e-5)");
+    assert!(rmse < 1e-5, "{rmse:e}");
+    std::fs::remove_file(&gpu).expect("written");
+    let over = format!("64x{}", invocations / 64 + 1);
+    for (shape, says) in [
+        ("banana", "LxK"),
+        ("0x8", "from 1 to 1024"),
+        (over.as_str(), "max_compute_invocations_per_workgroup"),
+    ] {
+        let out = run(shape);
+        let err = text(&out.stderr);
+        println!("{shape}: {}", err.trim());
+        assert!(!out.status.success(), "{shape}: accepted");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(
+            err.contains(fvr_gpu::SLICE_WORKGROUP_ENV) || err.contains("slice workgroup"),
+            "{err}"
+        );
+        assert!(err.contains(says), "{shape}: {err}");
+        assert!(!gpu.exists(), "{shape}: output written");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn colormaps_write_grey_or_rgb_pngs() {
     let dir = temp_dir("colormap");

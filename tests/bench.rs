@@ -219,6 +219,39 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
     };
     assert_eq!(bytes("SH order 2, es4"), bytes("SH order 2, es4, depth cue 0.25"));
     assert!(bytes("SH order 2, es4") > bytes("unshaded, es4"));
+    // The slice workgroup shapes, one sweep per case, on the cued SH
+    // order 2 spectrum: every shape within the device's limits measured,
+    // each frame within 1e-6 of the default (8x8) shape's.
+    let sweeps = gpu["slice_workgroups"].as_array().expect("slice_workgroups");
+    assert_eq!(sweeps.len(), rows.len() / 6, "{sweeps:?}");
+    let invocations = gpu["limits"]["max_compute_invocations_per_workgroup"].as_u64().unwrap();
+    for sw in sweeps {
+        assert_eq!(sw["default"], serde_json::json!([8, 8]));
+        assert_eq!(sw["scene"], "SH order 2, es4, depth cue 0.25");
+        let shapes = sw["shapes"].as_array().unwrap();
+        assert_eq!(shapes.len(), 8, "{shapes:?}");
+        assert_eq!(shapes[0]["shape"], serde_json::json!([8, 8]));
+        for sh in shapes {
+            let [l, k] = [0, 1].map(|i| sh["shape"][i].as_u64().unwrap());
+            if l * k > invocations {
+                assert!(
+                    sh["not_measured"].as_str().unwrap().contains("max_compute_invocations"),
+                    "{sh}"
+                );
+                continue;
+            }
+            assert!(sh["not_measured"].is_null(), "{sh}");
+            let apart = number(&sh["max_difference_from_default_over_peak"], "apart");
+            let frame = number(&sh["gpu_frame_ms"], "frame");
+            println!(
+                "{} slice workgroup {l}x{k}: frame {frame:.2} ms, {apart:.1e} of the peak from 8x8's",
+                sw["volume"]
+            );
+            assert!(apart <= 1e-6 && frame > 0.0, "{sh}");
+            assert_eq!(sh["equals_default"], true);
+        }
+    }
+    assert!(out.contains("| 16x8 | 128 |"), "{out}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -25,7 +25,7 @@ use fvr_core::kernel::KernelChoice;
 use fvr_core::pipeline::{Fvr, Prepared};
 use fvr_core::shading::{Scene, ShadingModel};
 use fvr_core::{Image, ImageGeometry, View};
-use fvr_gpu::{Backend, Device, FilterPrecision, SpectrumFormat, OVERSAMPLINGS};
+use fvr_gpu::{Backend, Device, FilterPrecision, SliceWorkgroup, SpectrumFormat, OVERSAMPLINGS};
 use serde_json::{json, Value};
 
 use super::{bench_view, blobs, fixed, ms};
@@ -109,6 +109,32 @@ const SCENES: [GpuScene; 6] = [
     },
 ];
 
+/// The scene whose frames compare the slice pass's workgroup shapes
+/// ([`SliceWorkgroup::SWEEP`]): the most work per bin (seven terms, the
+/// depth cue's derivative taps).
+const SWEEP_SCENE: &str = "SH order 2, es4, depth cue 0.25";
+
+/// The bound on how far a shape's frame may be from the default shape's
+/// (largest difference over the peak): the same arithmetic per bin, in
+/// another order (see `SliceWorkgroup`).
+const SHAPE_BOUND: f64 = 1e-6;
+
+/// The workgroup shapes' frames of one volume and image size.
+struct ShapeSweep {
+    n: usize,
+    image: usize,
+    shapes: Vec<(SliceWorkgroup, std::result::Result<ShapeMeasured, String>)>,
+}
+
+struct ShapeMeasured {
+    /// Median slice pass time from timestamps.
+    slice: Option<Duration>,
+    /// Median wall time of the library's frame.
+    frame: Duration,
+    /// Largest difference from the default shape's frame over its peak.
+    apart: f64,
+}
+
 /// The section's sizes and frame counts for an adapter.
 struct GpuSizes {
     /// (volume side, image side) pairs.
@@ -170,6 +196,7 @@ pub(super) struct GpuSection {
     /// The limits that bound the spectrum and the passes, and timestamps.
     limits: Value,
     rows: Vec<GpuRow>,
+    sweeps: Vec<ShapeSweep>,
     gpu_frames: usize,
     cpu_frames: usize,
     /// The f16 rows' bound on this adapter.
@@ -205,6 +232,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
                 adapter: Err(e.to_string()),
                 limits: Value::Null,
                 rows: Vec::new(),
+                sweeps: Vec::new(),
                 gpu_frames: 0,
                 cpu_frames: 0,
                 half_bound: fvr_gpu::filter::HALF_RMSE,
@@ -273,6 +301,7 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
     let budget = half_available_memory();
     let view = bench_view();
     let mut rows = Vec::new();
+    let mut sweeps = Vec::new();
     for &(n, m) in &sizes.cases {
         let (_, volume) = blobs(n);
         let geom = ImageGeometry::covering(m, m, volume.bounding_radius()).context("the GPU section's geometry")?;
@@ -303,16 +332,27 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
                     scene: s.name,
                     outcome,
                 };
+                let measured = row.outcome.is_ok();
                 log.line(&row_markdown(&row));
                 rows.push(row);
+                if let (true, true, Ok(g)) = (s.name == SWEEP_SCENE, measured, &mut on_gpu) {
+                    let bar = progress_bar(&format!("GPU {n}^3 -> {m}^2, slice workgroup shapes"));
+                    let shapes = sweep(g, &view, &sizes, &bar);
+                    bar.finish_and_clear();
+                    sweeps.push(ShapeSweep { n, image: m, shapes });
+                }
             }
         }
     }
     log.line("");
+    if !sweeps.is_empty() {
+        log.line(&sweeps_markdown(&sweeps, sizes.gpu_frames));
+    }
     Ok(GpuSection {
         adapter: Ok((ctx.describe(), software)),
         limits,
         rows,
+        sweeps,
         gpu_frames: sizes.gpu_frames,
         cpu_frames: sizes.cpu_frames,
         half_bound,
@@ -432,6 +472,112 @@ fn measure(
     })
 }
 
+/// The frames of `g`'s scene (`measure` just set it) with each of [`SliceWorkgroup::SWEEP`]'s
+/// slice workgroup shapes (the default first: the others' frames are
+/// compared with its), then the renderer's shape as before. A shape over
+/// the device's limits is a row that says so.
+fn sweep(
+    g: &mut OnGpu,
+    view: &View,
+    sizes: &GpuSizes,
+    bar: &indicatif::ProgressBar,
+) -> Vec<(SliceWorkgroup, std::result::Result<ShapeMeasured, String>)> {
+    let gpu = &mut g.gpu;
+    let before = gpu.slice_workgroup().unwrap_or_default();
+    let mut image = gpu.new_image();
+    let mut reference: Option<Image> = None;
+    bar.set_length(SliceWorkgroup::SWEEP.len() as u64);
+    let mut out = Vec::with_capacity(SliceWorkgroup::SWEEP.len());
+    for shape in SliceWorkgroup::SWEEP {
+        bar.set_message(shape.to_string());
+        let mut run = || -> std::result::Result<ShapeMeasured, String> {
+            gpu.set_slice_workgroup(shape).map_err(|e| e.to_string())?;
+            gpu.render_into(view, &mut image).map_err(|e| e.to_string())?;
+            let mut walls = Vec::with_capacity(sizes.gpu_frames);
+            let mut slices = Vec::with_capacity(sizes.gpu_frames);
+            for _ in 0..sizes.gpu_frames {
+                let t = Instant::now();
+                let f = gpu.render_into(view, &mut image).map_err(|e| e.to_string())?;
+                walls.push(t.elapsed());
+                slices.push(f.slice);
+            }
+            let timestamps = gpu.gpu().is_some_and(|(_, r)| r.has_timings());
+            let apart = match &reference {
+                Some(r) => relative_max_error(image.data(), r.data()),
+                None => 0.0,
+            };
+            Ok(ShapeMeasured {
+                slice: timestamps.then(|| median(&slices)),
+                frame: median(&walls),
+                apart,
+            })
+        };
+        let outcome = run();
+        if reference.is_none() && shape == SliceWorkgroup::DEFAULT && outcome.is_ok() {
+            reference = Some(image.clone());
+        }
+        out.push((shape, outcome));
+        bar.inc(1);
+    }
+    if let Err(e) = gpu.set_slice_workgroup(before) {
+        out.push((before, Err(format!("restoring the renderer's shape: {e}"))));
+    }
+    out
+}
+
+fn sweeps_markdown(sweeps: &[ShapeSweep], frames: usize) -> String {
+    let mut s = format!(
+        "Slice workgroup shapes (`{}=LxK`; invocations along the slice's l and k), {SWEEP_SCENE}: the slice \
+         pass (timestamps) and the frame, median of {frames}, the spectrum of the row above; `vs {}`: the \
+         frame's largest difference from the default shape's over its peak (bound {SHAPE_BOUND:.0e}).\n\n\
+         | volume -> image | shape | invocations | slice pass | GPU frame | slice / default's | vs {} |\n\
+         |---|---|---|---|---|---|---|",
+        fvr_gpu::SLICE_WORKGROUP_ENV,
+        SliceWorkgroup::DEFAULT,
+        SliceWorkgroup::DEFAULT,
+    );
+    for sw in sweeps {
+        let default = sw.shapes.iter().find_map(|(shape, m)| match m {
+            Ok(m) if *shape == SliceWorkgroup::DEFAULT => Some(m.slice.unwrap_or(m.frame)),
+            _ => None,
+        });
+        for (shape, m) in &sw.shapes {
+            let _ = write!(
+                s,
+                "\n| {}^3 -> {}^2 | {shape} | {} | ",
+                sw.n,
+                sw.image,
+                shape.invocations()
+            );
+            match m {
+                Ok(m) => {
+                    let _ = write!(
+                        s,
+                        "{} | {:.3} ms | {} | {:.1e}{} |",
+                        m.slice.map_or("-".into(), |d| format!("{:.3} ms", ms(d))),
+                        ms(m.frame),
+                        default.map_or("-".into(), |d| format!(
+                            "{:.2}",
+                            m.slice.unwrap_or(m.frame).as_secs_f64() / d.as_secs_f64().max(1e-12)
+                        )),
+                        m.apart,
+                        if m.apart <= SHAPE_BOUND {
+                            ""
+                        } else {
+                            " **over the bound**"
+                        },
+                    );
+                }
+                Err(why) => {
+                    let _ = write!(s, "not measured: {} ||||", why.replace('|', "/"));
+                }
+            }
+        }
+    }
+    s.push('\n');
+    s
+}
+
 /// The relative RMSE of `gpu` against `cpu` and their largest difference
 /// over `cpu`'s peak.
 fn differences(gpu: &Image, cpu: &Image) -> (f64, f64) {
@@ -547,9 +693,34 @@ impl GpuSection {
                 v
             })
             .collect();
+        let sweeps: Vec<Value> = self
+            .sweeps
+            .iter()
+            .map(|sw| {
+                let shapes: Vec<Value> = sw
+                    .shapes
+                    .iter()
+                    .map(|(shape, m)| match m {
+                        Ok(m) => json!({
+                            "shape": [shape.l, shape.k], "invocations": shape.invocations(),
+                            "slice_ms": m.slice.map(ms), "gpu_frame_ms": ms(m.frame),
+                            "max_difference_from_default_over_peak": m.apart,
+                            "equals_default": m.apart <= SHAPE_BOUND,
+                        }),
+                        Err(why) => json!({"shape": [shape.l, shape.k], "not_measured": why}),
+                    })
+                    .collect();
+                json!({
+                    "volume": [sw.n, sw.n, sw.n], "image": [sw.image, sw.image], "scene": SWEEP_SCENE,
+                    "default": [SliceWorkgroup::DEFAULT.l, SliceWorkgroup::DEFAULT.k],
+                    "bound_max_difference_over_peak": SHAPE_BOUND, "shapes": shapes,
+                })
+            })
+            .collect();
         match &self.adapter {
             Ok((name, software)) => json!({
                 "adapter": name, "software": software, "limits": self.limits,
+                "slice_workgroups": sweeps,
                 "bound_relative_rmse": GPU_CPU_BOUND, "bound_relative_rmse_f16": self.half_bound,
                 "filter_fractional_bits": self.filter_bits,
                 "gpu_frames": self.gpu_frames, "cpu_frames": self.cpu_frames, "rows": rows,

@@ -36,6 +36,7 @@ use fvr_core::{Image, ImageGeometry, View};
 use crate::context::{GpuContext, GpuOptions};
 use crate::error::GpuError;
 use crate::renderer::GpuRenderer;
+use crate::slice::SliceWorkgroup;
 use crate::spectrum::{check_spectrum_allocates, GpuSpectrum, SpectrumFormat};
 
 /// The oversamplings a spectrum for the GPU falls back through, the
@@ -377,6 +378,36 @@ impl Renderer {
         Ok(())
     }
 
+    /// The GPU slice pass's workgroup shape (`None` on the CPU).
+    pub fn slice_workgroup(&self) -> Option<SliceWorkgroup> {
+        match &self.inner {
+            Inner::Cpu(_) => None,
+            Inner::Gpu(g) => Some(g.renderer.slice_workgroup()),
+        }
+    }
+
+    /// Rebuilds the GPU's frame passes with the slice pass's workgroup
+    /// shape `workgroup` (the uploaded spectrum stays): how `fvr bench`
+    /// compares shapes on one adapter. On an error (a shape over the
+    /// device's workgroup limits) the passes are as before.
+    ///
+    /// # Errors
+    /// [`GpuError::Unsupported`] on the CPU, and the passes' errors.
+    pub fn set_slice_workgroup(&mut self, workgroup: SliceWorkgroup) -> Result<(), GpuError> {
+        match &mut self.inner {
+            Inner::Cpu(_) => Err(GpuError::Unsupported(
+                "a slice workgroup shape: frames run on the CPU".into(),
+            )),
+            Inner::Gpu(g) => {
+                if g.renderer.slice_workgroup() != workgroup {
+                    let geometry = g.renderer.geometry();
+                    g.renderer = GpuRenderer::with_slice_workgroup(&g.ctx, &g.spectrum, geometry, workgroup)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
     /// Whether frames run on the GPU.
     pub fn is_gpu(&self) -> bool {
         matches!(self.inner, Inner::Gpu(_))
@@ -403,7 +434,7 @@ impl Renderer {
         match &self.inner {
             Inner::Cpu(_) => format!("CPU, {} threads", rayon::current_num_threads()),
             Inner::Gpu(g) => format!(
-                "GPU, {}{}; term textures {}",
+                "GPU, {}{}; term textures {}{}",
                 g.ctx.describe(),
                 if g.ctx.is_software() {
                     ", a software rasterizer"
@@ -413,6 +444,10 @@ impl Renderer {
                 match g.spectrum.format() {
                     SpectrumFormat::Complex32 => "rg32float",
                     SpectrumFormat::PackedHalf => "rgba16float (two terms each, hardware trilinear)",
+                },
+                match g.renderer.slice_workgroup() {
+                    SliceWorkgroup::DEFAULT => String::new(),
+                    other => format!("; slice workgroup {other}"),
                 }
             ),
         }

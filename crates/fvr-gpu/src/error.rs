@@ -69,6 +69,16 @@ pub enum GpuError {
     /// Preparing the scene or a CPU frame ([`fvr_core::Error`]).
     #[error(transparent)]
     Core(#[from] fvr_core::Error),
+    /// A setting (an environment variable) has a value it cannot take.
+    #[error("{name}={value:?}: {problem}")]
+    Setting {
+        /// The setting's name.
+        name: &'static str,
+        /// The value given.
+        value: String,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// The spectrum has a kernel or term count the GPU path does not handle.
     #[error("unsupported on the GPU: {0}")]
     Unsupported(String),

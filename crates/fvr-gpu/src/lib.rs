@@ -56,7 +56,7 @@ pub use error::GpuError;
 pub use fft::{is_5_smooth, FftBinding, GpuFft, GpuFrameFft, Lines};
 pub use filter::FilterPrecision;
 pub use renderer::{GpuFrameTimings, GpuRenderer};
-pub use slice::GpuSlicer;
+pub use slice::{GpuSlicer, SliceWorkgroup, SLICE_WORKGROUP_ENV};
 pub use spectrum::{
     check_spectrum_allocates, check_spectrum_fits, spectrum_texture_bytes, GpuSpectrum, SpectrumFormat,
 };

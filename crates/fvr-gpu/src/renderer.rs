@@ -14,7 +14,7 @@ use crate::error::GpuError;
 use crate::fft::GpuFrameFft;
 use crate::layout::{storage_entry, uniform_entry};
 use crate::shaders;
-use crate::slice::GpuSlicer;
+use crate::slice::{GpuSlicer, SliceWorkgroup};
 use crate::spectrum::{GpuSpectrum, SpectrumInfo};
 use crate::timing::PassTimer;
 
@@ -120,7 +120,18 @@ impl GpuRenderer {
     /// Builds every pass of the frame for `image` (see [`GpuSlicer::new`]
     /// and [`GpuFrameFft::new`] for the limits checked).
     pub fn new(ctx: &GpuContext, spectrum: &GpuSpectrum, image: ImageGeometry) -> Result<Self, GpuError> {
-        let slicer = GpuSlicer::new(ctx, spectrum, image)?;
+        Self::with_slice_workgroup(ctx, spectrum, image, SliceWorkgroup::from_env()?)
+    }
+
+    /// As [`GpuRenderer::new`], with the slice pass's workgroup shape given
+    /// (see [`SliceWorkgroup`]).
+    pub fn with_slice_workgroup(
+        ctx: &GpuContext,
+        spectrum: &GpuSpectrum,
+        image: ImageGeometry,
+        workgroup: SliceWorkgroup,
+    ) -> Result<Self, GpuError> {
+        let slicer = GpuSlicer::with_workgroup(ctx, spectrum, image, workgroup)?;
         let fft = GpuFrameFft::new(ctx, slicer.frame_grid(), slicer.slice_buffer())?;
         let (w, h) = (image.width as u32, image.height as u32);
         let image_bytes = 4 * w as u64 * h as u64;
@@ -313,6 +324,11 @@ impl GpuRenderer {
     /// The frame's FFT grid (the CPU renderer's for the same geometry).
     pub fn frame_grid(&self) -> FrameGrid {
         self.slicer.frame_grid()
+    }
+
+    /// The slice pass's workgroup shape.
+    pub fn slice_workgroup(&self) -> SliceWorkgroup {
+        self.slicer.workgroup()
     }
 
     /// Whether [`GpuRenderer::timings`] can report (the device has timestamp queries).

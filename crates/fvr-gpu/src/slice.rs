@@ -23,8 +23,144 @@ use crate::layout::{storage_entry, uniform_entry};
 use crate::shaders;
 use crate::spectrum::{GpuSpectrum, SpectrumFormat, SpectrumInfo};
 
-/// Invocations per workgroup along `l` and `k` (`@workgroup_size(8, 8)` in `slice.wgsl`).
-const GROUP: u32 = 8;
+/// The environment variable that sets the slice pass's workgroup shape
+/// (`LxK`, e.g. `16x8`) for every [`GpuSlicer::new`]; unset, the shape is
+/// [`SliceWorkgroup::DEFAULT`].
+pub const SLICE_WORKGROUP_ENV: &str = "FVR_GPU_SLICE_WORKGROUP";
+
+/// The slice pass's workgroup shape: invocations along `l` (the slice
+/// buffer's contiguous index, `global_invocation_id.x`) and along `k`
+/// (the shader's `WG_L` and `WG_K` override constants).
+///
+/// Each invocation computes one bin on its own (no workgroup memory, no
+/// barriers), so the shape changes only the order in which the GPU walks
+/// the bins: how many neighbouring sample points share the texture cache,
+/// and how wide the slice buffer's stores are. Every shape gives the same
+/// slice (the fvr-gpu tests check it); which is fastest is the hardware's
+/// to say, and `fvr bench --section gpu` measures the shapes of
+/// [`SliceWorkgroup::SWEEP`] on the adapter it finds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SliceWorkgroup {
+    /// Invocations along `l`.
+    pub l: u32,
+    /// Invocations along `k`.
+    pub k: u32,
+}
+
+impl SliceWorkgroup {
+    /// 8x8: 64 invocations, two 32-wide subgroups (NVIDIA's warps) or one
+    /// 64-wide (AMD's wave64), on an 8x8 tile of neighbouring bins.
+    pub const DEFAULT: Self = Self { l: 8, k: 8 };
+
+    /// The shapes `fvr bench` compares: 64 to 512 invocations, square and
+    /// wide tiles (wide along `l` makes the buffer's stores contiguous).
+    pub const SWEEP: [Self; 8] = [
+        Self::DEFAULT,
+        Self { l: 16, k: 4 },
+        Self { l: 16, k: 8 },
+        Self { l: 8, k: 16 },
+        Self { l: 32, k: 4 },
+        Self { l: 16, k: 16 },
+        Self { l: 32, k: 8 },
+        Self { l: 32, k: 16 },
+    ];
+
+    /// The shape [`SLICE_WORKGROUP_ENV`] names, else [`SliceWorkgroup::DEFAULT`].
+    ///
+    /// # Errors
+    /// [`GpuError::Setting`] when the variable is set to anything but `LxK`
+    /// with both sides from 1 to 1024.
+    pub fn from_env() -> Result<Self, GpuError> {
+        match std::env::var(SLICE_WORKGROUP_ENV) {
+            Err(std::env::VarError::NotPresent) => Ok(Self::DEFAULT),
+            Err(std::env::VarError::NotUnicode(v)) => Err(GpuError::Setting {
+                name: SLICE_WORKGROUP_ENV,
+                value: v.to_string_lossy().into_owned(),
+                problem: "is not UTF-8".into(),
+            }),
+            Ok(v) => v.parse().map_err(|problem| GpuError::Setting {
+                name: SLICE_WORKGROUP_ENV,
+                value: v,
+                problem,
+            }),
+        }
+    }
+
+    /// Invocations per workgroup.
+    pub fn invocations(self) -> u32 {
+        self.l * self.k
+    }
+
+    /// Checks the shape against the device's workgroup limits.
+    ///
+    /// # Errors
+    /// [`GpuError::ExceedsLimit`] naming the limit the shape is over.
+    pub fn check(self, limits: &wgpu::Limits) -> Result<(), GpuError> {
+        for (need, limit_name, limit) in [
+            (
+                self.l,
+                "max_compute_workgroup_size_x",
+                limits.max_compute_workgroup_size_x,
+            ),
+            (
+                self.k,
+                "max_compute_workgroup_size_y",
+                limits.max_compute_workgroup_size_y,
+            ),
+            (
+                self.invocations(),
+                "max_compute_invocations_per_workgroup",
+                limits.max_compute_invocations_per_workgroup,
+            ),
+        ] {
+            if need > limit {
+                return Err(GpuError::ExceedsLimit {
+                    what: format!("the slice workgroup {self}"),
+                    need: need.into(),
+                    limit_name,
+                    limit: limit.into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for SliceWorkgroup {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl std::fmt::Display for SliceWorkgroup {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.l, self.k)
+    }
+}
+
+impl std::str::FromStr for SliceWorkgroup {
+    type Err = String;
+
+    /// `LxK` (`16x8`; `X` or `x`), both sides whole numbers from 1 to 1024.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (l, k) = s
+            .trim()
+            .split_once(['x', 'X'])
+            .ok_or_else(|| format!("expected a workgroup shape LxK such as 16x8, got {s:?}"))?;
+        let side = |v: &str, axis: &str| -> Result<u32, String> {
+            match v.trim().parse::<u32>() {
+                Ok(n @ 1..=1024) => Ok(n),
+                _ => Err(format!(
+                    "the workgroup's {axis} side {v:?} is not a whole number from 1 to 1024"
+                )),
+            }
+        };
+        Ok(Self {
+            l: side(l, "l")?,
+            k: side(k, "k")?,
+        })
+    }
+}
 
 /// Textures per bind group (dispatch) that `slice.wgsl` has entry points
 /// for (`slice_terms_8`, ...), largest first: the slicer takes the largest
@@ -80,6 +216,7 @@ pub struct GpuSlicer {
     coefs: wgpu::Buffer,
     out: wgpu::Buffer,
     frame: SliceFrame,
+    workgroup: SliceWorkgroup,
 }
 
 fn check_size(ctx: &GpuContext, what: &str, bytes: u64, storage: bool) -> Result<(), GpuError> {
@@ -122,7 +259,21 @@ impl GpuSlicer {
     /// every buffer and the dispatch size against the device's limits; the
     /// texture groups are as large as `max_sampled_textures_per_shader_stage`
     /// allows, up to eight.
+    ///
+    /// The workgroup shape is [`SliceWorkgroup::from_env`]'s (8x8 unless
+    /// [`SLICE_WORKGROUP_ENV`] says otherwise).
     pub fn new(ctx: &GpuContext, spectrum: &GpuSpectrum, image: ImageGeometry) -> Result<Self, GpuError> {
+        Self::with_workgroup(ctx, spectrum, image, SliceWorkgroup::from_env()?)
+    }
+
+    /// As [`GpuSlicer::new`], with the slice pass's workgroup shape given
+    /// (checked against the device's workgroup limits).
+    pub fn with_workgroup(
+        ctx: &GpuContext,
+        spectrum: &GpuSpectrum,
+        image: ImageGeometry,
+        workgroup: SliceWorkgroup,
+    ) -> Result<Self, GpuError> {
         let info = spectrum.info.clone();
         let grid = FrameGrid::for_spectrum(image, &info.facts());
         let (ku, mv) = (grid.mu / 2 + 1, grid.mv);
@@ -130,7 +281,8 @@ impl GpuSlicer {
         let out_bytes = (ku * mv * 8) as u64;
         check_size(ctx, &format!("the {ku}x{mv} complex slice buffer"), out_bytes, true)?;
         let limits = ctx.limits();
-        let groups = (mv as u32).div_ceil(GROUP).max((ku as u32).div_ceil(GROUP));
+        workgroup.check(&limits)?;
+        let groups = (mv as u32).div_ceil(workgroup.l).max((ku as u32).div_ceil(workgroup.k));
         if groups > limits.max_compute_workgroups_per_dimension {
             return Err(GpuError::ExceedsLimit {
                 what: format!("the slice dispatch for a {ku}x{mv} slice"),
@@ -215,7 +367,7 @@ impl GpuSlicer {
             };
             let pipeline = |textures: usize, depth: bool| {
                 let label = format!(
-                    "fvr slice pipeline ({kind}{textures} texture{}{})",
+                    "fvr slice pipeline ({kind}{textures} texture{}{}, workgroup {workgroup})",
                     if textures == 1 { "" } else { "s" },
                     if depth { ", depth cue" } else { "" }
                 );
@@ -232,6 +384,8 @@ impl GpuSlicer {
                             ("NT", textures as f64),
                             ("X_C", fvr_core::window::X_C),
                             ("TAPER_K", 1.0 / (std::f64::consts::SQRT_2 * fvr_core::window::SIGMA)),
+                            ("WG_L", f64::from(workgroup.l)),
+                            ("WG_K", f64::from(workgroup.k)),
                         ],
                         zero_initialize_workgroup_memory: false,
                     },
@@ -373,6 +527,7 @@ impl GpuSlicer {
                 rows,
                 coefs,
                 out,
+                workgroup,
             }
         })
     }
@@ -380,6 +535,11 @@ impl GpuSlicer {
     /// The frame's FFT grid (the CPU renderer's for the same geometry).
     pub fn frame_grid(&self) -> FrameGrid {
         self.grid
+    }
+
+    /// The slice pass's workgroup shape.
+    pub fn workgroup(&self) -> SliceWorkgroup {
+        self.workgroup
     }
 
     /// Moves to `image` without rebuilding when its frame grid has the
@@ -427,7 +587,11 @@ impl GpuSlicer {
             let p = &self.pipelines[group.pipelines];
             pass.set_pipeline(if self.frame.depth { &p.cued } else { &p.plain });
             pass.set_bind_group(1, &group.bind_group, &[]);
-            pass.dispatch_workgroups((mv as u32).div_ceil(GROUP), (ku as u32).div_ceil(GROUP), 1);
+            pass.dispatch_workgroups(
+                (mv as u32).div_ceil(self.workgroup.l),
+                (ku as u32).div_ceil(self.workgroup.k),
+                1,
+            );
         }
     }
 
@@ -448,5 +612,49 @@ impl GpuSlicer {
         let bytes = ctx.read_buffer(&self.out, (ku * mv * 8) as u64, "reading the slice back")?;
         let values: Vec<[f32; 2]> = bytemuck::pod_collect_to_vec(&bytes);
         Ok(values.iter().map(|&[re, im]| Complex::new(re, im)).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SliceWorkgroup;
+
+    #[test]
+    fn workgroup_shapes_parse_and_print() {
+        for (text, l, k) in [
+            ("16x8", 16, 8),
+            ("8X32", 8, 32),
+            (" 4 x 64 ", 4, 64),
+            ("1x1024", 1, 1024),
+        ] {
+            let shape: SliceWorkgroup = text.parse().unwrap_or_else(|e| panic!("{text:?}: {e}"));
+            assert_eq!((shape.l, shape.k), (l, k), "{text:?}");
+            assert_eq!(shape.to_string().parse::<SliceWorkgroup>(), Ok(shape));
+        }
+        for bad in [
+            "", "16", "16x", "x8", "0x8", "8x0", "-8x8", "8x8x1", "2000x1", "a x b", "8.5x8",
+        ] {
+            let err = bad.parse::<SliceWorkgroup>().expect_err(bad);
+            assert!(err.contains("workgroup"), "{bad:?}: {err}");
+        }
+        assert!(SliceWorkgroup::SWEEP.contains(&SliceWorkgroup::DEFAULT));
+        assert_eq!(SliceWorkgroup::default(), SliceWorkgroup::DEFAULT);
+    }
+
+    #[test]
+    fn a_shape_over_a_limit_names_it() {
+        let limits = wgpu::Limits::default();
+        assert!(SliceWorkgroup::SWEEP
+            .iter()
+            .all(|s| s.check(&limits).is_ok() == (s.invocations() <= 256)));
+        let err = SliceWorkgroup { l: 512, k: 1 }.check(&limits).expect_err("x over 256");
+        assert!(err.to_string().contains("max_compute_workgroup_size_x"), "{err}");
+        let err = SliceWorkgroup { l: 32, k: 16 }
+            .check(&limits)
+            .expect_err("512 invocations");
+        assert!(
+            err.to_string().contains("max_compute_invocations_per_workgroup"),
+            "{err}"
+        );
     }
 }

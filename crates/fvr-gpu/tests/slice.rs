@@ -337,6 +337,88 @@ fn lowered_texture_limit_gives_smaller_groups() {
     }
 }
 
+/// Every workgroup shape `fvr bench` compares gives the reference slice,
+/// and the default shape's slice: each invocation computes its bin alone
+/// (no workgroup memory), so the shape changes the order the bins are
+/// computed in, not their arithmetic. The image (47x37, slice 38x48 bins)
+/// leaves partial workgroups at both edges for every shape. Bound against
+/// the default shape: 1e-6 of the peak (a compiler that contracted
+/// differently per pipeline); lavapipe gives identical slices.
+/// A shape over the device's workgroup limits is refused, naming the limit.
+#[test]
+fn every_workgroup_shape_gives_the_same_slice() {
+    use fvr_gpu::SliceWorkgroup;
+    let Some(ctx) = test_context() else { return };
+    let vols = volumes([34, 30, 28], [1.0, 1.1, 0.9], 3);
+    let refs: Vec<&Volume> = vols.iter().collect();
+    let spec = SpectralVolume::<f32>::build(&refs, Kernel::exp_semicircle(4, 2.0), 2.0, |_| {}).expect("spectrum");
+    let gpu = GpuSpectrum::upload(&ctx, &spec).expect("upload");
+    let image = ImageGeometry::covering(47, 37, spec.bounding_radius()).expect("geometry");
+    let view = View::looking(DVec3::new(0.8, -0.45, -0.35)).expect("view");
+    let weights = many_weights(3);
+    let limits = ctx.limits();
+    for cue in [0.0, 0.3] {
+        let emission = Emission {
+            weights: &weights,
+            gradient_smoothing: 1.1,
+            depth_cue: cue,
+        };
+        let mut default = None;
+        for shape in SliceWorkgroup::SWEEP {
+            let mut slicer = match GpuSlicer::with_workgroup(&ctx, &gpu, image, shape) {
+                Ok(s) => s,
+                Err(e) => {
+                    assert!(shape.check(&limits).is_err(), "{shape}: {e}");
+                    println!("workgroup {shape}: over this device's limits ({e})");
+                    continue;
+                }
+            };
+            assert_eq!(slicer.workgroup(), shape);
+            slicer.slice(&ctx, &view, &emission).expect("slice");
+            let got = slicer.read_slice(&ctx).expect("readback");
+            let want = reference_slice(&spec, &slicer.frame_grid(), &view, &emission);
+            let (num, den) = got.iter().zip(&want).fold((0.0f64, 0.0f64), |(n, d), (g, w)| {
+                (
+                    n + (Complex::new(g.re as f64, g.im as f64) - w).norm_sqr(),
+                    d + w.norm_sqr(),
+                )
+            });
+            let rmse = (num / den).sqrt();
+            let default = default.get_or_insert_with(|| got.clone());
+            let peak = default.iter().fold(0.0f32, |m, v| m.max(v.norm()));
+            let apart = got
+                .iter()
+                .zip(default.iter())
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).norm()))
+                / peak;
+            println!(
+                "workgroup {shape} ({} invocations), depth cue {cue}: relative RMSE {rmse:.2e} against the \
+                 reference (bound {SLICE_BOUND:.0e}), {apart:.1e} of the peak from {} (bound 1e-6)",
+                shape.invocations(),
+                SliceWorkgroup::DEFAULT
+            );
+            assert!(rmse < SLICE_BOUND, "{shape}: {rmse:e}");
+            assert!(apart <= 1e-6, "{shape}: {apart:e} from the default shape");
+        }
+    }
+    let over = SliceWorkgroup {
+        l: 64,
+        k: limits.max_compute_invocations_per_workgroup / 64 + 1,
+    };
+    let err = GpuSlicer::with_workgroup(&ctx, &gpu, image, over).expect_err("over the invocation limit");
+    println!("refused: {err}");
+    assert!(
+        matches!(
+            err,
+            GpuError::ExceedsLimit {
+                limit_name: "max_compute_invocations_per_workgroup" | "max_compute_workgroup_size_y",
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
 #[test]
 fn frame_parameters_are_checked() {
     let Some(ctx) = test_context() else { return };
