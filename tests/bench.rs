@@ -241,8 +241,14 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
                 continue;
             }
             assert!(sh["not_measured"].is_null(), "{sh}");
-            let apart = number(&sh["max_difference_from_default_over_peak"], "apart");
             let frame = number(&sh["gpu_frame_ms"], "frame");
+            if [l, k] == [8, 8] {
+                // The reference frame.
+                assert!(sh["max_difference_from_default_over_peak"].is_null(), "{sh}");
+                assert!(frame > 0.0, "{sh}");
+                continue;
+            }
+            let apart = number(&sh["max_difference_from_default_over_peak"], "apart");
             println!(
                 "{} slice workgroup {l}x{k}: frame {frame:.2} ms, {apart:.1e} of the peak from 8x8's",
                 sw["volume"]

@@ -131,8 +131,9 @@ struct ShapeMeasured {
     slice: Option<Duration>,
     /// Median wall time of the library's frame.
     frame: Duration,
-    /// Largest difference from the default shape's frame over its peak.
-    apart: f64,
+    /// Largest difference from the default shape's frame over its peak
+    /// (`None` for the default shape itself, or when it has no frame).
+    apart: Option<f64>,
 }
 
 /// The section's sizes and frame counts for an adapter.
@@ -502,10 +503,7 @@ fn sweep(
                 slices.push(f.slice);
             }
             let timestamps = gpu.gpu().is_some_and(|(_, r)| r.has_timings());
-            let apart = match &reference {
-                Some(r) => relative_max_error(image.data(), r.data()),
-                None => 0.0,
-            };
+            let apart = reference.as_ref().map(|r| relative_max_error(image.data(), r.data()));
             Ok(ShapeMeasured {
                 slice: timestamps.then(|| median(&slices)),
                 frame: median(&walls),
@@ -553,18 +551,18 @@ fn sweeps_markdown(sweeps: &[ShapeSweep], frames: usize) -> String {
                 Ok(m) => {
                     let _ = write!(
                         s,
-                        "{} | {:.3} ms | {} | {:.1e}{} |",
+                        "{} | {:.3} ms | {} | {} |",
                         m.slice.map_or("-".into(), |d| format!("{:.3} ms", ms(d))),
                         ms(m.frame),
                         default.map_or("-".into(), |d| format!(
                             "{:.2}",
                             m.slice.unwrap_or(m.frame).as_secs_f64() / d.as_secs_f64().max(1e-12)
                         )),
-                        m.apart,
-                        if m.apart <= SHAPE_BOUND {
-                            ""
-                        } else {
-                            " **over the bound**"
+                        match m.apart {
+                            None if *shape == SliceWorkgroup::DEFAULT => "the reference".to_string(),
+                            None => "- (no default frame)".to_string(),
+                            Some(a) if a <= SHAPE_BOUND => format!("{a:.1e}"),
+                            Some(a) => format!("{a:.1e} **over the bound**"),
                         },
                     );
                 }
@@ -705,7 +703,7 @@ impl GpuSection {
                             "shape": [shape.l, shape.k], "invocations": shape.invocations(),
                             "slice_ms": m.slice.map(ms), "gpu_frame_ms": ms(m.frame),
                             "max_difference_from_default_over_peak": m.apart,
-                            "equals_default": m.apart <= SHAPE_BOUND,
+                            "equals_default": m.apart.map(|a| a <= SHAPE_BOUND),
                         }),
                         Err(why) => json!({"shape": [shape.l, shape.k], "not_measured": why}),
                     })
