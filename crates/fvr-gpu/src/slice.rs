@@ -94,8 +94,14 @@ impl SliceWorkgroup {
     /// Checks the shape against the device's workgroup limits.
     ///
     /// # Errors
+    /// [`GpuError::Unsupported`] for a side of 0 invocations, and
     /// [`GpuError::ExceedsLimit`] naming the limit the shape is over.
     pub fn check(self, limits: &wgpu::Limits) -> Result<(), GpuError> {
+        if self.l == 0 || self.k == 0 {
+            return Err(GpuError::Unsupported(format!(
+                "the slice workgroup {self}: a side of 0 invocations"
+            )));
+        }
         for (need, limit_name, limit) in [
             (
                 self.l,
@@ -656,5 +662,9 @@ mod tests {
             err.to_string().contains("max_compute_invocations_per_workgroup"),
             "{err}"
         );
+        for zero in [SliceWorkgroup { l: 0, k: 8 }, SliceWorkgroup { l: 8, k: 0 }] {
+            let err = zero.check(&limits).expect_err("a zero side");
+            assert!(err.to_string().contains("0 invocations"), "{err}");
+        }
     }
 }
