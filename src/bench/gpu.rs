@@ -418,6 +418,29 @@ fn prepare(
     Err(why.join("; "))
 }
 
+/// The medians of `frames` GPU frames of `view` into `image`, after one
+/// warm-up: the wall time and, where the device has timestamp queries, the
+/// passes (slice, inverse FFT, finish).
+fn time_gpu_frames(
+    gpu: &mut fvr_gpu::Renderer,
+    view: &View,
+    image: &mut Image,
+    frames: usize,
+) -> std::result::Result<(Duration, Option<[Duration; 3]>), String> {
+    gpu.render_into(view, image).map_err(|e| e.to_string())?;
+    let mut walls = Vec::with_capacity(frames);
+    let mut passes = Vec::with_capacity(frames);
+    for _ in 0..frames {
+        let t = Instant::now();
+        let f = gpu.render_into(view, image).map_err(|e| e.to_string())?;
+        walls.push(t.elapsed());
+        passes.push([f.slice, f.inverse_fft, f.finish]);
+    }
+    let timestamps = gpu.gpu().is_some_and(|(_, r)| r.has_timings());
+    let pass = |i: usize| median(&passes.iter().map(|p| p[i]).collect::<Vec<_>>());
+    Ok((median(&walls), timestamps.then(|| [pass(0), pass(1), pass(2)])))
+}
+
 /// The GPU and CPU frames of scene `s` from the spectrum `g`.
 fn measure(
     g: &mut OnGpu,
@@ -431,17 +454,7 @@ fn measure(
     let gpu = &mut g.gpu;
     gpu.set_scene(shaded.clone()).map_err(|e| e.to_string())?;
     let mut gpu_image = gpu.new_image();
-    // One warm-up frame, then the timed ones.
-    gpu.render_into(view, &mut gpu_image).map_err(|e| e.to_string())?;
-    let mut walls = Vec::with_capacity(sizes.gpu_frames);
-    let mut passes = Vec::with_capacity(sizes.gpu_frames);
-    let timestamps = gpu.gpu().is_some_and(|(_, r)| r.has_timings());
-    for _ in 0..sizes.gpu_frames {
-        let t = Instant::now();
-        let f = gpu.render_into(view, &mut gpu_image).map_err(|e| e.to_string())?;
-        walls.push(t.elapsed());
-        passes.push([f.slice, f.inverse_fft, f.finish]);
-    }
+    let (gpu_wall, passes) = time_gpu_frames(gpu, view, &mut gpu_image, sizes.gpu_frames)?;
     let prepared = &g.prepared;
     let mut cpu = prepared.renderer(geom).map_err(|e| e.to_string())?;
     cpu.set_scene(shaded).map_err(|e| e.to_string())?;
@@ -454,7 +467,6 @@ fn measure(
         cpu_times.push(t.elapsed());
     }
     let (rel_rmse, max_over_peak) = differences(&gpu_image, &cpu_image);
-    let pass = |i: usize| median(&passes.iter().map(|p| p[i]).collect::<Vec<_>>());
     let plan = prepared.plan();
     Ok(Measured {
         kernel: plan.kernel.describe(),
@@ -464,8 +476,8 @@ fn measure(
         spectrum_bytes: prepared.spectrum().bytes(),
         preprocess: g.preprocess,
         upload: g.upload,
-        gpu_wall: median(&walls),
-        passes: timestamps.then(|| [pass(0), pass(1), pass(2)]),
+        gpu_wall,
+        passes,
         cpu: median(&cpu_times),
         rel_rmse,
         max_over_peak,
@@ -493,21 +505,11 @@ fn sweep(
         bar.set_message(shape.to_string());
         let mut run = || -> std::result::Result<ShapeMeasured, String> {
             gpu.set_slice_workgroup(shape).map_err(|e| e.to_string())?;
-            gpu.render_into(view, &mut image).map_err(|e| e.to_string())?;
-            let mut walls = Vec::with_capacity(sizes.gpu_frames);
-            let mut slices = Vec::with_capacity(sizes.gpu_frames);
-            for _ in 0..sizes.gpu_frames {
-                let t = Instant::now();
-                let f = gpu.render_into(view, &mut image).map_err(|e| e.to_string())?;
-                walls.push(t.elapsed());
-                slices.push(f.slice);
-            }
-            let timestamps = gpu.gpu().is_some_and(|(_, r)| r.has_timings());
-            let apart = reference.as_ref().map(|r| relative_max_error(image.data(), r.data()));
+            let (frame, passes) = time_gpu_frames(gpu, view, &mut image, sizes.gpu_frames)?;
             Ok(ShapeMeasured {
-                slice: timestamps.then(|| median(&slices)),
-                frame: median(&walls),
-                apart,
+                slice: passes.map(|p| p[0]),
+                frame,
+                apart: reference.as_ref().map(|r| relative_max_error(image.data(), r.data())),
             })
         };
         let outcome = run();

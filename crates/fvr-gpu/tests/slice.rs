@@ -151,6 +151,22 @@ struct Case {
     cue: f64,
 }
 
+/// The GPU slice's relative RMSE against the reference slice, and its
+/// largest difference over the reference's peak (all values finite).
+fn against_reference(got: &[Complex<f32>], want: &[Complex<f64>]) -> (f64, f64) {
+    assert_eq!(got.len(), want.len());
+    let (mut num, mut den, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+    let peak = want.iter().fold(0.0f64, |m, v| m.max(v.norm()));
+    for (g, w) in got.iter().zip(want) {
+        let d = Complex::new(g.re as f64, g.im as f64) - w;
+        num += d.norm_sqr();
+        den += w.norm_sqr();
+        worst = worst.max(d.norm() / peak);
+        assert!(g.re.is_finite() && g.im.is_finite(), "non-finite GPU value");
+    }
+    ((num / den).sqrt(), worst)
+}
+
 fn run_case(ctx: &GpuContext, case: &Case) -> f64 {
     let vols = volumes(case.dims, case.spacing, case.weights.len());
     let refs: Vec<&Volume> = vols.iter().collect();
@@ -180,17 +196,7 @@ fn run_case(ctx: &GpuContext, case: &Case) -> f64 {
         FrameGrid::for_spectrum(image, &fvr_core::renderer::SpectrumFacts::of(&spec))
     );
     let want = reference_slice(&spec, &grid, &view, &emission);
-    assert_eq!(got.len(), want.len());
-    let (mut num, mut den, mut worst) = (0.0f64, 0.0f64, 0.0f64);
-    let peak = want.iter().fold(0.0f64, |m, v| m.max(v.norm()));
-    for (g, w) in got.iter().zip(&want) {
-        let d = Complex::new(g.re as f64, g.im as f64) - w;
-        num += d.norm_sqr();
-        den += w.norm_sqr();
-        worst = worst.max(d.norm() / peak);
-        assert!(g.re.is_finite() && g.im.is_finite(), "non-finite GPU value");
-    }
-    let rmse = (num / den).sqrt();
+    let (rmse, worst) = against_reference(&got, &want);
     println!(
         "{}: {} terms, {}, grid {}x{} (slice {}x{}), GPU vs CPU slice relative RMSE {rmse:.2e} (max {worst:.2e} of peak); \
          upload {:.0} ms, first slice + readback {:.0} ms, next slice {:.1} ms on {}",
@@ -377,13 +383,7 @@ fn every_workgroup_shape_gives_the_same_slice() {
             slicer.slice(&ctx, &view, &emission).expect("slice");
             let got = slicer.read_slice(&ctx).expect("readback");
             let want = reference_slice(&spec, &slicer.frame_grid(), &view, &emission);
-            let (num, den) = got.iter().zip(&want).fold((0.0f64, 0.0f64), |(n, d), (g, w)| {
-                (
-                    n + (Complex::new(g.re as f64, g.im as f64) - w).norm_sqr(),
-                    d + w.norm_sqr(),
-                )
-            });
-            let rmse = (num / den).sqrt();
+            let (rmse, _) = against_reference(&got, &want);
             let default = default.get_or_insert_with(|| got.clone());
             let peak = default.iter().fold(0.0f32, |m, v| m.max(v.norm()));
             let apart = got
