@@ -88,8 +88,9 @@ override C8: u32 = 0u;
 override C4: u32 = 0u;
 override C2: u32 = 0u;
 
-// Invocations per workgroup.
-const THREADS: u32 = 64u;
+// Invocations per workgroup (the items of a stage are shared out in
+// strides of THREADS, so any count gives the same arithmetic).
+override THREADS: u32 = 64u;
 
 @group(0) @binding(0) var<uniform> fp: FftParams;
 // tw[m] = exp(SIGN 2 pi i m / L), m < L = N TW_STRIDE (the whole line's
@@ -578,7 +579,7 @@ fn group_index(wid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return wid.x + wid.y * groups.x;
 }
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(THREADS, 1, 1)
 fn fft_lines(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,
@@ -597,7 +598,7 @@ fn fft_lines(
 // builds Z[k] and Z[h - k] from it: Z[h - k] = conj(E) + i conj(O) where
 // Z[k] = E + i O. Adjacent invocations take adjacent lines (the frame's u
 // layout, elem_stride = mv), or adjacent k for contiguous lines.
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(THREADS, 1, 1)
 fn c2r_packed(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,
@@ -640,7 +641,7 @@ fn c2r_packed(
 // Pass 1 (KIND 2; N = n1, OTHER = n2; workgroup (line, j2..j2 + G)) or
 // pass 2 (KIND 3; N = n2, OTHER = n1; workgroup (line, k1..k1 + G)) of a
 // long line.
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(THREADS, 1, 1)
 fn four_step(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,

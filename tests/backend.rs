@@ -137,14 +137,15 @@ fn gpu_backend_refuses_what_it_cannot_render() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `FVR_GPU_SLICE_WORKGROUP` sets the GPU slice pass's workgroup shape:
-/// another shape renders the CPU frame and the backend line says so; a
-/// value that is no shape, or a shape over the device's limits, is an
-/// error naming the variable, with no output written.
+/// `FVR_GPU_SLICE_WORKGROUP` sets the GPU slice pass's workgroup shape and
+/// `FVR_GPU_FFT_WORKGROUP` the inverse FFT's invocations and points: other
+/// settings render the CPU frame and the backend line says so; a value
+/// that is no setting, or a setting over the device's limits, is an error
+/// naming the variable, with no output written.
 #[test]
-fn the_slice_workgroup_variable_is_honoured_or_refused() {
+fn the_workgroup_variables_are_honoured_or_refused() {
     let Some(ctx) = fvr_gpu::test_context() else { return };
-    let invocations = ctx.limits().max_compute_invocations_per_workgroup;
+    let limits = ctx.limits();
     drop(ctx);
     let dir = temp_dir("workgroup");
     let (cpu, gpu) = (dir.join("cpu.npy"), dir.join("gpu.npy"));
@@ -154,38 +155,65 @@ fn the_slice_workgroup_variable_is_honoured_or_refused() {
         &[model, &["--backend", "cpu"][..]].concat(),
     ));
     let args = render_args(gpu.to_str().unwrap(), &[model, &["--backend", "gpu"][..]].concat());
-    let run = |shape: &str| {
-        common::command()
-            .env(fvr_gpu::SLICE_WORKGROUP_ENV, shape)
-            .args(&args)
-            .output()
-            .expect("run the fvr binary")
+    let run = |vars: &[(&str, &str)]| {
+        let mut command = common::command();
+        for (name, value) in vars {
+            command.env(name, value);
+        }
+        command.args(&args).output().expect("run the fvr binary")
     };
-    let out = run("32x4");
-    let report = text(&out.stdout);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(report.contains("slice workgroup 32x4"), "{report}");
-    let rmse = relative_rmse(&read_npy(&gpu), &read_npy(&cpu));
-    println!("SH2 with depth cue, slice workgroup 32x4 vs the CPU: relative RMSE {rmse:.2e} (bound 1e-5)");
-    assert!(rmse < 1e-5, "{rmse:e}");
-    std::fs::remove_file(&gpu).expect("written");
-    let over = format!("64x{}", invocations / 64 + 1);
-    for (shape, says) in [
-        ("banana", "LxK"),
-        ("0x8", "from 1 to 1024"),
-        (over.as_str(), "max_compute_invocations_per_workgroup"),
+    let (slice, fft) = (fvr_gpu::SLICE_WORKGROUP_ENV, fvr_gpu::FFT_WORKGROUP_ENV);
+    for (vars, says) in [
+        (&[(slice, "32x4")][..], &["slice workgroup 32x4"][..]),
+        (&[(fft, "128/512")][..], &["FFT workgroup 128/512"][..]),
+        (
+            &[(slice, "16x8"), (fft, "256/1024")][..],
+            &["slice workgroup 16x8", "FFT workgroup 256/1024"][..],
+        ),
     ] {
-        let out = run(shape);
+        let out = run(vars);
+        let report = text(&out.stdout);
+        assert!(out.status.success(), "{vars:?}: {}", text(&out.stderr));
+        for s in says {
+            assert!(report.contains(s), "{vars:?}: {report}");
+        }
+        let rmse = relative_rmse(&read_npy(&gpu), &read_npy(&cpu));
+        println!("SH2 with depth cue, {vars:?} vs the CPU: relative RMSE {rmse:.2e} (bound 1e-5)");
+        assert!(rmse < 1e-5, "{vars:?}: {rmse:e}");
+        std::fs::remove_file(&gpu).expect("written");
+    }
+    let over_slice = format!("64x{}", limits.max_compute_invocations_per_workgroup / 64 + 1);
+    // Over the device's invocations; past 1024 the value itself is refused.
+    let threads_limit = limits.max_compute_invocations_per_workgroup;
+    let over_threads = format!("{}/1024", threads_limit + 1);
+    let over_threads_says = if threads_limit < 1024 {
+        "max_compute_invocations_per_workgroup"
+    } else {
+        "from 1 to 1024"
+    };
+    let over_points = format!("64/{}", limits.max_compute_workgroup_storage_size / 16 + 1);
+    for (name, value, says) in [
+        (slice, "banana", "LxK"),
+        (slice, "0x8", "from 1 to 1024"),
+        (slice, over_slice.as_str(), "max_compute_invocations_per_workgroup"),
+        (fft, "64x1024", "THREADS/POINTS"),
+        (fft, "64/0", "from 1 to 65536"),
+        (fft, over_threads.as_str(), over_threads_says),
+        (fft, over_points.as_str(), "max_compute_workgroup_storage_size"),
+    ] {
+        let out = run(&[(name, value)]);
         let err = text(&out.stderr);
-        println!("{shape}: {}", err.trim());
-        assert!(!out.status.success(), "{shape}: accepted");
+        println!("{name}={value}: {}", err.trim());
+        assert!(!out.status.success(), "{name}={value}: accepted");
         assert!(!err.contains("panicked"), "{err}");
-        assert!(
-            err.contains(fvr_gpu::SLICE_WORKGROUP_ENV) || err.contains("slice workgroup"),
-            "{err}"
-        );
-        assert!(err.contains(says), "{shape}: {err}");
-        assert!(!gpu.exists(), "{shape}: output written");
+        let what = if name == slice {
+            "slice workgroup"
+        } else {
+            "FFT workgroup"
+        };
+        assert!(err.contains(name) || err.contains(what), "{err}");
+        assert!(err.contains(says), "{name}={value}: {err}");
+        assert!(!gpu.exists(), "{name}={value}: output written");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -219,45 +219,66 @@ fn the_gpu_section_alone_matches_the_cpu_frame() {
     };
     assert_eq!(bytes("SH order 2, es4"), bytes("SH order 2, es4, depth cue 0.25"));
     assert!(bytes("SH order 2, es4") > bytes("unshaded, es4"));
-    // The slice workgroup shapes, one sweep per case, on the cued SH
-    // order 2 spectrum: every shape within the device's limits measured,
-    // each frame within 1e-6 of the default (8x8) shape's.
-    let sweeps = gpu["slice_workgroups"].as_array().expect("slice_workgroups");
+    // The workgroup settings, one sweep per case, on the cued SH order 2
+    // spectrum: the default (slice 8x8, FFT 64/1024) first, then the seven
+    // other slice shapes with the default FFT and the seven other FFT
+    // settings with the default slice shape; every setting within the
+    // device's limits measured, each frame within 1e-6 of the default's.
+    let sweeps = gpu["workgroups"].as_array().expect("workgroups");
     assert_eq!(sweeps.len(), rows.len() / 6, "{sweeps:?}");
-    let invocations = gpu["limits"]["max_compute_invocations_per_workgroup"].as_u64().unwrap();
+    let limits = &gpu["limits"];
+    let limit = |name: &str| limits[name].as_u64().unwrap_or_else(|| panic!("limit {name}"));
+    let invocations = limit("max_compute_invocations_per_workgroup");
+    let storage = limit("max_compute_workgroup_storage_size");
+    let default = serde_json::json!({"slice": [8, 8], "fft": [64, 1024]});
     for sw in sweeps {
-        assert_eq!(sw["default"], serde_json::json!([8, 8]));
+        assert_eq!(sw["default"], default);
         assert_eq!(sw["scene"], "SH order 2, es4, depth cue 0.25");
-        let shapes = sw["shapes"].as_array().unwrap();
-        assert_eq!(shapes.len(), 8, "{shapes:?}");
-        assert_eq!(shapes[0]["shape"], serde_json::json!([8, 8]));
-        for sh in shapes {
-            let [l, k] = [0, 1].map(|i| sh["shape"][i].as_u64().unwrap());
-            if l * k > invocations {
-                assert!(
-                    sh["not_measured"].as_str().unwrap().contains("max_compute_invocations"),
-                    "{sh}"
-                );
+        let settings = sw["settings"].as_array().unwrap();
+        assert_eq!(settings.len(), 15, "{settings:?}");
+        assert_eq!(settings[0]["slice"], default["slice"]);
+        assert_eq!(settings[0]["fft"], default["fft"]);
+        let (mut slices, mut ffts) = (0, 0);
+        for st in settings {
+            let [l, k] = [0, 1].map(|i| st["slice"][i].as_u64().unwrap());
+            let [threads, points] = [0, 1].map(|i| st["fft"][i].as_u64().unwrap());
+            let slice_default = st["slice"] == default["slice"];
+            let fft_default = st["fft"] == default["fft"];
+            assert!(slice_default || fft_default, "one varied at a time: {st}");
+            slices += usize::from(!slice_default);
+            ffts += usize::from(!fft_default);
+            let over = if l * k > invocations || threads > invocations {
+                Some("max_compute_invocations")
+            } else if 16 * points > storage {
+                Some("max_compute_workgroup_storage_size")
+            } else {
+                None
+            };
+            if let Some(over) = over {
+                assert!(st["not_measured"].as_str().unwrap().contains(over), "{st}");
                 continue;
             }
-            assert!(sh["not_measured"].is_null(), "{sh}");
-            let frame = number(&sh["gpu_frame_ms"], "frame");
-            if [l, k] == [8, 8] {
+            assert!(st["not_measured"].is_null(), "{st}");
+            let frame = number(&st["gpu_frame_ms"], "frame");
+            if slice_default && fft_default {
                 // The reference frame.
-                assert!(sh["max_difference_from_default_over_peak"].is_null(), "{sh}");
-                assert!(frame > 0.0, "{sh}");
+                assert!(st["max_difference_from_default_over_peak"].is_null(), "{st}");
+                assert!(frame > 0.0, "{st}");
                 continue;
             }
-            let apart = number(&sh["max_difference_from_default_over_peak"], "apart");
+            let apart = number(&st["max_difference_from_default_over_peak"], "apart");
             println!(
-                "{} slice workgroup {l}x{k}: frame {frame:.2} ms, {apart:.1e} of the peak from 8x8's",
+                "{} slice workgroup {l}x{k}, FFT workgroup {threads}/{points}: frame {frame:.2} ms, {apart:.1e} \
+                 of the peak from the default's",
                 sw["volume"]
             );
-            assert!(apart <= 1e-6 && frame > 0.0, "{sh}");
-            assert_eq!(sh["equals_default"], true);
+            assert!(apart <= 1e-6 && frame > 0.0, "{st}");
+            assert_eq!(st["equals_default"], true);
         }
+        assert_eq!((slices, ffts), (7, 7), "{settings:?}");
     }
-    assert!(out.contains("| 16x8 | 128 |"), "{out}");
+    assert!(out.contains("| 16x8 | 64/1024 |"), "{out}");
+    assert!(out.contains("| 8x8 | 256/1024 |"), "{out}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -25,7 +25,9 @@ use fvr_core::kernel::KernelChoice;
 use fvr_core::pipeline::{Fvr, Prepared};
 use fvr_core::shading::{Scene, ShadingModel};
 use fvr_core::{Image, ImageGeometry, View};
-use fvr_gpu::{Backend, Device, FilterPrecision, SliceWorkgroup, SpectrumFormat, OVERSAMPLINGS};
+use fvr_gpu::{
+    Backend, Device, FftWorkgroup, FilterPrecision, FrameWorkgroups, SliceWorkgroup, SpectrumFormat, OVERSAMPLINGS,
+};
 use serde_json::{json, Value};
 
 use super::{bench_view, blobs, fixed, ms};
@@ -109,31 +111,53 @@ const SCENES: [GpuScene; 6] = [
     },
 ];
 
-/// The scene whose frames compare the slice pass's workgroup shapes
-/// ([`SliceWorkgroup::SWEEP`]): the most work per bin (seven terms, the
-/// depth cue's derivative taps).
+/// The scene whose frames compare the workgroup settings (the slice
+/// pass's shapes, [`SliceWorkgroup::SWEEP`], and the inverse FFT's,
+/// [`FftWorkgroup::SWEEP`]): the most work per bin (seven terms, the depth
+/// cue's derivative taps).
 const SWEEP_SCENE: &str = "SH order 2, es4, depth cue 0.25";
 
-/// The bound on how far a shape's frame may be from the default shape's
-/// (largest difference over the peak): the same arithmetic per bin, in
-/// another order (see `SliceWorkgroup`).
+/// The bound on how far a setting's frame may be from the default's
+/// (largest difference over the peak): the same arithmetic per bin and per
+/// butterfly, in another order (see `SliceWorkgroup`, `FftWorkgroup`).
 const SHAPE_BOUND: f64 = 1e-6;
 
-/// The workgroup shapes' frames of one volume and image size.
-struct ShapeSweep {
+/// The workgroup settings' frames of one volume and image size.
+struct WorkgroupSweep {
     n: usize,
     image: usize,
-    shapes: Vec<(SliceWorkgroup, std::result::Result<ShapeMeasured, String>)>,
+    settings: Vec<(FrameWorkgroups, std::result::Result<SettingMeasured, String>)>,
 }
 
-struct ShapeMeasured {
-    /// Median slice pass time from timestamps.
-    slice: Option<Duration>,
+struct SettingMeasured {
+    /// Median slice and inverse FFT pass times from timestamps.
+    passes: Option<[Duration; 2]>,
     /// Median wall time of the library's frame.
     frame: Duration,
-    /// Largest difference from the default shape's frame over its peak
-    /// (`None` for the default shape itself, or when it has no frame).
+    /// Largest difference from the default setting's frame over its peak
+    /// (`None` for the default itself, or when it has no frame).
     apart: Option<f64>,
+}
+
+/// The settings a sweep runs: the default first (the others' frames are
+/// compared with its), then each other slice shape with the default FFT,
+/// then each other FFT setting with the default slice shape.
+fn sweep_settings() -> Vec<FrameWorkgroups> {
+    let d = FrameWorkgroups::DEFAULT;
+    std::iter::once(d)
+        .chain(
+            SliceWorkgroup::SWEEP
+                .into_iter()
+                .filter(|&s| s != d.slice)
+                .map(|slice| FrameWorkgroups { slice, ..d }),
+        )
+        .chain(
+            FftWorkgroup::SWEEP
+                .into_iter()
+                .filter(|&f| f != d.fft)
+                .map(|fft| FrameWorkgroups { fft, ..d }),
+        )
+        .collect()
 }
 
 /// The section's sizes and frame counts for an adapter.
@@ -197,7 +221,7 @@ pub(super) struct GpuSection {
     /// The limits that bound the spectrum and the passes, and timestamps.
     limits: Value,
     rows: Vec<GpuRow>,
-    sweeps: Vec<ShapeSweep>,
+    sweeps: Vec<WorkgroupSweep>,
     gpu_frames: usize,
     cpu_frames: usize,
     /// The f16 rows' bound on this adapter.
@@ -337,10 +361,10 @@ pub(super) fn gpu_section(quick: bool, log: &mut dyn Log) -> Result<GpuSection> 
                 log.line(&row_markdown(&row));
                 rows.push(row);
                 if let (true, true, Ok(g)) = (s.name == SWEEP_SCENE, measured, &mut on_gpu) {
-                    let bar = progress_bar(&format!("GPU {n}^3 -> {m}^2, slice workgroup shapes"));
-                    let shapes = sweep(g, &view, &sizes, &bar);
+                    let bar = progress_bar(&format!("GPU {n}^3 -> {m}^2, workgroup settings"));
+                    let settings = sweep(g, &view, &sizes, &bar);
                     bar.finish_and_clear();
-                    sweeps.push(ShapeSweep { n, image: m, shapes });
+                    sweeps.push(WorkgroupSweep { n, image: m, settings });
                 }
             }
         }
@@ -485,83 +509,96 @@ fn measure(
     })
 }
 
-/// The frames of `g`'s scene (`measure` just set it) with each of [`SliceWorkgroup::SWEEP`]'s
-/// slice workgroup shapes (the default first: the others' frames are
-/// compared with its), then the renderer's shape as before. A shape over
-/// the device's limits is a row that says so.
+/// The frames of `g`'s scene (`measure` just set it) under each of
+/// [`sweep_settings`], then the renderer's settings as before. A setting
+/// over the device's limits is a row that says so.
 fn sweep(
     g: &mut OnGpu,
     view: &View,
     sizes: &GpuSizes,
     bar: &indicatif::ProgressBar,
-) -> Vec<(SliceWorkgroup, std::result::Result<ShapeMeasured, String>)> {
+) -> Vec<(FrameWorkgroups, std::result::Result<SettingMeasured, String>)> {
     let gpu = &mut g.gpu;
-    let before = gpu.slice_workgroup().unwrap_or_default();
+    let before = gpu.workgroups().unwrap_or_default();
     let mut image = gpu.new_image();
     let mut reference: Option<Image> = None;
-    bar.set_length(SliceWorkgroup::SWEEP.len() as u64);
-    let mut out = Vec::with_capacity(SliceWorkgroup::SWEEP.len());
-    for shape in SliceWorkgroup::SWEEP {
-        bar.set_message(shape.to_string());
-        let mut run = || -> std::result::Result<ShapeMeasured, String> {
-            gpu.set_slice_workgroup(shape).map_err(|e| e.to_string())?;
+    let settings = sweep_settings();
+    bar.set_length(settings.len() as u64);
+    let mut out = Vec::with_capacity(settings.len());
+    for setting in settings {
+        bar.set_message(format!("slice {}, FFT {}", setting.slice, setting.fft));
+        let mut run = || -> std::result::Result<SettingMeasured, String> {
+            gpu.set_workgroups(setting).map_err(|e| e.to_string())?;
             let (frame, passes) = time_gpu_frames(gpu, view, &mut image, sizes.gpu_frames)?;
-            Ok(ShapeMeasured {
-                slice: passes.map(|p| p[0]),
+            Ok(SettingMeasured {
+                passes: passes.map(|p| [p[0], p[1]]),
                 frame,
                 apart: reference.as_ref().map(|r| relative_max_error(image.data(), r.data())),
             })
         };
         let outcome = run();
-        if reference.is_none() && shape == SliceWorkgroup::DEFAULT && outcome.is_ok() {
+        if reference.is_none() && setting == FrameWorkgroups::DEFAULT && outcome.is_ok() {
             reference = Some(image.clone());
         }
-        out.push((shape, outcome));
+        out.push((setting, outcome));
         bar.inc(1);
     }
-    if let Err(e) = gpu.set_slice_workgroup(before) {
-        out.push((before, Err(format!("restoring the renderer's shape: {e}"))));
+    if let Err(e) = gpu.set_workgroups(before) {
+        out.push((before, Err(format!("restoring the renderer's workgroups: {e}"))));
     }
     out
 }
 
-fn sweeps_markdown(sweeps: &[ShapeSweep], frames: usize) -> String {
+/// Which pass a setting varies from the default: 0 the slice, 1 the FFT
+/// (the default itself: the slice).
+fn varied(setting: &FrameWorkgroups) -> usize {
+    usize::from(setting.fft != FrameWorkgroups::DEFAULT.fft)
+}
+
+fn sweeps_markdown(sweeps: &[WorkgroupSweep], frames: usize) -> String {
+    let d = FrameWorkgroups::DEFAULT;
     let mut s = format!(
-        "Slice workgroup shapes (`{}=LxK`; invocations along the slice's l and k), {SWEEP_SCENE}: the slice \
-         pass (timestamps) and the frame, median of {frames}, the spectrum of the row above; `vs {}`: the \
-         frame's largest difference from the default shape's over its peak (bound {SHAPE_BOUND:.0e}).\n\n\
-         | volume -> image | shape | invocations | slice pass | GPU frame | slice / default's | vs {} |\n\
-         |---|---|---|---|---|---|---|",
+        "Workgroup settings, {SWEEP_SCENE}, the spectrum of the row above: the slice pass's shape (`{}=LxK`, \
+         invocations along the slice's l and k) and the inverse FFT's (`{}=THREADS/POINTS`, invocations and \
+         points per workgroup), one varied at a time from the default (slice {}, FFT {}). The slice and FFT \
+         passes (timestamps) and the frame, median of {frames}; `pass / default's`: the varied pass (the frame \
+         without timestamps) over the default's; `vs default`: the frame's largest difference from the \
+         default's over its peak (bound {SHAPE_BOUND:.0e}).\n\n\
+         | volume -> image | slice workgroup | FFT workgroup | slice pass | FFT pass | GPU frame | pass / default's | vs default |\n\
+         |---|---|---|---|---|---|---|---|",
         fvr_gpu::SLICE_WORKGROUP_ENV,
-        SliceWorkgroup::DEFAULT,
-        SliceWorkgroup::DEFAULT,
+        fvr_gpu::FFT_WORKGROUP_ENV,
+        d.slice,
+        d.fft,
     );
+    // The varied pass's time, or the frame's.
+    let timed = |m: &SettingMeasured, pass: usize| m.passes.map_or(m.frame, |p| p[pass]);
     for sw in sweeps {
-        let default = sw.shapes.iter().find_map(|(shape, m)| match m {
-            Ok(m) if *shape == SliceWorkgroup::DEFAULT => Some(m.slice.unwrap_or(m.frame)),
+        let default = sw.settings.iter().find_map(|(setting, m)| match m {
+            Ok(m) if *setting == d => Some(m),
             _ => None,
         });
-        for (shape, m) in &sw.shapes {
+        for (setting, m) in &sw.settings {
             let _ = write!(
                 s,
-                "\n| {}^3 -> {}^2 | {shape} | {} | ",
-                sw.n,
-                sw.image,
-                shape.invocations()
+                "\n| {}^3 -> {}^2 | {} | {} | ",
+                sw.n, sw.image, setting.slice, setting.fft
             );
             match m {
                 Ok(m) => {
+                    let pass = varied(setting);
                     let _ = write!(
                         s,
-                        "{} | {:.3} ms | {} | {} |",
-                        m.slice.map_or("-".into(), |d| format!("{:.3} ms", ms(d))),
+                        "{} | {} | {:.3} ms | {} | {} |",
+                        m.passes.map_or("-".into(), |p| format!("{:.3} ms", ms(p[0]))),
+                        m.passes.map_or("-".into(), |p| format!("{:.3} ms", ms(p[1]))),
                         ms(m.frame),
-                        default.map_or("-".into(), |d| format!(
+                        default.map_or("-".into(), |dm| format!(
                             "{:.2}",
-                            m.slice.unwrap_or(m.frame).as_secs_f64() / d.as_secs_f64().max(1e-12)
+                            timed(m, pass).as_secs_f64() / timed(dm, pass).as_secs_f64().max(1e-12)
                         )),
                         match m.apart {
-                            None if *shape == SliceWorkgroup::DEFAULT => "the reference".to_string(),
+                            None if *setting == d => "the reference".to_string(),
                             None => "- (no default frame)".to_string(),
                             Some(a) if a <= SHAPE_BOUND => format!("{a:.1e}"),
                             Some(a) => format!("{a:.1e} **over the bound**"),
@@ -569,7 +606,7 @@ fn sweeps_markdown(sweeps: &[ShapeSweep], frames: usize) -> String {
                     );
                 }
                 Err(why) => {
-                    let _ = write!(s, "not measured: {} ||||", why.replace('|', "/"));
+                    let _ = write!(s, "not measured: {} |||||", why.replace('|', "/"));
                 }
             }
         }
@@ -693,34 +730,40 @@ impl GpuSection {
                 v
             })
             .collect();
+        let pair = |w: FrameWorkgroups| json!({"slice": [w.slice.l, w.slice.k], "fft": [w.fft.threads, w.fft.points]});
         let sweeps: Vec<Value> = self
             .sweeps
             .iter()
             .map(|sw| {
-                let shapes: Vec<Value> = sw
-                    .shapes
+                let settings: Vec<Value> = sw
+                    .settings
                     .iter()
-                    .map(|(shape, m)| match m {
-                        Ok(m) => json!({
-                            "shape": [shape.l, shape.k], "invocations": shape.invocations(),
-                            "slice_ms": m.slice.map(ms), "gpu_frame_ms": ms(m.frame),
-                            "max_difference_from_default_over_peak": m.apart,
-                            "equals_default": m.apart.map(|a| a <= SHAPE_BOUND),
-                        }),
-                        Err(why) => json!({"shape": [shape.l, shape.k], "not_measured": why}),
+                    .map(|(setting, m)| {
+                        let mut v = pair(*setting);
+                        match m {
+                            Ok(m) => {
+                                v["slice_ms"] = json!(m.passes.map(|p| ms(p[0])));
+                                v["fft_ms"] = json!(m.passes.map(|p| ms(p[1])));
+                                v["gpu_frame_ms"] = json!(ms(m.frame));
+                                v["max_difference_from_default_over_peak"] = json!(m.apart);
+                                v["equals_default"] = json!(m.apart.map(|a| a <= SHAPE_BOUND));
+                            }
+                            Err(why) => v["not_measured"] = json!(why),
+                        }
+                        v
                     })
                     .collect();
                 json!({
                     "volume": [sw.n, sw.n, sw.n], "image": [sw.image, sw.image], "scene": SWEEP_SCENE,
-                    "default": [SliceWorkgroup::DEFAULT.l, SliceWorkgroup::DEFAULT.k],
-                    "bound_max_difference_over_peak": SHAPE_BOUND, "shapes": shapes,
+                    "default": pair(FrameWorkgroups::DEFAULT),
+                    "bound_max_difference_over_peak": SHAPE_BOUND, "settings": settings,
                 })
             })
             .collect();
         match &self.adapter {
             Ok((name, software)) => json!({
                 "adapter": name, "software": software, "limits": self.limits,
-                "slice_workgroups": sweeps,
+                "workgroups": sweeps,
                 "bound_relative_rmse": GPU_CPU_BOUND, "bound_relative_rmse_f16": self.half_bound,
                 "filter_fractional_bits": self.filter_bits,
                 "gpu_frames": self.gpu_frames, "cpu_frames": self.cpu_frames, "rows": rows,

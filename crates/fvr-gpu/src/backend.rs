@@ -35,8 +35,7 @@ use fvr_core::{Image, ImageGeometry, View};
 
 use crate::context::{GpuContext, GpuOptions};
 use crate::error::GpuError;
-use crate::renderer::GpuRenderer;
-use crate::slice::SliceWorkgroup;
+use crate::renderer::{FrameWorkgroups, GpuRenderer};
 use crate::spectrum::{check_spectrum_allocates, GpuSpectrum, SpectrumFormat};
 
 /// The oversamplings a spectrum for the GPU falls back through, the
@@ -378,30 +377,28 @@ impl Renderer {
         Ok(())
     }
 
-    /// The GPU slice pass's workgroup shape (`None` on the CPU).
-    pub fn slice_workgroup(&self) -> Option<SliceWorkgroup> {
+    /// The GPU frame passes' workgroups (`None` on the CPU).
+    pub fn workgroups(&self) -> Option<FrameWorkgroups> {
         match &self.inner {
             Inner::Cpu(_) => None,
-            Inner::Gpu(g) => Some(g.renderer.slice_workgroup()),
+            Inner::Gpu(g) => Some(g.renderer.workgroups()),
         }
     }
 
-    /// Rebuilds the GPU's frame passes with the slice pass's workgroup
-    /// shape `workgroup` (the uploaded spectrum stays): how `fvr bench`
-    /// compares shapes on one adapter. On an error (a shape over the
-    /// device's workgroup limits) the passes are as before.
+    /// Rebuilds the GPU's frame passes with `workgroups` (the uploaded
+    /// spectrum stays): how `fvr bench` compares the slice pass's shapes
+    /// and the FFT's workgroups on one adapter. On an error (a setting
+    /// over the device's limits) the passes are as before.
     ///
     /// # Errors
     /// [`GpuError::Unsupported`] on the CPU, and the passes' errors.
-    pub fn set_slice_workgroup(&mut self, workgroup: SliceWorkgroup) -> Result<(), GpuError> {
+    pub fn set_workgroups(&mut self, workgroups: FrameWorkgroups) -> Result<(), GpuError> {
         match &mut self.inner {
-            Inner::Cpu(_) => Err(GpuError::Unsupported(
-                "a slice workgroup shape: frames run on the CPU".into(),
-            )),
+            Inner::Cpu(_) => Err(GpuError::Unsupported("GPU workgroups: frames run on the CPU".into())),
             Inner::Gpu(g) => {
-                if g.renderer.slice_workgroup() != workgroup {
+                if g.renderer.workgroups() != workgroups {
                     let geometry = g.renderer.geometry();
-                    g.renderer = GpuRenderer::with_slice_workgroup(&g.ctx, &g.spectrum, geometry, workgroup)?;
+                    g.renderer = GpuRenderer::with_workgroups(&g.ctx, &g.spectrum, geometry, workgroups)?;
                 }
                 Ok(())
             }
@@ -445,9 +442,16 @@ impl Renderer {
                     SpectrumFormat::Complex32 => "rg32float",
                     SpectrumFormat::PackedHalf => "rgba16float (two terms each, hardware trilinear)",
                 },
-                match g.renderer.slice_workgroup() {
-                    SliceWorkgroup::DEFAULT => String::new(),
-                    other => format!("; slice workgroup {other}"),
+                {
+                    let w = g.renderer.workgroups();
+                    let mut set = String::new();
+                    if w.slice != FrameWorkgroups::DEFAULT.slice {
+                        set += &format!("; slice workgroup {}", w.slice);
+                    }
+                    if w.fft != FrameWorkgroups::DEFAULT.fft {
+                        set += &format!("; FFT workgroup {}", w.fft);
+                    }
+                    set
                 }
             ),
         }

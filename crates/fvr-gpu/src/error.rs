@@ -83,3 +83,22 @@ pub enum GpuError {
     #[error("unsupported on the GPU: {0}")]
     Unsupported(String),
 }
+
+/// Environment variable `name` parsed as `T` (`None` when unset): the
+/// settings' one reading of the environment, so that every setting's error
+/// names its variable and value alike.
+pub(crate) fn env_setting<T: std::str::FromStr<Err = String>>(name: &'static str) -> Result<Option<T>, GpuError> {
+    match std::env::var(name) {
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(std::env::VarError::NotUnicode(v)) => Err(GpuError::Setting {
+            name,
+            value: v.to_string_lossy().into_owned(),
+            problem: "is not UTF-8".into(),
+        }),
+        Ok(v) => v.parse().map(Some).map_err(|problem| GpuError::Setting {
+            name,
+            value: v,
+            problem,
+        }),
+    }
+}

@@ -9,8 +9,8 @@
 //! * a line that fits one workgroup runs in one pass in workgroup memory
 //!   (mixed-radix Stockham); short lines share a workgroup, up to 1024
 //!   points, interleaved (point `i` of line `s` at `i G + s`), so that the
-//!   64 invocations have work and, for lines interleaved in memory (the
-//!   frame's `u` layout), adjacent invocations read adjacent values;
+//!   workgroup's invocations have work and, for lines interleaved in memory
+//!   (the frame's `u` layout), adjacent invocations read adjacent values;
 //! * a longer line runs Bailey's four-step algorithm in two passes through a
 //!   global scratch buffer, `n = n1 n2` with both factors fitting (the split
 //!   with the fewest Stockham stages, then the most balanced: 2160 =
@@ -62,7 +62,9 @@
 //!   long lines have Stockham's usual strided writes;
 //! * 64 invocations per workgroup: more (one per 8 or 16 points) measured
 //!   slower on lavapipe; 1024 points per workgroup (16 KiB) let a GPU core
-//!   hold several workgroups.
+//!   hold several workgroups. Both are settings ([`FftWorkgroup`],
+//!   `FVR_GPU_FFT_WORKGROUP`) that change no result, for a GPU to be
+//!   measured under each.
 //!
 //! Everything (pipelines, twiddle table, bind groups, the scratch buffer) is
 //! built once by [`GpuFft::new`] and [`GpuFft::bind`]; the encode methods
@@ -223,6 +225,7 @@ pub struct GpuFft {
     twiddles: wgpu::Buffer,
     /// Bound where a pass has no real output or no scratch.
     unused: wgpu::Buffer,
+    workgroup: FftWorkgroup,
 }
 
 /// The largest storage buffer one binding may hold, in bytes.
@@ -230,20 +233,182 @@ fn max_binding(limits: &wgpu::Limits) -> u64 {
     limits.max_storage_buffer_binding_size.min(limits.max_buffer_size)
 }
 
-/// Points a workgroup aims at (16 KiB of workgroup memory): enough lines
-/// or subsequences per workgroup for coalesced loads and stores, busy
-/// invocations and few workgroups, small enough for several workgroups per
-/// core. (2048 points, all of 32 KiB, measured 10 to 17 % faster on
-/// lavapipe for the frame's lengths, but at 64 invocations it halves the
-/// workgroups and warps a GPU core holds to hide the latency of the
-/// barriers and workgroup-memory traffic, so it is not used.)
-const GROUP_POINTS: usize = 1024;
+/// The environment variable that sets the FFT passes' workgroups
+/// (`THREADS/POINTS`, e.g. `128/2048`) for every [`GpuFft::new`] and
+/// [`GpuFrameFft::new`]; unset, they are [`FftWorkgroup::DEFAULT`].
+pub const FFT_WORKGROUP_ENV: &str = "FVR_GPU_FFT_WORKGROUP";
 
-/// Invocations per workgroup (`THREADS` of `fft.wgsl`). More per workgroup
-/// (one per 8 or 16 points) measured slower on lavapipe; 64 is one AMD
-/// wavefront or two NVIDIA warps, and with 1024 points (16 KiB) per
-/// workgroup a GPU core holds several workgroups.
-const WORKGROUP_SIZE: u32 = 64;
+/// How the FFT passes fill a workgroup: `threads` invocations (the
+/// shader's `THREADS` override) sharing lines or subsequences of up to
+/// `points` points in all (the lines per workgroup `G` for short lines, the
+/// subsequences per workgroup of the two-pass path; a line longer than
+/// `points` still takes a workgroup of its own).
+///
+/// Each stage's butterflies are shared out in strides of `threads`, and
+/// `points` only groups lines, so every setting does the same arithmetic
+/// on every value (the fvr-gpu tests check the transforms agree exactly).
+/// What changes is occupancy: a GPU core holds as many workgroups as its
+/// registers and workgroup memory (16 bytes per point) allow, and hides
+/// the barriers' latency with the others. Which is fastest is the
+/// hardware's to say; `fvr bench --section gpu` measures
+/// [`FftWorkgroup::SWEEP`] on the adapter it finds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FftWorkgroup {
+    /// Invocations per workgroup.
+    pub threads: u32,
+    /// Points a workgroup aims at (16 bytes of workgroup memory each).
+    pub points: u32,
+}
+
+impl FftWorkgroup {
+    /// 64 invocations on 1024 points (16 KiB). On lavapipe, more
+    /// invocations (one per 8 or 16 points) measured slower, and 2048
+    /// points (all of 32 KiB) 10 to 17 % faster for the frame's lengths;
+    /// 1024 is kept because at 64 invocations 2048 points halve the
+    /// workgroups and warps a GPU core holds. 64 is one AMD wavefront or
+    /// two NVIDIA warps.
+    pub const DEFAULT: Self = Self {
+        threads: 64,
+        points: 1024,
+    };
+
+    /// The settings `fvr bench` compares: 32 to 256 invocations on 512 to
+    /// 2048 points (2048 needs 32 KiB of workgroup memory; a device with
+    /// less refuses it).
+    pub const SWEEP: [Self; 8] = [
+        Self::DEFAULT,
+        Self {
+            threads: 32,
+            points: 1024,
+        },
+        Self {
+            threads: 128,
+            points: 1024,
+        },
+        Self {
+            threads: 256,
+            points: 1024,
+        },
+        Self {
+            threads: 64,
+            points: 512,
+        },
+        Self {
+            threads: 64,
+            points: 2048,
+        },
+        Self {
+            threads: 128,
+            points: 2048,
+        },
+        Self {
+            threads: 256,
+            points: 2048,
+        },
+    ];
+
+    /// [`FftWorkgroup::DEFAULT`] on a device with `limits`: its points cut
+    /// to what the device's workgroup memory holds where that is under
+    /// 16 KiB (below WebGPU's guarantee: devices made with lowered limits).
+    pub fn default_for(limits: &wgpu::Limits) -> Self {
+        Self {
+            points: Self::DEFAULT
+                .points
+                .min(limits.max_compute_workgroup_storage_size / 16)
+                .max(1),
+            ..Self::DEFAULT
+        }
+    }
+
+    /// The setting [`FFT_WORKGROUP_ENV`] names, else
+    /// [`FftWorkgroup::default_for`] the device's `limits`.
+    ///
+    /// # Errors
+    /// [`GpuError::Setting`] when the variable is set to anything but
+    /// `THREADS/POINTS` with threads from 1 to 1024 and points from 1 to
+    /// 65536.
+    pub fn from_env(limits: &wgpu::Limits) -> Result<Self, GpuError> {
+        Ok(crate::error::env_setting(FFT_WORKGROUP_ENV)?.unwrap_or_else(|| Self::default_for(limits)))
+    }
+
+    /// Checks the setting against the device's limits: the invocations
+    /// per workgroup and along x, and `16 points` bytes of workgroup memory.
+    ///
+    /// # Errors
+    /// [`GpuError::Unsupported`] for 0 invocations or points, and
+    /// [`GpuError::ExceedsLimit`] naming the limit the setting is over.
+    pub fn check(self, limits: &wgpu::Limits) -> Result<(), GpuError> {
+        if self.threads == 0 || self.points == 0 {
+            return Err(GpuError::Unsupported(format!(
+                "the FFT workgroup {self}: 0 invocations or points"
+            )));
+        }
+        for (need, limit_name, limit) in [
+            (
+                u64::from(self.threads),
+                "max_compute_invocations_per_workgroup",
+                limits.max_compute_invocations_per_workgroup,
+            ),
+            (
+                u64::from(self.threads),
+                "max_compute_workgroup_size_x",
+                limits.max_compute_workgroup_size_x,
+            ),
+            (
+                16 * u64::from(self.points),
+                "max_compute_workgroup_storage_size",
+                limits.max_compute_workgroup_storage_size,
+            ),
+        ] {
+            if need > u64::from(limit) {
+                return Err(GpuError::ExceedsLimit {
+                    what: format!("the FFT workgroup {self}"),
+                    need,
+                    limit_name,
+                    limit: limit.into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for FftWorkgroup {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl std::fmt::Display for FftWorkgroup {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.threads, self.points)
+    }
+}
+
+impl std::str::FromStr for FftWorkgroup {
+    type Err = String;
+
+    /// `THREADS/POINTS` (`128/2048`): invocations from 1 to 1024, points
+    /// from 1 to 65536.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (threads, points) = s
+            .trim()
+            .split_once('/')
+            .ok_or_else(|| format!("expected an FFT workgroup THREADS/POINTS such as 128/2048, got {s:?}"))?;
+        let whole = |v: &str, what: &str, max: u32| -> Result<u32, String> {
+            match v.trim().parse::<u32>() {
+                Ok(n) if (1..=max).contains(&n) => Ok(n),
+                _ => Err(format!(
+                    "the FFT workgroup's {what} {v:?} is not a whole number from 1 to {max}"
+                )),
+            }
+        };
+        Ok(Self {
+            threads: whole(threads, "invocations", 1024)?,
+            points: whole(points, "points", 65536)?,
+        })
+    }
+}
 
 /// Subsequences of length `len` per workgroup of a two-pass FFT: the
 /// largest divisor of `count` (so a workgroup stays inside one line) with
@@ -285,14 +450,32 @@ struct Stage {
 impl GpuFft {
     /// Pipelines and the twiddle table for length `n`; `inverse` picks the
     /// sign of the exponent (+ for the inverse). Builds both the complex
-    /// transform and, for even `n`, the complex-to-real one.
+    /// transform and, for even `n`, the complex-to-real one. The workgroups
+    /// are [`FftWorkgroup::from_env`]'s (64 invocations on 1024 points
+    /// unless [`FFT_WORKGROUP_ENV`] says otherwise).
     pub fn new(ctx: &GpuContext, n: usize, inverse: bool) -> Result<Self, GpuError> {
-        Self::build(ctx, n, inverse, true, n.is_multiple_of(2))
+        Self::with_workgroup(ctx, n, inverse, FftWorkgroup::from_env(&ctx.limits())?)
+    }
+
+    /// As [`GpuFft::new`], with the workgroups given (see [`FftWorkgroup`]).
+    pub fn with_workgroup(
+        ctx: &GpuContext,
+        n: usize,
+        inverse: bool,
+        workgroup: FftWorkgroup,
+    ) -> Result<Self, GpuError> {
+        Self::build(ctx, n, inverse, true, n.is_multiple_of(2), workgroup)
     }
 
     /// The passes of the complex transform (`complex`) and the
     /// complex-to-real one (`c2r`), after checking the device limits.
-    fn stages(ctx: &GpuContext, n: usize, complex: bool, c2r: bool) -> Result<[Option<Vec<Stage>>; 2], GpuError> {
+    fn stages(
+        ctx: &GpuContext,
+        n: usize,
+        complex: bool,
+        c2r: bool,
+        workgroup: FftWorkgroup,
+    ) -> Result<[Option<Vec<Stage>>; 2], GpuError> {
         let limits = ctx.limits();
         // Twiddles, data, real output, scratch.
         if limits.max_storage_buffers_per_shader_stage < 4 {
@@ -303,22 +486,7 @@ impl GpuFft {
                 limit: limits.max_storage_buffers_per_shader_stage as u64,
             });
         }
-        for (limit_name, limit) in [
-            (
-                "max_compute_invocations_per_workgroup",
-                limits.max_compute_invocations_per_workgroup,
-            ),
-            ("max_compute_workgroup_size_x", limits.max_compute_workgroup_size_x),
-        ] {
-            if limit < WORKGROUP_SIZE {
-                return Err(GpuError::ExceedsLimit {
-                    what: "the FFT's workgroups".into(),
-                    need: WORKGROUP_SIZE as u64,
-                    limit_name,
-                    limit: limit as u64,
-                });
-            }
-        }
+        workgroup.check(&limits)?;
         let storage = limits.max_compute_workgroup_storage_size as u64;
         let max = (storage / 16) as usize;
         let too_long = |what: String, need: usize| GpuError::ExceedsLimit {
@@ -327,7 +495,7 @@ impl GpuFft {
             limit_name: "max_compute_workgroup_storage_size",
             limit: storage,
         };
-        let points = max.min(GROUP_POINTS);
+        let points = workgroup.points as usize;
         let single = |entry, kind, len: usize| {
             // Short lines: several per workgroup.
             let g = (points / len).max(1);
@@ -398,13 +566,20 @@ impl GpuFft {
 
     /// [`GpuFft::new`] building only the transforms asked for (the frame
     /// needs one of each length).
-    fn build(ctx: &GpuContext, n: usize, inverse: bool, complex: bool, c2r: bool) -> Result<Self, GpuError> {
+    fn build(
+        ctx: &GpuContext,
+        n: usize,
+        inverse: bool,
+        complex: bool,
+        c2r: bool,
+        workgroup: FftWorkgroup,
+    ) -> Result<Self, GpuError> {
         if !is_5_smooth(n) {
             return Err(GpuError::Unsupported(format!(
                 "FFT length {n}: the GPU FFT handles 2^a 3^b 5^c"
             )));
         }
-        let [complex, c2r] = Self::stages(ctx, n, complex, c2r)?;
+        let [complex, c2r] = Self::stages(ctx, n, complex, c2r, workgroup)?;
         let table_bytes = 8 * n as u64;
         let limits = ctx.limits();
         if table_bytes > max_binding(&limits) {
@@ -458,6 +633,7 @@ impl GpuFft {
                 let (first, last, counts) = stockham(s.len);
                 let constants = [
                     ("N", s.len as f64),
+                    ("THREADS", f64::from(workgroup.threads)),
                     ("SIGN", sign),
                     ("TW_STRIDE", (n / s.len) as f64),
                     ("OTHER", s.other as f64),
@@ -543,8 +719,14 @@ impl GpuFft {
                 layout,
                 twiddles,
                 unused,
+                workgroup,
             }
         })
+    }
+
+    /// The passes' workgroups.
+    pub fn workgroup(&self) -> FftWorkgroup {
+        self.workgroup
     }
 
     /// The transform length.
@@ -789,12 +971,23 @@ pub struct GpuFrameFft {
 
 impl GpuFrameFft {
     /// Pipelines and bindings for `grid`, reading `slice` (the
-    /// [`crate::GpuSlicer::slice_buffer`] of the same grid).
+    /// [`crate::GpuSlicer::slice_buffer`] of the same grid), with
+    /// [`FftWorkgroup::from_env`]'s workgroups.
     pub fn new(ctx: &GpuContext, grid: FrameGrid, slice: &wgpu::Buffer) -> Result<Self, GpuError> {
+        Self::with_workgroup(ctx, grid, slice, FftWorkgroup::from_env(&ctx.limits())?)
+    }
+
+    /// As [`GpuFrameFft::new`], with the workgroups given (see [`FftWorkgroup`]).
+    pub fn with_workgroup(
+        ctx: &GpuContext,
+        grid: FrameGrid,
+        slice: &wgpu::Buffer,
+        workgroup: FftWorkgroup,
+    ) -> Result<Self, GpuError> {
         let (mu, mv) = (grid.mu, grid.mv);
         let ku = mu / 2 + 1;
-        let fft_v = GpuFft::build(ctx, mv, true, true, false)?;
-        let fft_u = GpuFft::build(ctx, mu, true, false, true)?;
+        let fft_v = GpuFft::build(ctx, mv, true, true, false, workgroup)?;
+        let fft_u = GpuFft::build(ctx, mu, true, false, true, workgroup)?;
         let real_bytes = (mu * mv * 4) as u64;
         let scratch_bytes = fft_v.scratch_bytes(ku, false).max(fft_u.scratch_bytes(mv, true));
         let limits = ctx.limits();
@@ -901,6 +1094,11 @@ impl GpuFrameFft {
         self.grid
     }
 
+    /// Both transforms' workgroups.
+    pub fn workgroup(&self) -> FftWorkgroup {
+        self.fft_v.workgroup()
+    }
+
     /// Takes `grid`'s image geometry; its FFT sizes must be this one's.
     ///
     /// # Panics
@@ -976,5 +1174,84 @@ mod tests {
         assert_eq!(grid(7, 3), Some((3, 3)));
         assert_eq!(grid(10, 3), None);
         assert_eq!(grid(0, 3), None);
+    }
+
+    #[test]
+    fn fft_workgroups_parse_and_print() {
+        for (text, threads, points) in [
+            ("128/2048", 128, 2048),
+            (" 64 / 1024 ", 64, 1024),
+            ("1/1", 1, 1),
+            ("1024/65536", 1024, 65536),
+        ] {
+            let w: FftWorkgroup = text.parse().unwrap_or_else(|e| panic!("{text:?}: {e}"));
+            assert_eq!((w.threads, w.points), (threads, points), "{text:?}");
+            assert_eq!(w.to_string().parse::<FftWorkgroup>(), Ok(w));
+        }
+        for bad in [
+            "",
+            "64",
+            "64/",
+            "/1024",
+            "0/1024",
+            "64/0",
+            "-64/1024",
+            "64/1024/2",
+            "2048/1024",
+            "64/70000",
+            "64x1024",
+            "6.4/1024",
+        ] {
+            let err = bad.parse::<FftWorkgroup>().expect_err(bad);
+            assert!(err.contains("FFT workgroup"), "{bad:?}: {err}");
+        }
+        assert!(FftWorkgroup::SWEEP.contains(&FftWorkgroup::DEFAULT));
+        assert_eq!(FftWorkgroup::default(), FftWorkgroup::DEFAULT);
+    }
+
+    /// WebGPU's default limits: 256 invocations, 16 KiB of workgroup memory
+    /// (1024 points); the sweep's 2048-point settings need an adapter's 32 KiB.
+    #[test]
+    fn an_fft_workgroup_over_a_limit_names_it() {
+        let limits = wgpu::Limits::default();
+        assert!(FftWorkgroup::SWEEP
+            .iter()
+            .all(|w| w.check(&limits).is_ok() == (w.threads <= 256 && w.points <= 1024)));
+        assert!(FftWorkgroup::DEFAULT.check(&limits).is_ok());
+        assert_eq!(FftWorkgroup::default_for(&limits), FftWorkgroup::DEFAULT);
+        let small = wgpu::Limits {
+            max_compute_workgroup_storage_size: 4096,
+            ..limits.clone()
+        };
+        let fitted = FftWorkgroup::default_for(&small);
+        assert_eq!((fitted.threads, fitted.points), (64, 256));
+        assert!(fitted.check(&small).is_ok() && FftWorkgroup::DEFAULT.check(&small).is_err());
+        let err = FftWorkgroup {
+            threads: 512,
+            points: 1024,
+        }
+        .check(&limits)
+        .expect_err("512 invocations");
+        assert!(
+            err.to_string().contains("max_compute_invocations_per_workgroup"),
+            "{err}"
+        );
+        let err = FftWorkgroup {
+            threads: 64,
+            points: 2048,
+        }
+        .check(&limits)
+        .expect_err("32 KiB");
+        assert!(err.to_string().contains("max_compute_workgroup_storage_size"), "{err}");
+        for zero in [
+            FftWorkgroup {
+                threads: 0,
+                points: 1024,
+            },
+            FftWorkgroup { threads: 64, points: 0 },
+        ] {
+            let err = zero.check(&limits).expect_err("zero");
+            assert!(err.to_string().contains("0 invocations or points"), "{err}");
+        }
     }
 }

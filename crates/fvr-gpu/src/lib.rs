@@ -53,9 +53,9 @@ mod timing;
 pub use backend::{Backend, Device, Renderer, OVERSAMPLINGS};
 pub use context::{test_context, GpuContext, GpuOptions, POLL_TIMEOUT};
 pub use error::GpuError;
-pub use fft::{is_5_smooth, FftBinding, GpuFft, GpuFrameFft, Lines};
+pub use fft::{is_5_smooth, FftBinding, FftWorkgroup, GpuFft, GpuFrameFft, Lines, FFT_WORKGROUP_ENV};
 pub use filter::FilterPrecision;
-pub use renderer::{GpuFrameTimings, GpuRenderer};
+pub use renderer::{FrameWorkgroups, GpuFrameTimings, GpuRenderer};
 pub use slice::{GpuSlicer, SliceWorkgroup, SLICE_WORKGROUP_ENV};
 pub use spectrum::{
     check_spectrum_allocates, check_spectrum_fits, spectrum_texture_bytes, GpuSpectrum, SpectrumFormat,

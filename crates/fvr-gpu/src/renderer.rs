@@ -11,7 +11,7 @@ use fvr_core::{Image, ImageGeometry, View};
 
 use crate::context::GpuContext;
 use crate::error::GpuError;
-use crate::fft::GpuFrameFft;
+use crate::fft::{FftWorkgroup, GpuFrameFft};
 use crate::layout::{storage_entry, uniform_entry};
 use crate::shaders;
 use crate::slice::{GpuSlicer, SliceWorkgroup};
@@ -80,6 +80,44 @@ impl GpuFrameTimings {
     }
 }
 
+/// The frame passes' workgroups that are settings: the slice pass's shape
+/// and the inverse FFT's invocations and points. Neither changes the
+/// frame beyond f32 rounding (the fvr-gpu tests check both); they exist so
+/// that each GPU can be measured under several and run the fastest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct FrameWorkgroups {
+    /// The slice pass's shape.
+    pub slice: SliceWorkgroup,
+    /// The inverse FFT's workgroups.
+    pub fft: FftWorkgroup,
+}
+
+impl FrameWorkgroups {
+    /// [`SliceWorkgroup::DEFAULT`] and [`FftWorkgroup::DEFAULT`].
+    pub const DEFAULT: Self = Self {
+        slice: SliceWorkgroup::DEFAULT,
+        fft: FftWorkgroup::DEFAULT,
+    };
+
+    /// The settings `FVR_GPU_SLICE_WORKGROUP` and `FVR_GPU_FFT_WORKGROUP`
+    /// name, each its default (for a device with `limits`) when unset.
+    ///
+    /// # Errors
+    /// [`GpuError::Setting`] naming the variable with a bad value.
+    pub fn from_env(limits: &wgpu::Limits) -> Result<Self, GpuError> {
+        Ok(Self {
+            slice: SliceWorkgroup::from_env()?,
+            fft: FftWorkgroup::from_env(limits)?,
+        })
+    }
+}
+
+impl std::fmt::Display for FrameWorkgroups {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "slice workgroup {}, FFT workgroup {}", self.slice, self.fft)
+    }
+}
+
 /// Renders views of one [`GpuSpectrum`] at one image geometry, entirely on
 /// the GPU: pipelines, buffers, bind groups and the output texture are
 /// built once in [`GpuRenderer::new`]; a frame writes four small uniform
@@ -120,19 +158,19 @@ impl GpuRenderer {
     /// Builds every pass of the frame for `image` (see [`GpuSlicer::new`]
     /// and [`GpuFrameFft::new`] for the limits checked).
     pub fn new(ctx: &GpuContext, spectrum: &GpuSpectrum, image: ImageGeometry) -> Result<Self, GpuError> {
-        Self::with_slice_workgroup(ctx, spectrum, image, SliceWorkgroup::from_env()?)
+        Self::with_workgroups(ctx, spectrum, image, FrameWorkgroups::from_env(&ctx.limits())?)
     }
 
-    /// As [`GpuRenderer::new`], with the slice pass's workgroup shape given
-    /// (see [`SliceWorkgroup`]).
-    pub fn with_slice_workgroup(
+    /// As [`GpuRenderer::new`], with the passes' workgroups given (see
+    /// [`FrameWorkgroups`]).
+    pub fn with_workgroups(
         ctx: &GpuContext,
         spectrum: &GpuSpectrum,
         image: ImageGeometry,
-        workgroup: SliceWorkgroup,
+        workgroups: FrameWorkgroups,
     ) -> Result<Self, GpuError> {
-        let slicer = GpuSlicer::with_workgroup(ctx, spectrum, image, workgroup)?;
-        let fft = GpuFrameFft::new(ctx, slicer.frame_grid(), slicer.slice_buffer())?;
+        let slicer = GpuSlicer::with_workgroup(ctx, spectrum, image, workgroups.slice)?;
+        let fft = GpuFrameFft::with_workgroup(ctx, slicer.frame_grid(), slicer.slice_buffer(), workgroups.fft)?;
         let (w, h) = (image.width as u32, image.height as u32);
         let image_bytes = 4 * w as u64 * h as u64;
         let limits = ctx.limits();
@@ -326,9 +364,12 @@ impl GpuRenderer {
         self.slicer.frame_grid()
     }
 
-    /// The slice pass's workgroup shape.
-    pub fn slice_workgroup(&self) -> SliceWorkgroup {
-        self.slicer.workgroup()
+    /// The passes' workgroups.
+    pub fn workgroups(&self) -> FrameWorkgroups {
+        FrameWorkgroups {
+            slice: self.slicer.workgroup(),
+            fft: self.fft.workgroup(),
+        }
     }
 
     /// Whether [`GpuRenderer::timings`] can report (the device has timestamp queries).

@@ -71,19 +71,7 @@ impl SliceWorkgroup {
     /// [`GpuError::Setting`] when the variable is set to anything but `LxK`
     /// with both sides from 1 to 1024.
     pub fn from_env() -> Result<Self, GpuError> {
-        match std::env::var(SLICE_WORKGROUP_ENV) {
-            Err(std::env::VarError::NotPresent) => Ok(Self::DEFAULT),
-            Err(std::env::VarError::NotUnicode(v)) => Err(GpuError::Setting {
-                name: SLICE_WORKGROUP_ENV,
-                value: v.to_string_lossy().into_owned(),
-                problem: "is not UTF-8".into(),
-            }),
-            Ok(v) => v.parse().map_err(|problem| GpuError::Setting {
-                name: SLICE_WORKGROUP_ENV,
-                value: v,
-                problem,
-            }),
-        }
+        Ok(crate::error::env_setting(SLICE_WORKGROUP_ENV)?.unwrap_or(Self::DEFAULT))
     }
 
     /// Invocations per workgroup.

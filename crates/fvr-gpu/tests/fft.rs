@@ -22,7 +22,7 @@
 use fvr_core::renderer::FrameGrid;
 use fvr_core::ImageGeometry;
 use fvr_gpu::wgpu;
-use fvr_gpu::{test_context, GpuContext, GpuError, GpuFft, GpuFrameFft, Lines};
+use fvr_gpu::{test_context, FftWorkgroup, GpuContext, GpuError, GpuFft, GpuFrameFft, Lines};
 use num_complex::Complex;
 use rustfft::FftPlanner;
 
@@ -352,6 +352,17 @@ fn multi_pass_at_lowered_limits() {
 /// The frame's inverse 2D FFT of a random slice `[k][l]` against rustfft
 /// in f64 (v inverse per column, then complex-to-real along u).
 fn check_frame(ctx: &GpuContext, mu: usize, mv: usize) -> (Error, String) {
+    let (err, path, _) = check_frame_with(ctx, mu, mv, FftWorkgroup::default_for(&ctx.limits())).expect("frame fft");
+    (err, path)
+}
+
+/// [`check_frame`] with the FFT's workgroups given; also the real grid.
+fn check_frame_with(
+    ctx: &GpuContext,
+    mu: usize,
+    mv: usize,
+    workgroup: FftWorkgroup,
+) -> Result<(Error, String, Vec<f32>), GpuError> {
     let grid = FrameGrid {
         image: ImageGeometry::new(mu.min(64), mv.min(64), 1.0).expect("geometry"),
         mu,
@@ -360,7 +371,8 @@ fn check_frame(ctx: &GpuContext, mu: usize, mv: usize) -> (Error, String) {
     let ku = mu / 2 + 1;
     let slice = complex_noise(ku * mv, (mu * 31 + mv) as u64);
     let buffer = upload(ctx, &slice);
-    let fft = GpuFrameFft::new(ctx, grid, &buffer).expect("frame fft");
+    let fft = GpuFrameFft::with_workgroup(ctx, grid, &buffer, workgroup)?;
+    assert_eq!(fft.workgroup(), workgroup);
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     fft.encode(&mut encoder, None);
     ctx.queue.submit([encoder.finish()]);
@@ -369,8 +381,86 @@ fn check_frame(ctx: &GpuContext, mu: usize, mv: usize) -> (Error, String) {
     let want = common::inverse_2d(&wide, mu, mv)
         .into_iter()
         .map(|v| Complex::new(v, 0.0));
-    let got = got.iter().map(|&v| Complex::new(v as f64, 0.0));
-    (Error::of(got, want), fft.describe())
+    let err = Error::of(got.iter().map(|&v| Complex::new(v as f64, 0.0)), want);
+    Ok((err, fft.describe(), got))
+}
+
+/// Every FFT workgroup setting of the sweep (`FftWorkgroup::SWEEP`: 32 to
+/// 256 invocations, 512 to 2048 points) gives the frame's inverse 2D FFT:
+/// against rustfft in f64 (the long-length bounds), and against the
+/// default setting's grid, largest difference over its RMS value at most
+/// 1e-6 (the same butterflies on the same values, only shared out among
+/// other invocations and workgroups; a compiler that contracted
+/// differently per pipeline could move the last bit). The grids take each
+/// entry point: one pass with several lines per workgroup (120 x 100: 5
+/// lines of 100 per workgroup at 512 points, 20 at 2048, and at 256
+/// invocations more than a radix-5 stage's 200 items), and the two-pass
+/// path on the adapter's limits (v of 2160, packed u of 4320). A setting over the
+/// device's limits is refused naming the limit.
+#[test]
+fn every_fft_workgroup_gives_the_same_transform() {
+    let Some(ctx) = test_context() else { return };
+    let limits = ctx.limits();
+    for (mu, mv) in [(120usize, 100usize), (40, 2160), (4320, 24)] {
+        let mut default: Option<Vec<f32>> = None;
+        for workgroup in FftWorkgroup::SWEEP {
+            let (err, path, got) = match check_frame_with(&ctx, mu, mv, workgroup) {
+                Ok(r) => r,
+                Err(e) => {
+                    assert!(workgroup.check(&limits).is_err(), "{workgroup}: {e}");
+                    println!("{mu}x{mv}, workgroup {workgroup}: over this device's limits ({e})");
+                    continue;
+                }
+            };
+            let reference = default.get_or_insert_with(|| got.clone());
+            let rms = (reference.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / reference.len() as f64).sqrt();
+            let apart = got
+                .iter()
+                .zip(reference.iter())
+                .fold(0.0f64, |m, (&a, &b)| m.max(f64::from(a - b).abs()))
+                / rms;
+            println!(
+                "{mu}x{mv}, workgroup {workgroup} ({path}): GPU vs rustfft (f64) {err}; {apart:.1e} of the RMS \
+                 from {} (bound 1e-6)",
+                FftWorkgroup::DEFAULT
+            );
+            assert!(
+                err.rmse < LONG_RMSE_BOUND && err.max < LONG_MAX_BOUND,
+                "{mu}x{mv}, {workgroup}: {err}"
+            );
+            assert!(apart <= 1e-6, "{mu}x{mv}, {workgroup}: {apart:e} from the default");
+        }
+        assert!(default.is_some(), "{mu}x{mv}: the default setting ran");
+    }
+    let slice = upload(&ctx, &vec![Complex::new(0.0, 0.0); 61 * 96]);
+    let grid = FrameGrid {
+        image: ImageGeometry::new(64, 64, 1.0).expect("geometry"),
+        mu: 120,
+        mv: 96,
+    };
+    for (over, limit) in [
+        (
+            FftWorkgroup {
+                threads: limits.max_compute_invocations_per_workgroup + 1,
+                points: 1024,
+            },
+            "max_compute_invocations_per_workgroup",
+        ),
+        (
+            FftWorkgroup {
+                threads: 64,
+                points: limits.max_compute_workgroup_storage_size / 16 + 1,
+            },
+            "max_compute_workgroup_storage_size",
+        ),
+    ] {
+        let err = GpuFrameFft::with_workgroup(&ctx, grid, &slice, over).expect_err("over a limit");
+        println!("refused: {err}");
+        assert!(
+            matches!(err, GpuError::ExceedsLimit { limit_name, .. } if limit_name == limit || limit_name == "max_compute_workgroup_size_x"),
+            "{err}"
+        );
+    }
 }
 
 /// Frame grids with sides past one workgroup: at lowered limits (both
