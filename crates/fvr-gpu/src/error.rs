@@ -102,3 +102,20 @@ pub(crate) fn env_setting<T: std::str::FromStr<Err = String>>(name: &'static str
         }),
     }
 }
+
+/// The first of `checks` (need, limit name, limit) whose need is over its
+/// limit, as [`GpuError::ExceedsLimit`] for `what` (built only then).
+pub(crate) fn within_limits(
+    what: impl FnOnce() -> String,
+    checks: &[(u64, &'static str, u32)],
+) -> Result<(), GpuError> {
+    match checks.iter().find(|&&(need, _, limit)| need > u64::from(limit)) {
+        Some(&(need, limit_name, limit)) => Err(GpuError::ExceedsLimit {
+            what: what(),
+            need,
+            limit_name,
+            limit: limit.into(),
+        }),
+        None => Ok(()),
+    }
+}

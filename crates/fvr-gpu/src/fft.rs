@@ -7,8 +7,8 @@
 //! adapters, so one workgroup holds `n <= 2048`):
 //!
 //! * a line that fits one workgroup runs in one pass in workgroup memory
-//!   (mixed-radix Stockham); short lines share a workgroup, up to 1024
-//!   points, interleaved (point `i` of line `s` at `i G + s`), so that the
+//!   (mixed-radix Stockham); short lines share a workgroup, up to the
+//!   [`FftWorkgroup`]'s points (1024 by default), interleaved (point `i` of line `s` at `i G + s`), so that the
 //!   workgroup's invocations have work and, for lines interleaved in memory
 //!   (the frame's `u` layout), adjacent invocations read adjacent values;
 //! * a longer line runs Bailey's four-step algorithm in two passes through a
@@ -18,7 +18,8 @@
 //!   `exp(s 2 pi i j2 k1 / n)` applied on their store, FFTs of length `n2`
 //!   whose store writes the transposed, final order back in place. Each
 //!   workgroup of these passes takes several adjacent subsequences (up to
-//!   1024 points), so its memory accesses run over adjacent values. With
+//!   the setting's points in all), so its memory accesses run over
+//!   adjacent values. With
 //!   32 KiB per workgroup this reaches `n = 2048^2`;
 //! * a complex-to-real line (even `n`) is packed: the real output is
 //!   computed as `z[m] = x[2m] + i x[2m+1]`, a complex transform of length
@@ -235,7 +236,8 @@ fn max_binding(limits: &wgpu::Limits) -> u64 {
 
 /// The environment variable that sets the FFT passes' workgroups
 /// (`THREADS/POINTS`, e.g. `128/2048`) for every [`GpuFft::new`] and
-/// [`GpuFrameFft::new`]; unset, they are [`FftWorkgroup::DEFAULT`].
+/// [`GpuFrameFft::new`]; unset, they are [`FftWorkgroup::default_for`]
+/// the device.
 pub const FFT_WORKGROUP_ENV: &str = "FVR_GPU_FFT_WORKGROUP";
 
 /// How the FFT passes fill a workgroup: `threads` invocations (the
@@ -343,33 +345,26 @@ impl FftWorkgroup {
                 "the FFT workgroup {self}: 0 invocations or points"
             )));
         }
-        for (need, limit_name, limit) in [
-            (
-                u64::from(self.threads),
-                "max_compute_invocations_per_workgroup",
-                limits.max_compute_invocations_per_workgroup,
-            ),
-            (
-                u64::from(self.threads),
-                "max_compute_workgroup_size_x",
-                limits.max_compute_workgroup_size_x,
-            ),
-            (
-                16 * u64::from(self.points),
-                "max_compute_workgroup_storage_size",
-                limits.max_compute_workgroup_storage_size,
-            ),
-        ] {
-            if need > u64::from(limit) {
-                return Err(GpuError::ExceedsLimit {
-                    what: format!("the FFT workgroup {self}"),
-                    need,
-                    limit_name,
-                    limit: limit.into(),
-                });
-            }
-        }
-        Ok(())
+        crate::error::within_limits(
+            || format!("the FFT workgroup {self}"),
+            &[
+                (
+                    u64::from(self.threads),
+                    "max_compute_invocations_per_workgroup",
+                    limits.max_compute_invocations_per_workgroup,
+                ),
+                (
+                    u64::from(self.threads),
+                    "max_compute_workgroup_size_x",
+                    limits.max_compute_workgroup_size_x,
+                ),
+                (
+                    16 * u64::from(self.points),
+                    "max_compute_workgroup_storage_size",
+                    limits.max_compute_workgroup_storage_size,
+                ),
+            ],
+        )
     }
 }
 

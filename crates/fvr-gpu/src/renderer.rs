@@ -112,12 +112,6 @@ impl FrameWorkgroups {
     }
 }
 
-impl std::fmt::Display for FrameWorkgroups {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "slice workgroup {}, FFT workgroup {}", self.slice, self.fft)
-    }
-}
-
 /// Renders views of one [`GpuSpectrum`] at one image geometry, entirely on
 /// the GPU: pipelines, buffers, bind groups and the output texture are
 /// built once in [`GpuRenderer::new`]; a frame writes four small uniform

@@ -90,33 +90,26 @@ impl SliceWorkgroup {
                 "the slice workgroup {self}: a side of 0 invocations"
             )));
         }
-        for (need, limit_name, limit) in [
-            (
-                self.l,
-                "max_compute_workgroup_size_x",
-                limits.max_compute_workgroup_size_x,
-            ),
-            (
-                self.k,
-                "max_compute_workgroup_size_y",
-                limits.max_compute_workgroup_size_y,
-            ),
-            (
-                self.invocations(),
-                "max_compute_invocations_per_workgroup",
-                limits.max_compute_invocations_per_workgroup,
-            ),
-        ] {
-            if need > limit {
-                return Err(GpuError::ExceedsLimit {
-                    what: format!("the slice workgroup {self}"),
-                    need: need.into(),
-                    limit_name,
-                    limit: limit.into(),
-                });
-            }
-        }
-        Ok(())
+        crate::error::within_limits(
+            || format!("the slice workgroup {self}"),
+            &[
+                (
+                    self.l.into(),
+                    "max_compute_workgroup_size_x",
+                    limits.max_compute_workgroup_size_x,
+                ),
+                (
+                    self.k.into(),
+                    "max_compute_workgroup_size_y",
+                    limits.max_compute_workgroup_size_y,
+                ),
+                (
+                    self.invocations().into(),
+                    "max_compute_invocations_per_workgroup",
+                    limits.max_compute_invocations_per_workgroup,
+                ),
+            ],
+        )
     }
 }
 
