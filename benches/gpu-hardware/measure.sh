@@ -114,6 +114,10 @@ fvr="$bin/fvr"
 big="$(awk '/^MemAvailable:/ {printf "%dK", $2 / 2}' /proc/meminfo)"
 [ -n "$big" ] || big=8G
 
+# The code measured: the kit's stamp (a kit staged before stamps had none).
+say "== the kit: $kit"
+if [ -f "$kit/STAMP" ]; then sed 's/^/   /' "$kit/STAMP" | tee -a "$log"; else say "   no STAMP: built by an older stage.sh, commit unknown"; fi
+
 export glx_nvidia std_icds
 step 30 "the machine" sh -c 'nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv 2>&1; nproc; free -g | head -2
     echo "libvulkan entries in ldconfig: $(ldconfig -p | grep -c libvulkan)"

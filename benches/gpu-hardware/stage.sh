@@ -7,12 +7,40 @@
 # (stripped, xz-compressed)
 #   deb/           the Vulkan and GL loaders as Debian packages (apt-get
 #                  download), for a machine whose image lacks libvulkan
-# Usage: benches/gpu-hardware/stage.sh [KIT_DIR]
+#   STAMP          the commit the kit was built from, the toolchain and the
+#                  date (measure.sh prints it, so every figure names the code
+#                  it measured)
+# A kit whose STAMP names the checkout's commit, built from a tree with no
+# uncommitted change to tracked files, is current: the script says so and
+# builds nothing (the cold build takes about half an hour on two cores),
+# unless --force.
+# Usage: benches/gpu-hardware/stage.sh [KIT_DIR] [--force]
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../.." && pwd)"
-kit="${1:-$root/.gpu-kit}"
+kit="$root/.gpu-kit"
+force=0
+for arg in "$@"; do
+    case "$arg" in
+        --force) force=1 ;;
+        -*) echo "stage.sh: unknown option $arg; usage: stage.sh [KIT_DIR] [--force]" >&2; exit 2 ;;
+        *) kit="$arg" ;;
+    esac
+done
 cd "$root"
 mkdir -p "$kit/deb"
+
+# What the kit would be built from: the commit, and whether tracked files
+# differ from it (then the kit is never current: the commit does not name it).
+commit="$(git rev-parse HEAD)"
+if git diff --quiet HEAD --; then tree="clean"; else tree="with uncommitted changes"; fi
+if [ "$force" = 0 ] && [ "$tree" = clean ] && [ -f "$kit/STAMP" ] \
+    && grep -qx "commit $commit (clean)" "$kit/STAMP" \
+    && [ -f "$kit/fvr.xz" ] && [ -f "$kit/gpu-bench.xz" ] && [ -f "$kit/fvr-gpu-tests.xz" ]; then
+    echo "== $kit is current (built from $commit); nothing to build (--force rebuilds)"
+    cat "$kit/STAMP"
+    exit 0
+fi
+rm -f "$kit/STAMP"
 
 # The executable of the target of kind $1 (bench, test) in cargo's JSON messages.
 executable() {
@@ -52,4 +80,13 @@ rm -f "$kit/fvr" "$kit/gpu-bench" "$kit/fvr-gpu-tests"
 echo "== Vulkan and GL loaders (Debian packages)"
 (cd "$kit/deb" && chmod a+rwx . && apt-get download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2 >/dev/null)
 ls "$kit/deb"
+
+# Written last: a kit cut short by an error has no STAMP and is rebuilt.
+{
+    if [ "$tree" = clean ]; then echo "commit $commit (clean)"; else echo "commit $commit ($tree)"; fi
+    echo "subject $(git log -1 --format=%s | cut -c1-120)"
+    echo "toolchain $(rustc -V)"
+    echo "built $(date -u +%Y-%m-%dT%H:%M:%SZ)"
+} >"$kit/STAMP"
+cat "$kit/STAMP"
 du -sh "$kit"
