@@ -103,6 +103,15 @@ pub(crate) fn env_setting<T: std::str::FromStr<Err = String>>(name: &'static str
     }
 }
 
+/// `v` as a whole number from 1 to `max`, else an error naming it as
+/// `what`: the settings' one reading of their numbers.
+pub(crate) fn whole_number(v: &str, what: &str, max: u32) -> Result<u32, String> {
+    match v.trim().parse::<u32>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!("{what} {v:?} is not a whole number from 1 to {max}")),
+    }
+}
+
 /// The first of `checks` (need, limit name, limit) whose need is over its
 /// limit, as [`GpuError::ExceedsLimit`] for `what` (built only then).
 pub(crate) fn within_limits(

@@ -8,9 +8,10 @@
 //!
 //! * a line that fits one workgroup runs in one pass in workgroup memory
 //!   (mixed-radix Stockham); short lines share a workgroup, up to the
-//!   [`FftWorkgroup`]'s points (1024 by default), interleaved (point `i` of line `s` at `i G + s`), so that the
-//!   workgroup's invocations have work and, for lines interleaved in memory
-//!   (the frame's `u` layout), adjacent invocations read adjacent values;
+//!   [`FftWorkgroup`]'s points (1024 by default), interleaved (point `i`
+//!   of line `s` at `i G + s`), so that the workgroup's invocations have
+//!   work and, for lines interleaved in memory (the frame's `u` layout),
+//!   adjacent invocations read adjacent values;
 //! * a longer line runs Bailey's four-step algorithm in two passes through a
 //!   global scratch buffer, `n = n1 n2` with both factors fitting (the split
 //!   with the fewest Stockham stages, then the most balanced: 2160 =
@@ -19,8 +20,7 @@
 //!   whose store writes the transposed, final order back in place. Each
 //!   workgroup of these passes takes several adjacent subsequences (up to
 //!   the setting's points in all), so its memory accesses run over
-//!   adjacent values. With
-//!   32 KiB per workgroup this reaches `n = 2048^2`;
+//!   adjacent values. With 32 KiB per workgroup this reaches `n = 2048^2`;
 //! * a complex-to-real line (even `n`) is packed: the real output is
 //!   computed as `z[m] = x[2m] + i x[2m+1]`, a complex transform of length
 //!   `n/2` whose input is built from the half spectrum on load (each
@@ -390,17 +390,9 @@ impl std::str::FromStr for FftWorkgroup {
             .trim()
             .split_once('/')
             .ok_or_else(|| format!("expected an FFT workgroup THREADS/POINTS such as 128/2048, got {s:?}"))?;
-        let whole = |v: &str, what: &str, max: u32| -> Result<u32, String> {
-            match v.trim().parse::<u32>() {
-                Ok(n) if (1..=max).contains(&n) => Ok(n),
-                _ => Err(format!(
-                    "the FFT workgroup's {what} {v:?} is not a whole number from 1 to {max}"
-                )),
-            }
-        };
         Ok(Self {
-            threads: whole(threads, "invocations", 1024)?,
-            points: whole(points, "points", 65536)?,
+            threads: crate::error::whole_number(threads, "the FFT workgroup's invocations", 1024)?,
+            points: crate::error::whole_number(points, "the FFT workgroup's points", 65536)?,
         })
     }
 }

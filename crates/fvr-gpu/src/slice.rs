@@ -134,17 +134,9 @@ impl std::str::FromStr for SliceWorkgroup {
             .trim()
             .split_once(['x', 'X'])
             .ok_or_else(|| format!("expected a workgroup shape LxK such as 16x8, got {s:?}"))?;
-        let side = |v: &str, axis: &str| -> Result<u32, String> {
-            match v.trim().parse::<u32>() {
-                Ok(n @ 1..=1024) => Ok(n),
-                _ => Err(format!(
-                    "the workgroup's {axis} side {v:?} is not a whole number from 1 to 1024"
-                )),
-            }
-        };
         Ok(Self {
-            l: side(l, "l")?,
-            k: side(k, "k")?,
+            l: crate::error::whole_number(l, "the workgroup's l side", 1024)?,
+            k: crate::error::whole_number(k, "the workgroup's k side", 1024)?,
         })
     }
 }

@@ -395,8 +395,8 @@ fn check_frame_with(
 /// entry point: one pass with several lines per workgroup (120 x 100: 5
 /// lines of 100 per workgroup at 512 points, 20 at 2048, and at 256
 /// invocations more than a radix-5 stage's 200 items), and the two-pass
-/// path on the adapter's limits (v of 2160, packed u of 4320). A setting over the
-/// device's limits is refused naming the limit.
+/// path on the adapter's limits (v of 2160, packed u of 4320). A setting
+/// over the device's limits is refused naming the limit.
 #[test]
 fn every_fft_workgroup_gives_the_same_transform() {
     let Some(ctx) = test_context() else { return };
@@ -413,12 +413,9 @@ fn every_fft_workgroup_gives_the_same_transform() {
                 }
             };
             let reference = default.get_or_insert_with(|| got.clone());
-            let rms = (reference.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / reference.len() as f64).sqrt();
-            let apart = got
-                .iter()
-                .zip(reference.iter())
-                .fold(0.0f64, |m, (&a, &b)| m.max(f64::from(a - b).abs()))
-                / rms;
+            // Largest difference over the reference's RMS value.
+            let real = |v: &[f32]| v.iter().map(|&x| Complex::new(f64::from(x), 0.0)).collect::<Vec<_>>();
+            let apart = Error::of(real(&got).into_iter(), real(reference).into_iter()).max;
             println!(
                 "{mu}x{mv}, workgroup {workgroup} ({path}): GPU vs rustfft (f64) {err}; {apart:.1e} of the RMS \
                  from {} (bound 1e-6)",
