@@ -28,6 +28,9 @@ for arg in "$@"; do
 done
 cd "$root"
 mkdir -p "$kit/deb"
+# The packed binaries, each as NAME.xz in the kit.
+binaries=(fvr gpu-bench fvr-gpu-tests)
+packed() { for name in "${binaries[@]}"; do [ -f "$kit/$name.xz" ] || return 1; done; }
 
 # What the kit would be built from: the commit, and whether tracked files
 # differ from it (then the kit is never current: the commit does not name it).
@@ -35,7 +38,7 @@ commit="$(git rev-parse HEAD)"
 if git diff --quiet HEAD --; then tree="clean"; else tree="with uncommitted changes"; fi
 if [ "$force" = 0 ] && [ "$tree" = clean ] && [ -f "$kit/STAMP" ] \
     && grep -qx "commit $commit (clean)" "$kit/STAMP" \
-    && [ -f "$kit/fvr.xz" ] && [ -f "$kit/gpu-bench.xz" ] && [ -f "$kit/fvr-gpu-tests.xz" ]; then
+    && packed; then
     echo "== $kit is current (built from $commit); nothing to build (--force rebuilds)"
     cat "$kit/STAMP"
     exit 0
@@ -75,7 +78,7 @@ for pair in "$target/release/fvr:fvr" "$bench:gpu-bench" "$tests:fvr-gpu-tests";
     rm -f "$kit/.stripped"
     echo "$dst: $(du -h "$dst" | cut -f1)"
 done
-rm -f "$kit/fvr" "$kit/gpu-bench" "$kit/fvr-gpu-tests"
+for name in "${binaries[@]}"; do rm -f "$kit/$name"; done
 
 echo "== Vulkan and GL loaders (Debian packages)"
 (cd "$kit/deb" && chmod a+rwx . && apt-get download libvulkan1 libegl1 libglvnd0 libopengl0 libgl1 libglx0 libgles2 >/dev/null)
@@ -83,7 +86,7 @@ ls "$kit/deb"
 
 # Written last: a kit cut short by an error has no STAMP and is rebuilt.
 {
-    if [ "$tree" = clean ]; then echo "commit $commit (clean)"; else echo "commit $commit ($tree)"; fi
+    echo "commit $commit ($tree)"
     echo "subject $(git log -1 --format=%s | cut -c1-120)"
     echo "toolchain $(rustc -V)"
     echo "built $(date -u +%Y-%m-%dT%H:%M:%SZ)"

@@ -414,8 +414,8 @@ fn every_fft_workgroup_gives_the_same_transform() {
             };
             let reference = default.get_or_insert_with(|| got.clone());
             // Largest difference over the reference's RMS value.
-            let real = |v: &[f32]| v.iter().map(|&x| Complex::new(f64::from(x), 0.0)).collect::<Vec<_>>();
-            let apart = Error::of(real(&got).into_iter(), real(reference).into_iter()).max;
+            let widen = |&x: &f32| Complex::from(f64::from(x));
+            let apart = Error::of(got.iter().map(widen), reference.iter().map(widen)).max;
             println!(
                 "{mu}x{mv}, workgroup {workgroup} ({path}): GPU vs rustfft (f64) {err}; {apart:.1e} of the RMS \
                  from {} (bound 1e-6)",
