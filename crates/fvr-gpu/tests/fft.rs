@@ -112,6 +112,11 @@ fn widen(c: Complex<f32>) -> Complex<f64> {
     Complex::new(c.re as f64, c.im as f64)
 }
 
+/// A real GPU output as a complex f64, for [`Error::of`].
+fn widen_real(x: f32) -> Complex<f64> {
+    Complex::new(x as f64, 0.0)
+}
+
 /// A device with `storage` bytes of workgroup memory and `per_dim`
 /// workgroups per dispatch dimension, the rest as the adapter has.
 fn limited_context(storage: u32, per_dim: u32) -> Option<GpuContext> {
@@ -224,7 +229,7 @@ fn check_c2r(ctx: &GpuContext, fft: &GpuFft, inverse: bool, batch: usize, seed: 
     for b in 0..batch {
         let mut full = hermitian(&data, n, batch, b);
         plan.process(&mut full);
-        let line = (0..n).map(|a| Complex::new(got[b * n + a] as f64, 0.0));
+        let line = (0..n).map(|a| widen_real(got[b * n + a]));
         err = err.worst(Error::of(line, full.into_iter()));
     }
     err
@@ -381,7 +386,7 @@ fn check_frame_with(
     let want = common::inverse_2d(&wide, mu, mv)
         .into_iter()
         .map(|v| Complex::new(v, 0.0));
-    let err = Error::of(got.iter().map(|&v| Complex::new(v as f64, 0.0)), want);
+    let err = Error::of(got.iter().map(|&v| widen_real(v)), want);
     Ok((err, fft.describe(), got))
 }
 
@@ -414,8 +419,11 @@ fn every_fft_workgroup_gives_the_same_transform() {
             };
             let reference = default.get_or_insert_with(|| got.clone());
             // Largest difference over the reference's RMS value.
-            let widen = |&x: &f32| Complex::from(f64::from(x));
-            let apart = Error::of(got.iter().map(widen), reference.iter().map(widen)).max;
+            let apart = Error::of(
+                got.iter().map(|&x| widen_real(x)),
+                reference.iter().map(|&x| widen_real(x)),
+            )
+            .max;
             println!(
                 "{mu}x{mv}, workgroup {workgroup} ({path}): GPU vs rustfft (f64) {err}; {apart:.1e} of the RMS \
                  from {} (bound 1e-6)",
