@@ -407,11 +407,19 @@ fn every_fft_workgroup_gives_the_same_transform() {
     let Some(ctx) = test_context() else { return };
     let limits = ctx.limits();
     for (mu, mv) in [(120usize, 100usize), (40, 2160), (4320, 24)] {
+        // The default first, and it must run: the others are held to its
+        // grid.
+        let settings = std::iter::once(FftWorkgroup::DEFAULT)
+            .chain(FftWorkgroup::SWEEP.into_iter().filter(|&w| w != FftWorkgroup::DEFAULT));
         let mut default: Option<Vec<f32>> = None;
-        for workgroup in FftWorkgroup::SWEEP {
+        for workgroup in settings {
             let (err, path, got) = match check_frame_with(&ctx, mu, mv, workgroup) {
                 Ok(r) => r,
                 Err(e) => {
+                    assert!(
+                        workgroup != FftWorkgroup::DEFAULT,
+                        "{mu}x{mv}: the default {workgroup} was refused: {e}"
+                    );
                     assert!(workgroup.check(&limits).is_err(), "{workgroup}: {e}");
                     println!("{mu}x{mv}, workgroup {workgroup}: over this device's limits ({e})");
                     continue;
@@ -435,7 +443,6 @@ fn every_fft_workgroup_gives_the_same_transform() {
             );
             assert!(apart <= 1e-6, "{mu}x{mv}, {workgroup}: {apart:e} from the default");
         }
-        assert!(default.is_some(), "{mu}x{mv}: the default setting ran");
     }
     let slice = upload(&ctx, &vec![Complex::new(0.0, 0.0); 61 * 96]);
     let grid = FrameGrid {
