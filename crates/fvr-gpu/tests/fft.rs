@@ -229,7 +229,7 @@ fn check_c2r(ctx: &GpuContext, fft: &GpuFft, inverse: bool, batch: usize, seed: 
     for b in 0..batch {
         let mut full = hermitian(&data, n, batch, b);
         plan.process(&mut full);
-        let line = (0..n).map(|a| widen_real(got[b * n + a]));
+        let line = got[b * n..(b + 1) * n].iter().copied().map(widen_real);
         err = err.worst(Error::of(line, full.into_iter()));
     }
     err
@@ -386,7 +386,7 @@ fn check_frame_with(
     let want = common::inverse_2d(&wide, mu, mv)
         .into_iter()
         .map(|v| Complex::new(v, 0.0));
-    let err = Error::of(got.iter().map(|&v| widen_real(v)), want);
+    let err = Error::of(got.iter().copied().map(widen_real), want);
     Ok((err, fft.describe(), got))
 }
 
@@ -428,8 +428,8 @@ fn every_fft_workgroup_gives_the_same_transform() {
             let reference = default.get_or_insert_with(|| got.clone());
             // Largest difference over the reference's RMS value.
             let apart = Error::of(
-                got.iter().map(|&x| widen_real(x)),
-                reference.iter().map(|&x| widen_real(x)),
+                got.iter().copied().map(widen_real),
+                reference.iter().copied().map(widen_real),
             )
             .max;
             println!(
