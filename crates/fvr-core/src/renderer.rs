@@ -566,6 +566,10 @@ struct FrameBuffers<T: Real> {
 /// Column blocks per parallel slice task, and rows per tile.
 const K_BLOCK: usize = 16;
 const L_BLOCK: usize = 32;
+/// How many samples ahead along a slice row the SIMD levels prefetch a
+/// stencil (2, 8 and 16 measured on one thread, SH order 2 with es4: 8
+/// and 16 alike, 2 gained less).
+const PREFETCH_AHEAD: i64 = 16;
 
 impl<T: Real> FrameBuffers<T> {
     fn new(grid: FrameGrid) -> Self {
@@ -1099,9 +1103,10 @@ impl<T: Real> pulp::WithSimd for SliceOp<'_, '_, T> {
             data,
         } = self;
         let nv = (2 * spec.shape().terms).div_ceil(S::F32_LANES);
+        let hint = crate::simd::CacheHint::new();
         macro_rules! lanes {
             ($w:literal, $nv:literal) => {
-                slice_block::<T, 0, _>(spec, ctx, k0, chunk, Lanes::<S, $w, $nv> { simd, data })
+                slice_block::<T, 0, _>(spec, ctx, k0, chunk, Lanes::<S, $w, $nv> { simd, data, hint })
             };
         }
         // One term fills two lanes of a vector: the portable loops over
@@ -1211,6 +1216,13 @@ fn slice_block<T: Real, const NT: usize, G: Gatherer<T>>(
                 } else {
                     l as i64
                 };
+                let ahead = ls + PREFETCH_AHEAD;
+                if ahead >= lo && ahead <= hi {
+                    let la = ahead as f64;
+                    sampling
+                        .g
+                        .prefetch(spec, [u0[0] + la * step[0], u0[1] + la * step[1], u0[2] + la * step[2]]);
+                }
                 let mut v = if ls >= lo && ls <= hi {
                     sample::<T, NT, G>(&sampling, u0, k, ls, pass, &mut acc, &mut dacc)
                 } else {

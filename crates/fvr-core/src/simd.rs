@@ -170,6 +170,43 @@ impl Token {
     }
 }
 
+/// A hint to start loading a cache line before it is read: x86's
+/// `prefetcht0`, through pulp's safe SSE token, so the project needs no
+/// `unsafe` for it (pulp has no NEON prefetch: on aarch64 the hint is
+/// nothing). It never faults and changes no value, so any address may be
+/// hinted.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct CacheHint {
+    #[cfg(target_arch = "x86_64")]
+    sse: pulp::core_arch::x86::Sse,
+}
+
+impl CacheHint {
+    /// Whether the hint does anything on this target.
+    pub(crate) const HINTS: bool = cfg!(target_arch = "x86_64");
+
+    /// The hint of this CPU (SSE is part of baseline x86-64).
+    pub(crate) fn new() -> Self {
+        Self {
+            #[cfg(target_arch = "x86_64")]
+            sse: pulp::core_arch::x86::Sse::try_new().expect("SSE is baseline x86-64"),
+        }
+    }
+
+    /// Starts loading the line that holds `data[at]` into every cache level.
+    #[inline(always)]
+    pub(crate) fn touch(self, data: &[f32], at: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::_MM_HINT_T0;
+            self.sse
+                ._mm_prefetch::<_MM_HINT_T0>(data.as_ptr().wrapping_add(at).cast());
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (data, at);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

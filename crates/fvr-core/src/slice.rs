@@ -221,7 +221,49 @@ pub(crate) trait Gatherer<T: Real>: Copy {
         acc: &mut [Complex<T>],
         dacc: &mut [Complex<T>],
     );
+    /// Starts loading the stencil of the sample at `u` (inside the band)
+    /// into the cache, ahead of its gather; changes no value.
+    #[inline(always)]
+    fn prefetch(self, spec: &SpectralVolume<T>, u: [f64; 3]) {
+        let _ = (spec, u);
+    }
 }
+
+/// Hints every cache line of the stencil at `u` (inside the band), so
+/// that its loads are under way before the gather needs them: a slice
+/// sample's `W^2` rows of cells lie at unrelated addresses, and waiting on
+/// them one sample at a time is what bounds the frame (docs/PERFORMANCE.md).
+/// A line shared with the previous cell is hinted once.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+#[inline(always)]
+fn prefetch_stencil<T: Real, const W: usize>(
+    spec: &SpectralVolume<T>,
+    hint: crate::simd::CacheHint,
+    data: &[f32],
+    u: [f64; 3],
+) {
+    if !crate::simd::CacheHint::HINTS {
+        return;
+    }
+    let m = if u[0] < 0.0 { [-u[0], -u[1], -u[2]] } else { u };
+    let [xi, yi, zi] = stencil_offsets::<T, W>(spec, m.map(|x| spec.kernel().first_tap(x)));
+    let mut last = usize::MAX;
+    for &zo in zi {
+        for &yo in yi {
+            for &xo in xi {
+                let at = 2 * (zo + yo + xo);
+                if at / LINE_FLOATS != last {
+                    last = at / LINE_FLOATS;
+                    hint.touch(data, at);
+                }
+            }
+        }
+    }
+}
+
+/// Floats in a 64-byte cache line.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+const LINE_FLOATS: usize = 16;
 
 /// The portable loops, `W` taps per axis, `NT` terms (0: read at run time).
 #[derive(Clone, Copy)]
@@ -258,6 +300,8 @@ pub(crate) struct Lanes<'a, S: pulp::Simd, const W: usize, const NV: usize> {
     pub simd: S,
     /// The spectrum's values as interleaved floats.
     pub data: &'a [f32],
+    /// The prefetch of the next samples' stencils.
+    pub hint: crate::simd::CacheHint,
 }
 
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
@@ -339,6 +383,11 @@ impl<T: Real, S: pulp::Simd, const W: usize, const NV: usize> Gatherer<T> for La
             }
         }
         unpack(&sum, spec.shape().terms, conj, acc);
+    }
+
+    #[inline(always)]
+    fn prefetch(self, spec: &SpectralVolume<T>, u: [f64; 3]) {
+        prefetch_stencil::<T, W>(spec, self.hint, self.data, u)
     }
 
     #[inline(always)]
@@ -561,8 +610,15 @@ mod tests {
             let nv = (2 * spec.shape().terms).div_ceil(S::F32_LANES);
             macro_rules! run {
                 ($w:literal, $nv:literal) => {{
-                    let lanes = Lanes::<S, $w, $nv> { simd, data };
+                    let lanes = Lanes::<S, $w, $nv> {
+                        simd,
+                        data,
+                        hint: crate::simd::CacheHint::new(),
+                    };
                     let [a, b, c, d, e] = &mut out;
+                    // The hint reads the same stencil's offsets: it must
+                    // not step outside them at the band's corners.
+                    Gatherer::<f32>::prefetch(lanes, spec, u);
                     lanes.gather(spec, table, u, a);
                     lanes.gather_with_derivative(spec, table, u, dgrid, b, c);
                     Portable::<$w, 0>.gather_with_derivative(spec, table, u, dgrid, d, e);
@@ -591,8 +647,8 @@ mod tests {
         }
     }
 
-    /// The vector loops against the portable ones at every SIMD level the
-    /// machine has, for 1, 3, 7 and 14 terms (14: up to 8 NEON vectors a
+    /// The vector loops (and their prefetch) against the portable ones at
+    /// every SIMD level the machine has, for 1, 3, 7 and 14 terms (14: up to 8 NEON vectors a
     /// cell, 4 of AVX2, 2 of AVX-512) and three kernel widths, at
     /// random points, both signs of `u_x` (the Hermitian half) and the
     /// band's corners (whose stencils reach the storage's end, where the
