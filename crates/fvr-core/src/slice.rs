@@ -648,13 +648,13 @@ mod tests {
     }
 
     /// The vector loops (and their prefetch) against the portable ones at
-    /// every SIMD level the machine has, for 1, 3, 7 and 14 terms (14: up to 8 NEON vectors a
-    /// cell, 4 of AVX2, 2 of AVX-512) and three kernel widths, at
-    /// random points, both signs of `u_x` (the Hermitian half) and the
-    /// band's corners (whose stencils reach the storage's end, where the
-    /// vector loops hand over to the portable ones). Bound: 2e-6 of the
-    /// largest magnitude of the term's values over the points (f32 sums of
-    /// up to 216 products in another order).
+    /// every SIMD level the machine has, for 1, 3, 7 and 14 terms (14: up
+    /// to 8 NEON vectors a cell, 4 of AVX2, 2 of AVX-512) and three kernel
+    /// widths, at random points, both signs of `u_x` (the Hermitian half)
+    /// and the band's corners (whose stencils reach the storage's end,
+    /// where the vector loops hand over to the portable ones). Bound: 2e-6
+    /// of the largest magnitude of the term's values over the points (f32
+    /// sums of up to 216 products in another order).
     #[test]
     fn vector_gathers_match_the_portable_loops() {
         let n = 12;
