@@ -47,6 +47,14 @@ impl GridMap {
     }
 }
 
+/// Where `u` is read: the stored half `u_x >= 0` holds it, or holds `-u`
+/// (then `F(u) = conj F(-u)`, and `true`).
+#[inline(always)]
+fn stored_half(u: [f64; 3]) -> (bool, [f64; 3]) {
+    let conj = u[0] < 0.0;
+    (conj, if conj { [-u[0], -u[1], -u[2]] } else { u })
+}
+
 /// The storage offsets of the `W` taps per axis of the stencil whose first
 /// taps are `q` (signed grid indices), from the brick index.
 #[inline(always)]
@@ -73,8 +81,7 @@ pub(crate) fn gather<T: Real, const W: usize, const NT: usize>(
     u: [f64; 3],
     acc: &mut [Complex<T>],
 ) {
-    let conj = u[0] < 0.0;
-    let u = if conj { [-u[0], -u[1], -u[2]] } else { u };
+    let (conj, u) = stored_half(u);
     let (qx, wx) = table.weights::<W>(u[0]);
     let (qy, wy) = table.weights::<W>(u[1]);
     let (qz, wz) = table.weights::<W>(u[2]);
@@ -152,8 +159,7 @@ pub(crate) fn gather_with_derivative<T: Real, const W: usize, const NT: usize>(
     dacc: &mut [Complex<T>],
 ) {
     // F(u) = conj F(-u), so grad F(u) = -conj (grad F)(-u).
-    let conj = u[0] < 0.0;
-    let u = if conj { [-u[0], -u[1], -u[2]] } else { u };
+    let (conj, u) = stored_half(u);
     let (qx, wx, dx) = table.weights_and_derivatives::<W>(u[0]);
     let (qy, wy, dy) = table.weights_and_derivatives::<W>(u[1]);
     let (qz, wz, dz) = table.weights_and_derivatives::<W>(u[2]);
@@ -245,7 +251,7 @@ fn prefetch_stencil<T: Real, const W: usize>(
     if !crate::simd::CacheHint::HINTS {
         return;
     }
-    let m = if u[0] < 0.0 { [-u[0], -u[1], -u[2]] } else { u };
+    let (_, m) = stored_half(u);
     let [xi, yi, zi] = stencil_offsets::<T, W>(spec, m.map(|x| spec.kernel().first_tap(x)));
     let mut last = usize::MAX;
     for &zo in zi {
@@ -353,8 +359,7 @@ fn unpack<T: Real, V: bytemuck::Pod>(v: &[V], nt: usize, conj: bool, out: &mut [
 impl<T: Real, S: pulp::Simd, const W: usize, const NV: usize> Gatherer<T> for Lanes<'_, S, W, NV> {
     #[inline(always)]
     fn gather(self, spec: &SpectralVolume<T>, table: &KernelTable, u: [f64; 3], acc: &mut [Complex<T>]) {
-        let conj = u[0] < 0.0;
-        let um = if conj { [-u[0], -u[1], -u[2]] } else { u };
+        let (conj, um) = stored_half(u);
         let (qx, wx) = table.weights::<W>(um[0]);
         let (qy, wy) = table.weights::<W>(um[1]);
         let (qz, wz) = table.weights::<W>(um[2]);
@@ -400,8 +405,7 @@ impl<T: Real, S: pulp::Simd, const W: usize, const NV: usize> Gatherer<T> for La
         acc: &mut [Complex<T>],
         dacc: &mut [Complex<T>],
     ) {
-        let conj = u[0] < 0.0;
-        let um = if conj { [-u[0], -u[1], -u[2]] } else { u };
+        let (conj, um) = stored_half(u);
         let (qx, wx, dx) = table.weights_and_derivatives::<W>(um[0]);
         let (qy, wy, dy) = table.weights_and_derivatives::<W>(um[1]);
         let (qz, wz, dz) = table.weights_and_derivatives::<W>(um[2]);
